@@ -1,0 +1,43 @@
+# Set-up and everyday commands. `make demo` and `make test` create .venv when missing.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-dev
+BENCH_STAMP := $(VENV)/.installed-bench
+export MPLBACKEND := Agg
+# One intra-op thread: on 2-core machines small torch ops were ~10x slower with 2 (see docs).
+export OMP_NUM_THREADS ?= 1
+
+.PHONY: venv demo test test-fast lint bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/octool expert --plant quad --plot out/demo/quad_circle.png --out out/demo
+
+test: $(STAMP)
+	$(PY) -m pytest -n 2 --durations=15
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -n 2 -m "not slow"
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+$(BENCH_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,bench]"
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
+	$(PY) bench/lowering.py
+	$(PY) bench/expert.py
+	$(PY) bench/mppi.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

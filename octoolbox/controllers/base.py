@@ -1,0 +1,145 @@
+"""What every sequence controller shares: the ``Plan`` result and the MPC shell.
+
+A sequence controller (iLQG, MPPI, an MPC-type learned policy) maps the
+current state and an initial control sequence to a new sequence::
+
+    plan = planner.plan(x (nx,), U_init (H, nu), reference (H+1, nr) or None)
+
+:class:`MPC` turns it into a receding-horizon controller: it applies the first
+control, then warm-starts the next solve with the plan shifted by one step
+and padded with its last control (Alg. 2 of the paper).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """The result of one planning call.
+
+    Attributes
+    ----------
+    inputs : ndarray, shape (H, nu)
+        Planned controls.
+    states : ndarray, shape (H+1, nx)
+        Predicted states under the controller's model.
+    cost : float
+        Predicted cost of the plan under the controller's cost.
+    status : str
+        ``"converged"``, ``"max_iterations"``, or a description of trouble
+        (e.g. ``"kept last good plan: non-finite rollout"``).
+    iterations : int
+        Solver iterations done.
+    solve_time : float
+        Wall time of the call [s].
+    gains : ndarray, shape (H, nu, nx), optional
+        Feedback gains (iLQG), ``None`` for sampling planners.
+    """
+
+    inputs: np.ndarray
+    states: np.ndarray
+    cost: float
+    status: str
+    iterations: int
+    solve_time: float
+    gains: np.ndarray | None = None
+
+    @property
+    def horizon(self) -> int:
+        return int(self.inputs.shape[0])
+
+
+@runtime_checkable
+class SequenceController(Protocol):
+    """``plan(x, U_init, reference) -> Plan`` over a fixed horizon ``H``."""
+
+    horizon: int
+
+    def plan(self, x: np.ndarray, U_init: np.ndarray, reference: np.ndarray | None = None) -> Plan:
+        ...
+
+
+def shift_and_pad(U: np.ndarray, steps: int = 1) -> np.ndarray:
+    """Shift a sequence ``(..., H, nu)`` ``steps`` ahead along the time axis and pad
+    the end with its last control (the warm start of Alg. 2)."""
+    U = np.asarray(U)
+    if steps <= 0:
+        return U.copy()
+    tail = np.repeat(U[..., -1:, :], min(steps, U.shape[-2]), axis=-2)
+    return np.concatenate([U[..., steps:, :], tail], axis=-2)
+
+
+class MPC:
+    """Receding-horizon shell around a sequence controller (Controller protocol).
+
+    Parameters
+    ----------
+    planner : SequenceController
+        Must have ``horizon`` and ``plan``; ``nu`` is taken from ``U_init``
+        or from ``planner.nu``.
+    reference : callable, optional
+        ``(t, H) -> (H+1, nr)`` cost references from absolute time ``t`` [s]
+        (e.g. ``task.reference``); ``None`` for a constant-target cost.
+    U_init : array_like, shape (H, nu), optional
+        First warm start; defaults to ``planner.default_inputs()`` if it has
+        one, else zeros.
+
+    Attributes
+    ----------
+    last_plan : Plan or None
+    plans : list of Plan
+        Every plan of this episode (cleared by ``reset``) when ``keep_plans``.
+    solve_times : list of float
+        Wall time [s] of each ``plan`` call.
+    """
+
+    def __init__(
+        self,
+        planner: SequenceController,
+        reference: Callable[[float, int], np.ndarray] | None = None,
+        U_init: Any = None,
+        keep_plans: bool = False,
+    ) -> None:
+        self.planner = planner
+        self.reference = reference
+        self.horizon = int(planner.horizon)
+        self._U_first = None if U_init is None else np.asarray(U_init, float)
+        self.keep_plans = keep_plans
+        self.reset()
+
+    def _initial_sequence(self) -> np.ndarray:
+        if self._U_first is not None:
+            return self._U_first.copy()
+        default = getattr(self.planner, "default_inputs", None)
+        if callable(default):
+            return np.asarray(default(), float)
+        return np.zeros((self.horizon, int(self.planner.nu)))
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the warm start and the episode's plans; reseed the planner if it can."""
+        self.U = self._initial_sequence()
+        self.last_plan: Plan | None = None
+        self.plans: list[Plan] = []
+        self.solve_times: list[float] = []
+        reset = getattr(self.planner, "reset", None)
+        if callable(reset):
+            reset(seed)
+
+    def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
+        """Plan from state ``x (nx,)`` at time ``t`` [s] and return the first control."""
+        ref = None if self.reference is None else self.reference(t, self.horizon)
+        start = time.perf_counter()
+        plan = self.planner.plan(x, self.U, ref)
+        self.solve_times.append(time.perf_counter() - start)
+        self.last_plan = plan
+        if self.keep_plans:
+            self.plans.append(plan)
+        self.U = shift_and_pad(plan.inputs)
+        return plan.inputs[0].copy()

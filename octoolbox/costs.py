@@ -1,0 +1,191 @@
+"""Stage and terminal costs as CasADi functions with exact derivatives.
+
+A :class:`Cost` is the pair ``l(x, u, r)`` (running) and ``lf(x, r)``
+(terminal), where ``r (nr,)`` is a reference vector given per time step, so
+time-varying targets (tracking) are previewed over the horizon by passing a
+reference sequence ``Rref (H+1, nr)``. The total cost of a trajectory is::
+
+    J = sum_{k=0}^{H-1} l(x_k, u_k, r_k) + lf(x_H, r_H)
+
+Gradients and Hessians come from CasADi, built once per cost and cached.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from octoolbox.errors import as_matrix, as_vector
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Cost:
+    """Running cost ``l(x, u, r)`` and terminal cost ``lf(x, r)``.
+
+    Attributes
+    ----------
+    running : casadi.Function
+        ``(x (nx,), u (nu,), r (nr,)) -> l`` (scalar).
+    terminal : casadi.Function
+        ``(x (nx,), r (nr,)) -> lf`` (scalar).
+    default_reference : ndarray, shape (nr,)
+        Reference used when none is given (a constant target).
+    """
+
+    running: ca.Function
+    terminal: ca.Function
+    default_reference: np.ndarray
+    _cache: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.running.n_in() != 3 or self.terminal.n_in() != 2:
+            raise TypeError("running must take (x, u, r) and terminal (x, r)")
+        ref = np.asarray(self.default_reference, float).reshape(-1)
+        if ref.shape != (self.nr,):
+            raise ValueError(f"default_reference must have shape ({self.nr},); got {ref.shape}")
+        object.__setattr__(self, "default_reference", ref)
+
+    @property
+    def nx(self) -> int:
+        return int(self.running.size1_in(0))
+
+    @property
+    def nu(self) -> int:
+        return int(self.running.size1_in(1))
+
+    @property
+    def nr(self) -> int:
+        return int(self.running.size1_in(2))
+
+    @classmethod
+    def from_expressions(
+        cls,
+        *,
+        x: ca.SX,
+        u: ca.SX,
+        running: ca.SX,
+        terminal: ca.SX,
+        r: ca.SX | None = None,
+        default_reference: Any = None,
+    ) -> Cost:
+        """Build a cost from CasADi symbols and scalar expressions of them."""
+        if r is None:
+            r = ca.SX.sym("r", 0)
+        ref = np.zeros(r.numel()) if default_reference is None else default_reference
+        return cls(
+            ca.Function("running_cost", [x, u, r], [running], ["x", "u", "r"], ["l"]),
+            ca.Function("terminal_cost", [x, r], [terminal], ["x", "r"], ["lf"]),
+            np.asarray(ref, float),
+        )
+
+    def references(self, horizon: int, reference: Any = None) -> np.ndarray:
+        """Reference sequence ``(horizon+1, nr)``: ``reference`` validated, or the default."""
+        if reference is None:
+            return np.tile(self.default_reference, (horizon + 1, 1))
+        return as_matrix(reference, "reference", (horizon + 1, self.nr))
+
+    def total(self, X: Any, U: Any, reference: Any = None) -> float:
+        """``J`` of states ``X (H+1, nx)`` and inputs ``U (H, nu)``."""
+        U = np.asarray(U, float)
+        H = U.shape[0]
+        X = as_matrix(X, "X", (H + 1, self.nx))
+        Rf = self.references(H, reference)
+        stage = self.running_map(H)(X[:-1].T, U.T, Rf[:-1].T)
+        return float(np.sum(stage) + float(self.terminal(X[-1], Rf[-1])))
+
+    def _cached(self, key: Any, build) -> Any:
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
+
+    def running_map(self, horizon: int) -> ca.Function:
+        """``running`` mapped over ``horizon`` columns (one call for a horizon)."""
+        return self._cached(("map", horizon), lambda: self.running.map(horizon))
+
+    def running_derivatives(self) -> ca.Function:
+        """``(x, u, r) -> (l, lx (nx,), lu (nu,), lxx (nx,nx), lux (nu,nx), luu (nu,nu))``."""
+
+        def build() -> ca.Function:
+            x = ca.SX.sym("x", self.nx)
+            u = ca.SX.sym("u", self.nu)
+            r = ca.SX.sym("r", self.nr)
+            l = self.running(x, u, r)
+            (lxx, lx) = ca.hessian(l, x)
+            (luu, lu) = ca.hessian(l, u)
+            lux = ca.jacobian(ca.gradient(l, u), x)
+            return ca.Function(
+                "running_derivatives",
+                [x, u, r],
+                [l, lx, lu, lxx, lux, luu],
+                ["x", "u", "r"],
+                ["l", "lx", "lu", "lxx", "lux", "luu"],
+            )
+
+        return self._cached("running_derivatives", build)
+
+    def terminal_derivatives(self) -> ca.Function:
+        """``(x, r) -> (lf, lfx (nx,), lfxx (nx, nx))``."""
+
+        def build() -> ca.Function:
+            x = ca.SX.sym("x", self.nx)
+            r = ca.SX.sym("r", self.nr)
+            lf = self.terminal(x, r)
+            (lfxx, lfx) = ca.hessian(lf, x)
+            return ca.Function(
+                "terminal_derivatives", [x, r], [lf, lfx, lfxx], ["x", "r"], ["lf", "lfx", "lfxx"]
+            )
+
+        return self._cached("terminal_derivatives", build)
+
+
+def QuadraticCost(
+    Q: Any, R: Any, Qf: Any = None, x_ref: Any = None, u_ref: Any = None
+) -> Cost:
+    """Quadratic tracking cost with reference ``r = [x_ref (nx,), u_ref (nu,)]``.
+
+    ``l = (x - x_ref)' Q (x - x_ref) / 2 + (u - u_ref)' R (u - u_ref) / 2`` and
+    ``lf = (x - x_ref)' Qf (x - x_ref) / 2``. ``x_ref``/``u_ref`` are the
+    default (constant) reference; a time-varying one is passed per call as a
+    ``(H+1, nx+nu)`` sequence.
+
+    Parameters
+    ----------
+    Q : array_like, shape (nx, nx), or (nx,) for a diagonal
+    R : array_like, shape (nu, nu), or (nu,)
+    Qf : array_like, optional; defaults to ``Q``
+    x_ref : array_like, shape (nx,), optional (zeros)
+    u_ref : array_like, shape (nu,), optional (zeros)
+    """
+    Q = _square(Q, "Q")
+    R = _square(R, "R")
+    nx, nu = Q.shape[0], R.shape[0]
+    Qf = Q if Qf is None else _square(Qf, "Qf")
+    if Qf.shape != Q.shape:
+        raise ValueError(f"Qf must have shape {Q.shape}; got {Qf.shape}")
+    xr = np.zeros(nx) if x_ref is None else as_vector(x_ref, "x_ref", nx)
+    ur = np.zeros(nu) if u_ref is None else as_vector(u_ref, "u_ref", nu)
+    x = ca.SX.sym("x", nx)
+    u = ca.SX.sym("u", nu)
+    r = ca.SX.sym("r", nx + nu)
+    dx = x - r[:nx]
+    du = u - r[nx:]
+    return Cost.from_expressions(
+        x=x,
+        u=u,
+        r=r,
+        running=0.5 * ca.bilin(ca.DM(Q), dx, dx) + 0.5 * ca.bilin(ca.DM(R), du, du),
+        terminal=0.5 * ca.bilin(ca.DM(Qf), dx, dx),
+        default_reference=np.concatenate([xr, ur]),
+    )
+
+
+def _square(M: Any, name: str) -> np.ndarray:
+    M = np.asarray(M, float)
+    if M.ndim == 1:
+        M = np.diag(M)
+    if M.ndim != 2 or M.shape[0] != M.shape[1]:
+        raise ValueError(f"{name} must be square (n, n) or a diagonal (n,); got shape {M.shape}")
+    return as_matrix(M, name, M.shape)

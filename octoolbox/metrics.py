@@ -1,0 +1,51 @@
+"""The protocol's episode metrics and success test (pure functions).
+
+- Quadcopter: the sum, over every simulated position after the initial one,
+  of the distance to the nearest point of the target curve [m].
+- Cart-pole: over the second half of the episode, the sum over steps of the
+  distance of ``(x, wrap(theta))`` to ``(0, 0)``.
+
+An episode whose cost exceeds ``FAILURE_THRESHOLD`` (or that diverged) fails.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from octoolbox.trajectories import Curve
+
+FAILURE_THRESHOLD = 100.0
+
+
+def wrap_angle(theta):
+    """Angle(s) wrapped to ``[-pi, pi)`` [rad]."""
+    return (np.asarray(theta, float) + np.pi) % (2 * np.pi) - np.pi
+
+
+def tracking_cost(states, curve: Curve) -> float:
+    """Protocol cost of a quadcopter episode with ``states (T+1, 12)``.
+
+    Non-finite states (a diverged episode) give ``inf``.
+    """
+    X = np.asarray(states, float)
+    if not np.all(np.isfinite(X)):
+        return float("inf")
+    return float(np.sum(curve.distance(X[1:, :3])))
+
+
+def swingup_cost(states) -> float:
+    """Protocol cost of a cart-pole episode with ``states (T+1, 4)``.
+
+    Uses the last ``T // 2`` states (the second half of the episode).
+    """
+    X = np.asarray(states, float)
+    if not np.all(np.isfinite(X)):
+        return float("inf")
+    T = X.shape[0] - 1
+    tail = X[T - T // 2 + 1 :] if T > 1 else X[-1:]
+    return float(np.sum(np.hypot(tail[:, 0], wrap_angle(tail[:, 1]))))
+
+
+def is_success(cost: float, threshold: float = FAILURE_THRESHOLD) -> bool:
+    """``True`` when the episode cost is finite and at most ``threshold``."""
+    return bool(np.isfinite(cost) and cost <= threshold)

@@ -1,0 +1,378 @@
+"""The uniform plant interface: a symbolic model with named, bounded signals.
+
+A :class:`Plant` is the continuous-time CasADi model ``xdot = f(x, u, p)``
+with the physical parameters ``p`` as a symbolic input, plus the numbers
+that make it usable: names and units of states and inputs, input bounds and
+a frozen parameter record. ``discretize`` turns it into a
+:class:`DiscreteModel` ``x_next = F(x, u, p)`` with exact Jacobians, horizon
+rollouts in one call and batched numpy/torch callables lowered from the same
+graph. ``with_params`` swaps the numeric parameter vector only: every CasADi
+function built so far is shared between the nominal and the perturbed plant.
+
+Array convention: time-major and batch-first, ``x (nx,)``, ``U (H, nu)``,
+``X (H+1, nx)``, batches ``(B, nx)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from octoolbox.errors import as_matrix, as_vector, check_names
+from octoolbox.integrators import discrete_step
+from octoolbox.params import PlantParams, params_from_mapping
+
+
+class Plant:
+    """A continuous-time plant ``xdot = f(x, u, p)``.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        Dynamics with inputs ``x (nx,)``, ``u (nu,)``, ``p (np,)`` and output
+        ``xdot (nx,)``.
+    params : PlantParams
+        Nominal parameters; ``params.to_vector()`` must have ``np`` entries.
+    state_names, input_names : sequence of str
+        One label per state / input.
+    state_units, input_units : sequence of str, optional
+        SI unit of each state / input (``""`` when dimensionless).
+    u_min, u_max : array_like, shape (nu,)
+        Input bounds; ``-inf``/``inf`` for none.
+    name : str
+        Short identifier (used in file names and reports).
+    """
+
+    def __init__(
+        self,
+        f: ca.Function,
+        params: PlantParams,
+        *,
+        state_names: Sequence[str] | None = None,
+        input_names: Sequence[str] | None = None,
+        state_units: Sequence[str] | None = None,
+        input_units: Sequence[str] | None = None,
+        u_min: Any = None,
+        u_max: Any = None,
+        name: str = "plant",
+        _cache: dict | None = None,
+    ) -> None:
+        if not isinstance(f, ca.Function) or f.n_in() != 3 or f.n_out() != 1:
+            raise TypeError("f must be a casadi.Function (x, u, p) -> xdot with 3 inputs, 1 output")
+        if not isinstance(params, PlantParams):
+            raise TypeError(f"params must be a PlantParams instance; got {type(params).__name__}")
+        self.f = f
+        self.nx = int(f.size1_in(0))
+        self.nu = int(f.size1_in(1))
+        self.np = int(f.size1_in(2))
+        if f.size1_out(0) != self.nx:
+            raise ValueError(f"f returns {f.size1_out(0)} derivatives for {self.nx} states")
+        if params.to_vector().shape != (self.np,):
+            raise ValueError(
+                f"params flatten to {params.to_vector().size} values but f expects p of size "
+                f"{self.np}"
+            )
+        self.params = params
+        self.name = name
+        self.state_names = check_names(state_names, "state_names", self.nx, "x")
+        self.input_names = check_names(input_names, "input_names", self.nu, "u")
+        self.state_units = check_names(state_units or [""] * self.nx, "state_units", self.nx, "")
+        self.input_units = check_names(input_units or [""] * self.nu, "input_units", self.nu, "")
+        lo = np.full(self.nu, -np.inf) if u_min is None else np.asarray(u_min, float).reshape(-1)
+        hi = np.full(self.nu, np.inf) if u_max is None else np.asarray(u_max, float).reshape(-1)
+        if lo.shape != (self.nu,) or hi.shape != (self.nu,):
+            raise ValueError(f"u_min and u_max must have shape ({self.nu},)")
+        if np.any(lo > hi) or np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
+            raise ValueError(f"input bounds must satisfy u_min <= u_max; got {lo} and {hi}")
+        self.u_min, self.u_max = lo, hi
+        # CasADi functions depend on p only symbolically, so perturbed copies share them.
+        self._cache: dict = {} if _cache is None else _cache
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def from_expressions(
+        cls,
+        *,
+        x: ca.SX,
+        u: ca.SX,
+        xdot: ca.SX,
+        p: ca.SX | None = None,
+        params: PlantParams | Mapping[str, float] | None = None,
+        state_names: Sequence[str] | None = None,
+        input_names: Sequence[str] | None = None,
+        state_units: Sequence[str] | None = None,
+        input_units: Sequence[str] | None = None,
+        u_min: Any = None,
+        u_max: Any = None,
+        name: str = "custom",
+    ) -> Plant:
+        """Build a plant from CasADi symbols ``x, u, p`` and the expression ``xdot``.
+
+        ``params`` is a :class:`PlantParams` or a ``{name: value}`` dict with
+        one scalar per entry of ``p`` (in order). Without ``p`` the plant has
+        no parameters.
+        """
+        for label, sym in (("x", x), ("u", u)):
+            if not isinstance(sym, (ca.SX, ca.MX)) or not sym.is_column():
+                raise TypeError(f"{label} must be a CasADi column symbol; got {type(sym).__name__}")
+        if p is None:
+            p = type(x).sym("p", 0)
+        if params is None:
+            if p.numel() != 0:
+                raise ValueError(f"p has {p.numel()} entries, so params must give their values")
+            params = params_from_mapping({})
+        elif not isinstance(params, PlantParams):
+            params = params_from_mapping(dict(params), f"{name.title()}Params")
+        if xdot.shape != (x.numel(), 1) and xdot.shape != (1, x.numel()):
+            raise ValueError(f"xdot must have {x.numel()} entries like x; got shape {xdot.shape}")
+        f = ca.Function(name, [x, u, p], [ca.vec(xdot)], ["x", "u", "p"], ["xdot"])
+        return cls(
+            f,
+            params,
+            state_names=state_names,
+            input_names=input_names,
+            state_units=state_units,
+            input_units=input_units,
+            u_min=u_min,
+            u_max=u_max,
+            name=name,
+        )
+
+    def with_params(self, **changes: Any) -> Plant:
+        """A copy with some parameters changed (no CasADi rebuild).
+
+        Unknown names and invalid values (zero or negative masses and lengths)
+        raise ``ValueError``.
+        """
+        new = self.params.replace(**changes)
+        return self._with_param_record(new)
+
+    def _with_param_record(self, params: PlantParams) -> Plant:
+        return type(self)(
+            self.f,
+            params,
+            state_names=self.state_names,
+            input_names=self.input_names,
+            state_units=self.state_units,
+            input_units=self.input_units,
+            u_min=self.u_min,
+            u_max=self.u_max,
+            name=self.name,
+            _cache=self._cache,
+        )
+
+    # ------------------------------------------------------------------ numbers
+    @property
+    def p(self) -> np.ndarray:
+        """The numeric parameter vector ``(np,)``."""
+        return self.params.to_vector()
+
+    @property
+    def state_labels(self) -> tuple[str, ...]:
+        """``"name [unit]"`` per state, for plots and tables."""
+        return tuple(_label(n, s) for n, s in zip(self.state_names, self.state_units))
+
+    @property
+    def input_labels(self) -> tuple[str, ...]:
+        """``"name [unit]"`` per input."""
+        return tuple(_label(n, s) for n, s in zip(self.input_names, self.input_units))
+
+    def check_state(self, x: Any, name: str = "x") -> np.ndarray:
+        """Validate a state: finite, shape ``(nx,)``."""
+        return as_vector(x, name, self.nx)
+
+    def check_input(self, u: Any, name: str = "u") -> np.ndarray:
+        """Validate an input: finite, shape ``(nu,)``."""
+        return as_vector(u, name, self.nu)
+
+    def clip_input(self, u: np.ndarray) -> np.ndarray:
+        """Clamp inputs (any leading batch/time shape, last axis ``nu``) to the bounds."""
+        return np.clip(u, self.u_min, self.u_max)
+
+    def dynamics(self, x: Any, u: Any) -> np.ndarray:
+        """``xdot (nx,)`` at state ``x (nx,)`` and input ``u (nu,)`` with this plant's params."""
+        x = self.check_state(x)
+        u = self.check_input(u)
+        return np.asarray(self.f(x, u, self.p)).reshape(self.nx)
+
+    def jacobian_function(self) -> ca.Function:
+        """``(x, u, p) -> (A (nx, nx), B (nx, nu))`` of the continuous dynamics, cached."""
+        key = ("continuous_jacobian",)
+        if key not in self._cache:
+            self._cache[key] = jacobian_of(self.f, "A", "B")
+        return self._cache[key]
+
+    def discretize(self, dt: float, method: str = "rk4", substeps: int = 1) -> DiscreteModel:
+        """The sampled model ``x_next = F(x, u, p)`` over ``dt`` [s] (cached per settings)."""
+        key = ("discrete", float(dt), method, int(substeps))
+        if key not in self._cache:
+            self._cache[key] = discrete_step(self.f, dt, method, substeps)
+        return DiscreteModel(self, self._cache[key], float(dt), method, int(substeps))
+
+    def linearize(self, x: Any, u: Any, dt: float | None = None, method: str = "rk4"):
+        """Linearize at ``(x, u)`` and return a ``control.StateSpace``.
+
+        With ``dt=None`` the continuous model ``(A, B, I, 0)``; with ``dt`` the
+        discrete model of the sampled map (RK4 by default), sampling time ``dt``.
+        States are the outputs. Signal names carry over.
+        """
+        import control
+
+        x = self.check_state(x)
+        u = self.check_input(u)
+        if dt is None:
+            A, B = self.jacobian_function()(x, u, self.p)
+            timebase: Any = 0
+        else:
+            A, B = self.discretize(dt, method).jacobians(x, u)
+            timebase = float(dt)
+        return control.ss(
+            np.asarray(A),
+            np.asarray(B),
+            np.eye(self.nx),
+            np.zeros((self.nx, self.nu)),
+            timebase,
+            states=list(self.state_names),
+            inputs=list(self.input_names),
+            outputs=list(self.state_names),
+            name=f"{self.name}_lin",
+        )
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, nx={self.nx}, nu={self.nu}, {self.params})"
+
+
+class DiscreteModel:
+    """A plant sampled at ``dt``: ``x_next = F(x, u, p)`` with exact derivatives.
+
+    Built by :meth:`Plant.discretize`. Horizon-level CasADi functions (rollout,
+    Jacobians along a trajectory) are built once and cached on the plant, so
+    all perturbed copies share them.
+    """
+
+    def __init__(
+        self, plant: Plant, F: ca.Function, dt: float, method: str, substeps: int
+    ) -> None:
+        self.plant = plant
+        self.F = F
+        self.dt = dt
+        self.method = method
+        self.substeps = substeps
+        self.nx, self.nu, self.np = plant.nx, plant.nu, plant.np
+
+    @property
+    def p(self) -> np.ndarray:
+        """Numeric parameter vector ``(np,)`` of the underlying plant."""
+        return self.plant.p
+
+    @property
+    def u_min(self) -> np.ndarray:
+        return self.plant.u_min
+
+    @property
+    def u_max(self) -> np.ndarray:
+        return self.plant.u_max
+
+    def with_params(self, **changes: Any) -> DiscreteModel:
+        """The same discretization of the plant with changed parameters."""
+        return self.plant.with_params(**changes).discretize(self.dt, self.method, self.substeps)
+
+    def _cached(self, kind: str, *extra: Any, build) -> Any:
+        key = ("dm", kind, self.dt, self.method, self.substeps, *extra)
+        cache = self.plant._cache
+        if key not in cache:
+            cache[key] = build()
+        return cache[key]
+
+    def step(self, x: Any, u: Any) -> np.ndarray:
+        """One step: ``x_next (nx,)`` from ``x (nx,)`` and ``u (nu,)``."""
+        x = self.plant.check_state(x)
+        u = self.plant.check_input(u)
+        return np.asarray(self.F(x, u, self.p)).reshape(self.nx)
+
+    def jacobian_function(self) -> ca.Function:
+        """``(x, u, p) -> (x_next, A, B)``; ``A = dF/dx (nx, nx)``, ``B = dF/du (nx, nu)``."""
+        return self._cached("jac", build=lambda: jacobian_of(self.F, "A", "B", keep_value=True))
+
+    def jacobians(self, x: Any, u: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Exact ``A (nx, nx)`` and ``B (nx, nu)`` of ``F`` at ``(x, u)``."""
+        x = self.plant.check_state(x)
+        u = self.plant.check_input(u)
+        _, A, B = self.jacobian_function()(x, u, self.p)
+        return np.asarray(A), np.asarray(B)
+
+    def rollout_function(self, horizon: int) -> ca.Function:
+        """``(x0 (nx,), U (nu, H), p) -> X (nx, H)`` by ``mapaccum``: states 1..H, one call."""
+        return self._cached(
+            "rollout", horizon, build=lambda: self.F.mapaccum("rollout", horizon, [0], [0])
+        )
+
+    def rollout(self, x0: Any, U: Any) -> np.ndarray:
+        """Simulate the model: ``X (H+1, nx)`` from ``x0 (nx,)`` and ``U (H, nu)``."""
+        x0 = self.plant.check_state(x0, "x0")
+        U = np.asarray(U, dtype=float)
+        if U.ndim != 2 or U.shape[1] != self.nu:
+            raise ValueError(f"U must have shape (H, {self.nu}); got shape {U.shape}")
+        as_matrix(U, "U", U.shape)
+        X = np.asarray(self.rollout_function(U.shape[0])(x0, U.T, self.p)).T
+        return np.vstack([x0, X])
+
+    def horizon_jacobians(self, X: Any, U: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Jacobians along a trajectory in one call.
+
+        Parameters
+        ----------
+        X : array_like, shape (H, nx)
+            States ``x_0 .. x_{H-1}``.
+        U : array_like, shape (H, nu)
+
+        Returns
+        -------
+        A : ndarray, shape (H, nx, nx)
+        B : ndarray, shape (H, nx, nu)
+        """
+        X = np.asarray(X, float)
+        U = np.asarray(U, float)
+        H = U.shape[0]
+        fn = self._cached("jac_map", H, build=lambda: self.jacobian_function().map(H))
+        _, A, B = fn(X.T, U.T, self.p)
+        A = np.asarray(A).reshape(self.nx, H, self.nx).transpose(1, 0, 2)
+        B = np.asarray(B).reshape(self.nx, H, self.nu).transpose(1, 0, 2)
+        return A, B
+
+    def batch(self, backend: str = "numpy"):
+        """Batched ``F``: ``(B, nx), (B, nu), (B, np) or (np,) -> ((B, nx),)``.
+
+        Lowered from the same CasADi graph to numpy or torch code; see
+        :mod:`octoolbox.lowering`.
+        """
+        from octoolbox.lowering import lower
+
+        return lower(self.F, backend)
+
+    def __repr__(self) -> str:
+        return (
+            f"DiscreteModel({self.plant.name!r}, dt={self.dt}, method={self.method!r}, "
+            f"substeps={self.substeps})"
+        )
+
+
+def jacobian_of(fn: ca.Function, name_x: str, name_u: str, keep_value: bool = False) -> ca.Function:
+    """``(x, u, p) -> ([value,] d out/dx, d out/du)`` of a 3-input, 1-output SX function."""
+    x = ca.SX.sym("x", fn.size1_in(0))
+    u = ca.SX.sym("u", fn.size1_in(1))
+    p = ca.SX.sym("p", fn.size1_in(2))
+    out = fn(x, u, p)
+    outs = [ca.jacobian(out, x), ca.jacobian(out, u)]
+    names = [name_x, name_u]
+    if keep_value:
+        outs.insert(0, out)
+        names.insert(0, fn.name_out(0))
+    return ca.Function(f"{fn.name()}_jac", [x, u, p], outs, ["x", "u", "p"], names)
+
+
+def _label(name: str, unit: str) -> str:
+    return f"{name} [{unit}]" if unit else name

@@ -1,0 +1,227 @@
+"""Plots and animations of trajectories (matplotlib, headless-safe).
+
+- :func:`plot_trajectory`: states and inputs over time, one panel per signal
+  group, with the reference dashed when given.
+- :func:`plot_path_3d`: the quadcopter's 3-D path against its target curve.
+- :func:`animate`: a cart-pole or quadcopter animation saved as GIF (pillow),
+  or MP4 when the path ends in ``.mp4`` and ffmpeg is installed.
+
+Every function returns the matplotlib ``Figure`` (or the written path) and
+writes a file when ``path`` is given.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from octoolbox.plant import Plant
+from octoolbox.simulation import Trajectory
+from octoolbox.trajectories import Curve
+
+
+def _pyplot():
+    import matplotlib
+
+    if os.environ.get("MPLBACKEND") is None and not os.environ.get("DISPLAY"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str | os.PathLike | None) -> None:
+    if path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+
+
+def _groups(plant: Plant) -> list[list[int]]:
+    """Group states that share a unit (positions, angles, ...) into one panel each."""
+    groups: dict[str, list[int]] = {}
+    for i, unit in enumerate(plant.state_units):
+        groups.setdefault(unit, []).append(i)
+    return list(groups.values())
+
+
+def plot_trajectory(
+    traj: Trajectory,
+    plant: Plant,
+    path: str | os.PathLike | None = None,
+    reference_states: Any = None,
+    title: str | None = None,
+):
+    """States and inputs of ``traj`` against time.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    plant : Plant
+        Supplies signal names, units and input bounds.
+    path : path, optional
+        Where to write the figure (PNG, PDF, ...).
+    reference_states : array_like, shape (T+1, nx), optional
+        Drawn dashed over the states.
+    """
+    plt = _pyplot()
+    groups = _groups(plant)
+    fig, axes = plt.subplots(len(groups) + 1, 1, figsize=(8, 2.1 * (len(groups) + 1)), sharex=True)
+    t = traj.times
+    for ax, idx in zip(axes, groups):
+        for i in idx:
+            (line,) = ax.plot(t, traj.states[:, i], label=plant.state_names[i])
+            if reference_states is not None:
+                ref = np.asarray(reference_states)[:, i]
+                ax.plot(t, ref, "--", color=line.get_color(), alpha=0.6)
+        unit = plant.state_units[idx[0]]
+        ax.set_ylabel(f"[{unit}]" if unit else "")
+        ax.legend(loc="upper right", fontsize="small", ncol=len(idx))
+        ax.grid(alpha=0.3)
+    ax = axes[-1]
+    for j in range(plant.nu):
+        ax.step(t[:-1], traj.inputs[:, j], where="post", label=plant.input_names[j])
+    for bound in (plant.u_min, plant.u_max):
+        finite = np.isfinite(bound)
+        for b in np.unique(bound[finite]):
+            ax.axhline(b, color="k", lw=0.6, ls=":")
+    ax.set_ylabel(f"inputs [{plant.input_units[0]}]" if plant.input_units[0] else "inputs")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="upper right", fontsize="small", ncol=plant.nu)
+    ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+    return fig
+
+
+def plot_path_3d(
+    trajectories: Trajectory | list[Trajectory],
+    curve: Curve,
+    path: str | os.PathLike | None = None,
+    labels: list[str] | None = None,
+    title: str | None = None,
+):
+    """The positions (states 0..2) of one or more trajectories against ``curve``."""
+    plt = _pyplot()
+    trajs = [trajectories] if isinstance(trajectories, Trajectory) else list(trajectories)
+    fig = plt.figure(figsize=(6.5, 5.5))
+    ax = fig.add_subplot(projection="3d")
+    ref = curve.points(512)
+    ref = np.vstack([ref, ref[:1]])
+    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1, label=f"target ({curve.kind})")
+    for i, tr in enumerate(trajs):
+        P = tr.states[:, :3]
+        label = labels[i] if labels else (None if len(trajs) > 1 else "flown")
+        ax.plot(P[:, 0], P[:, 1], P[:, 2], lw=1.2, label=label)
+        ax.scatter(*P[0], s=12)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    if labels or len(trajs) == 1:
+        ax.legend(loc="upper left", fontsize="small")
+    if title:
+        ax.set_title(title)
+    _save(fig, path)
+    return fig
+
+
+def _writer(path: Path, fps: int):
+    from matplotlib import animation
+
+    if path.suffix == ".mp4":
+        if shutil.which("ffmpeg") is None:
+            raise ValueError(f"cannot write {str(path)!r}: MP4 needs ffmpeg; use a .gif path")
+        return animation.FFMpegWriter(fps=fps)
+    if path.suffix != ".gif":
+        raise ValueError(f"animation path must end in .gif or .mp4; got {str(path)!r}")
+    return animation.PillowWriter(fps=fps)
+
+
+def animate(
+    traj: Trajectory,
+    plant: Plant,
+    path: str | os.PathLike,
+    curve: Curve | None = None,
+    fps: int = 25,
+    max_frames: int = 200,
+) -> Path:
+    """Animate a cart-pole or quadcopter trajectory into ``path`` (.gif or .mp4).
+
+    Frames are subsampled to at most ``max_frames``.
+    """
+    from matplotlib import animation
+
+    plt = _pyplot()
+    path = Path(path)
+    writer = _writer(path, fps)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    frames = np.unique(np.linspace(0, traj.states.shape[0] - 1, max_frames).astype(int))
+    if plant.nx == 4 and "theta" in plant.state_names:
+        fig, update = _cartpole_frames(plt, traj, plant)
+    elif plant.nx == 12:
+        fig, update = _quad_frames(plt, traj, plant, curve)
+    else:
+        raise ValueError(f"no animation for plant {plant.name!r}; supported: cartpole, quadcopter")
+    anim = animation.FuncAnimation(fig, update, frames=frames, blit=False)
+    anim.save(path, writer=writer)
+    plt.close(fig)
+    return path
+
+
+def _cartpole_frames(plt, traj: Trajectory, plant: Plant):
+    length = plant.params.pole_length
+    X = traj.states
+    finite = X[np.all(np.isfinite(X), axis=1)]
+    lo, hi = finite[:, 0].min() - 1.0, finite[:, 0].max() + 1.0
+    fig, ax = plt.subplots(figsize=(7, 3))
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(-1.3 * length - 0.2, 1.3 * length + 0.2)
+    ax.set_aspect("equal")
+    ax.axhline(0, color="k", lw=0.8)
+    cart = plt.Rectangle((0, -0.1), 0.4, 0.2, fc="tab:blue")
+    ax.add_patch(cart)
+    (pole,) = ax.plot([], [], "-o", lw=2, color="tab:orange")
+    label = ax.text(0.02, 0.9, "", transform=ax.transAxes)
+
+    def update(k: int):
+        x, th = X[k, 0], X[k, 1]
+        cart.set_x(x - 0.2)
+        pole.set_data([x, x + length * np.sin(th)], [0, length * np.cos(th)])
+        label.set_text(f"t = {traj.times[k] - traj.times[0]:.2f} s")
+        return cart, pole, label
+
+    return fig, update
+
+
+def _quad_frames(plt, traj: Trajectory, plant: Plant, curve: Curve | None):
+    from octoolbox.plants.quadcopter import rotation_zyx
+
+    arm = 2 * plant.params.arm_length
+    X = traj.states
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    if curve is not None:
+        ref = curve.points(256)
+        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=0.8)
+    finite = X[np.all(np.isfinite(X), axis=1)]
+    for i, setter in enumerate((ax.set_xlim, ax.set_ylim, ax.set_zlim)):
+        setter(finite[:, i].min() - 0.5, finite[:, i].max() + 0.5)
+    (trail,) = ax.plot([], [], [], lw=1, color="tab:blue")
+    (arm_x,) = ax.plot([], [], [], "-o", lw=2, color="tab:red", ms=3)
+    (arm_y,) = ax.plot([], [], [], "-o", lw=2, color="tab:gray", ms=3)
+    tips = np.array([[arm, 0, 0], [-arm, 0, 0], [0, arm, 0], [0, -arm, 0]], float)
+
+    def update(k: int):
+        R = np.asarray(rotation_zyx(*(float(a) for a in X[k, 3:6])), float)
+        W = X[k, :3] + tips @ R.T
+        trail.set_data_3d(X[: k + 1, 0], X[: k + 1, 1], X[: k + 1, 2])
+        arm_x.set_data_3d(W[:2, 0], W[:2, 1], W[:2, 2])
+        arm_y.set_data_3d(W[2:, 0], W[2:, 1], W[2:, 2])
+        return trail, arm_x, arm_y
+
+    return fig, update

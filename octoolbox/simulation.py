@@ -1,0 +1,343 @@
+"""Closed-loop simulation of plants under controllers, one trial or a batch.
+
+The simulated ("true") plant may differ from the controller's model: pass a
+perturbed plant, or per-trial parameter vectors to :func:`simulate_batch`.
+Applied controls get additive Gaussian noise and are then clamped to the
+plant's bounds. A trial whose state becomes non-finite or exceeds
+``DIVERGENCE_LIMIT`` in magnitude is stopped and flagged ``diverged``; its
+remaining states are NaN, and the rest of the batch goes on.
+
+Controllers follow the protocol ``reset(seed=None)`` and ``__call__(x, t) -> u``
+with ``x (nx,)``, absolute time ``t`` [s] and ``u (nu,)``. A batch controller
+has ``batched = True`` and maps ``X (B, nx), t (B,) -> U (B, nu)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from octoolbox.errors import as_matrix, check_positive
+from octoolbox.plant import Plant
+
+DIVERGENCE_LIMIT = 1e6
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """One control per call: ``u (nu,) = controller(x (nx,), t)``."""
+
+    def reset(self, seed: int | None = None) -> None: ...
+
+    def __call__(self, x: np.ndarray, t: float) -> np.ndarray: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """One simulated episode.
+
+    Attributes
+    ----------
+    times : ndarray, shape (T+1,)
+        Absolute times [s].
+    states : ndarray, shape (T+1, nx)
+    inputs : ndarray, shape (T, nu)
+        Controls as applied to the plant (after noise and clamping).
+    solve_time : ndarray, shape (T,)
+        Wall time of each controller call [s].
+    diverged : bool
+        The state became non-finite or exceeded the divergence limit.
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    solve_time: np.ndarray
+    diverged: bool = False
+
+    def __post_init__(self) -> None:
+        T = self.inputs.shape[0]
+        if self.times.shape != (T + 1,) or self.states.shape[0] != T + 1:
+            raise ValueError(
+                f"inconsistent trajectory: times {self.times.shape}, states {self.states.shape},"
+                f" inputs {self.inputs.shape}"
+            )
+        if self.solve_time.shape != (T,):
+            raise ValueError(f"solve_time must have shape ({T},); got {self.solve_time.shape}")
+
+    @property
+    def steps(self) -> int:
+        return int(self.inputs.shape[0])
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the arrays to ``path`` (``.npz``) atomically; returns the path."""
+        return save_npz(path, **dataclasses.asdict(self))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Trajectory:
+        """Read a trajectory saved by :meth:`save`."""
+        data = load_npz(path, [f.name for f in dataclasses.fields(cls)])
+        return cls(**{k: (bool(v) if k == "diverged" else v) for k, v in data.items()})
+
+
+@dataclasses.dataclass(frozen=True)
+class TrajectoryBatch:
+    """``B`` episodes of equal length: arrays with a leading batch axis.
+
+    ``times (B, T+1)``, ``states (B, T+1, nx)``, ``inputs (B, T, nu)``,
+    ``solve_time (B, T)`` (a batch controller's step time is shared by its
+    trials), ``diverged (B,)``.
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    solve_time: np.ndarray
+    diverged: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.states.shape[0])
+
+    def __getitem__(self, i: int) -> Trajectory:
+        return Trajectory(
+            self.times[i], self.states[i], self.inputs[i], self.solve_time[i], bool(self.diverged[i])
+        )
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the arrays to ``path`` (``.npz``) atomically."""
+        return save_npz(path, **dataclasses.asdict(self))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> TrajectoryBatch:
+        return cls(**load_npz(path, [f.name for f in dataclasses.fields(cls)]))
+
+
+def save_npz(path: str | os.PathLike, **arrays: Any) -> Path:
+    """``numpy.savez`` to a temporary file, then rename: never a half-written file."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        path = path.with_suffix(path.suffix + ".npz")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
+    os.close(fd)
+    try:
+        np.savez(tmp, **{k: np.asarray(v) for k, v in arrays.items()})
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def load_npz(path: str | os.PathLike, keys: Sequence[str]) -> dict[str, np.ndarray]:
+    """Load ``keys`` from an ``.npz`` file with clear errors for missing files or keys."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"trajectory file {str(path)!r} does not exist")
+    with np.load(path, allow_pickle=False) as data:
+        missing = [k for k in keys if k not in data.files]
+        if missing:
+            raise ValueError(f"{str(path)!r} is not a trajectory file: missing {missing}")
+        return {k: data[k] for k in keys}
+
+
+def _noise_std(noise_std: Any, nu: int) -> np.ndarray:
+    std = np.broadcast_to(np.asarray(noise_std, float), (nu,)).copy()
+    if np.any(~np.isfinite(std)) or np.any(std < 0):
+        raise ValueError(f"noise_std must be >= 0 (scalar or ({nu},)); got {noise_std!r}")
+    return std
+
+
+def _check_steps(steps: Any) -> int:
+    if not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps must be a positive integer; got {steps!r}")
+    return int(steps)
+
+
+def _diverged(x: np.ndarray) -> np.ndarray:
+    """Rows of ``x (B, nx)`` that are non-finite or beyond the divergence limit."""
+    with np.errstate(invalid="ignore"):
+        return ~np.all(np.isfinite(x) & (np.abs(x) < DIVERGENCE_LIMIT), axis=-1)
+
+
+def simulate(
+    plant: Plant,
+    controller: Controller,
+    x0: Any,
+    steps: int,
+    dt: float,
+    *,
+    noise_std: Any = 0.0,
+    rng: np.random.Generator | int | None = None,
+    t0: float = 0.0,
+    method: str = "rk4",
+    substeps: int = 1,
+) -> Trajectory:
+    """Simulate ``plant`` in closed loop with ``controller`` for ``steps`` steps.
+
+    Parameters
+    ----------
+    plant : Plant
+        The true plant (may be perturbed relative to the controller's model).
+    controller : Controller
+        ``controller(x (nx,), t) -> u (nu,)``; ``reset`` is not called here.
+    x0 : array_like, shape (nx,)
+    steps : int
+    dt : float
+        Sampling interval [s]; the plant is integrated with ``method`` at ``dt``.
+    noise_std : float or array_like (nu,)
+        Standard deviation of the additive control noise [input units].
+    rng : Generator or int, optional
+        Source of the control noise.
+    t0 : float
+        Time of the first step [s] (passed to the controller as ``t0 + k dt``).
+
+    Returns
+    -------
+    Trajectory
+    """
+    x0 = plant.check_state(x0, "x0")
+    steps = _check_steps(steps)
+    dt = check_positive(dt, "dt")
+    std = _noise_std(noise_std, plant.nu)
+    rng = np.random.default_rng(rng)
+    F = plant.discretize(dt, method, substeps).F
+    p = plant.p
+    X = np.full((steps + 1, plant.nx), np.nan)
+    U = np.full((steps, plant.nu), np.nan)
+    solve = np.zeros(steps)
+    times = t0 + dt * np.arange(steps + 1)
+    X[0] = x0
+    diverged = False
+    for k in range(steps):
+        start = time.perf_counter()
+        u = np.asarray(controller(X[k].copy(), float(times[k])), float).reshape(-1)
+        solve[k] = time.perf_counter() - start
+        if u.shape != (plant.nu,):
+            raise ValueError(f"controller returned shape {u.shape}; expected ({plant.nu},)")
+        if std.any():
+            u = u + std * rng.standard_normal(plant.nu)
+        U[k] = plant.clip_input(u)
+        x_next = np.asarray(F(X[k], U[k], p)).reshape(-1)
+        if not np.isfinite(u).all() or _diverged(x_next[None])[0]:
+            diverged = True
+            solve[k + 1 :] = np.nan
+            break
+        X[k + 1] = x_next
+    return Trajectory(times, X, U, solve, diverged)
+
+
+def simulate_batch(
+    plant: Plant,
+    controller: Any,
+    x0: Any,
+    steps: int,
+    dt: float,
+    *,
+    params: Any = None,
+    t0: Any = 0.0,
+    noise_std: Any = 0.0,
+    seeds: Sequence[int] | None = None,
+    method: str = "rk4",
+    substeps: int = 1,
+) -> TrajectoryBatch:
+    """Simulate ``B`` trials at once.
+
+    Parameters
+    ----------
+    plant : Plant
+        The true plant; its parameters apply unless ``params`` is given.
+    controller : batch controller or sequence of B controllers
+        A batch controller (``batched = True``) maps ``X (B, nx), t (B,)`` to
+        ``U (B, nu)`` in one call; otherwise one controller per trial.
+    x0 : array_like, shape (B, nx)
+    params : array_like, shape (B, np) or (np,), optional
+        Per-trial parameter vectors of the true plant.
+    t0 : float or array_like (B,)
+        Per-trial start times [s].
+    noise_std : float or array_like (nu,)
+    seeds : sequence of B ints, optional
+        Per-trial seeds of the control noise: trial ``i`` draws the same noise
+        as ``simulate(..., rng=seeds[i])``.
+
+    Returns
+    -------
+    TrajectoryBatch
+    """
+    X0 = np.asarray(x0, float)
+    if X0.ndim != 2 or X0.shape[1] != plant.nx:
+        raise ValueError(f"x0 must have shape (B, {plant.nx}); got shape {X0.shape}")
+    as_matrix(X0, "x0", X0.shape)
+    B = X0.shape[0]
+    steps = _check_steps(steps)
+    dt = check_positive(dt, "dt")
+    std = _noise_std(noise_std, plant.nu)
+    P = plant.p if params is None else np.asarray(params, float)
+    P = np.broadcast_to(P, (B, plant.np)) if P.ndim == 1 else P
+    as_matrix(P, "params", (B, plant.np))
+    T0 = np.broadcast_to(np.asarray(t0, float), (B,))
+    batched = bool(getattr(controller, "batched", False))
+    if not batched:
+        controllers = list(controller)
+        if len(controllers) != B:
+            raise ValueError(f"need {B} controllers (one per trial); got {len(controllers)}")
+    seeds = list(range(B)) if seeds is None else list(seeds)
+    if len(seeds) != B:
+        raise ValueError(f"seeds must have {B} entries; got {len(seeds)}")
+    rngs = [np.random.default_rng(s) for s in seeds]
+    step = plant.discretize(dt, method, substeps).batch("numpy")
+
+    X = np.full((B, steps + 1, plant.nx), np.nan)
+    U = np.full((B, steps, plant.nu), np.nan)
+    solve = np.full((B, steps), np.nan)
+    times = T0[:, None] + dt * np.arange(steps + 1)[None, :]
+    X[:, 0] = X0
+    alive = np.ones(B, bool)
+    for k in range(steps):
+        idx = np.flatnonzero(alive)
+        if idx.size == 0:
+            break
+        xk = X[idx, k]
+        start = time.perf_counter()
+        if batched:
+            # The batch controller always sees all B trials (its experts stay aligned);
+            # finished trials get their last finite state.
+            full = X[:, k].copy()
+            dead = ~alive
+            if dead.any():
+                last = _last_finite(X, k)
+                full[dead] = last[dead]
+            u_all = np.asarray(controller(full, times[:, k]), float).reshape(B, plant.nu)
+            uk = u_all[idx]
+            solve[idx, k] = time.perf_counter() - start
+        else:
+            uk = np.empty((idx.size, plant.nu))
+            for j, i in enumerate(idx):
+                t_start = time.perf_counter()
+                uk[j] = np.asarray(controllers[i](xk[j].copy(), float(times[i, k])), float)
+                solve[i, k] = time.perf_counter() - t_start
+        if std.any():
+            uk = uk + std * np.stack([rngs[i].standard_normal(plant.nu) for i in idx])
+        bad_u = ~np.all(np.isfinite(uk), axis=1)
+        uk = plant.clip_input(np.where(bad_u[:, None], 0.0, uk))
+        U[idx, k] = uk
+        (x_next,) = step(xk, uk, P[idx])
+        x_next = np.asarray(x_next)
+        bad = _diverged(x_next) | bad_u
+        X[idx[~bad], k + 1] = x_next[~bad]
+        alive[idx[bad]] = False
+    return TrajectoryBatch(times, X, U, solve, ~alive)
+
+
+def _last_finite(X: np.ndarray, k: int) -> np.ndarray:
+    """For each trial, its last finite state at or before step ``k`` (``X (B, T+1, nx)``)."""
+    finite = np.all(np.isfinite(X[:, : k + 1]), axis=2)
+    last = np.maximum(finite.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1), 0)
+    return X[np.arange(X.shape[0]), last]

@@ -1,0 +1,263 @@
+"""Tasks: a plant, its reference, the controller cost, timing and the metric.
+
+A :class:`Task` bundles everything an experiment needs: the nominal plant,
+the sampling interval ``dt`` [s], episode lengths, the controller's cost
+(with its time-varying reference), the initial-state distribution and the
+protocol's metric and success test (``shared/spec/protocol.md``).
+
+Each trial starts at an initial state ``x0`` and a reference time ``t0`` (the
+phase at which a quadcopter starts on its curve); the reference at step
+``k`` is that of time ``t0 + k dt``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+from octoolbox.costs import Cost
+from octoolbox.errors import check_choice
+from octoolbox.metrics import FAILURE_THRESHOLD, swingup_cost, tracking_cost, wrap_angle
+from octoolbox.plant import Plant
+from octoolbox.plants import CartPole, Quadcopter
+from octoolbox.trajectories import Curve
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Task:
+    """An experiment definition (see module docstring).
+
+    Attributes
+    ----------
+    name : str
+        ``"circle"``, ``"fig8"`` or ``"swingup"``.
+    plant : Plant
+        The nominal plant (the controller's model).
+    cost : Cost
+        The controller's cost; its reference comes from :meth:`reference`.
+    dt : float
+        Sampling interval [s].
+    steps : int
+        Test-episode length in steps.
+    train_steps : int
+        Training-episode length in steps.
+    reference_fn : callable
+        ``times (T,) -> (T, nr)`` cost references.
+    sampler : callable
+        ``(rng, n) -> (x0 (n, nx), t0 (n,))`` protocol initial states.
+    metric_fn : callable
+        ``states (T+1, nx) -> cost`` (the protocol metric).
+    nominal_x0 : ndarray, shape (nx,)
+        The single initial state used by demos (e.g. hanging cart-pole).
+    curve : Curve or None
+        The quadcopter's target curve.
+    """
+
+    name: str
+    plant: Plant
+    cost: Cost
+    dt: float
+    steps: int
+    train_steps: int
+    reference_fn: Callable[[np.ndarray], np.ndarray]
+    sampler: Callable[[np.random.Generator, int], tuple[np.ndarray, np.ndarray]]
+    metric_fn: Callable[[np.ndarray], float]
+    nominal_x0: np.ndarray
+    curve: Curve | None = None
+    failure_threshold: float = FAILURE_THRESHOLD
+
+    @property
+    def duration(self) -> float:
+        """Test-episode length [s]."""
+        return self.steps * self.dt
+
+    def model(self):
+        """The controller's discrete model (RK4 at ``dt``) of the nominal plant."""
+        return self.plant.discretize(self.dt)
+
+    def reference(self, t0: float, horizon: int) -> np.ndarray:
+        """Cost references ``(horizon+1, nr)`` at times ``t0 + k dt``, k = 0..horizon."""
+        return self.reference_fn(t0 + self.dt * np.arange(horizon + 1))
+
+    def sample_initial_states(
+        self, n: int, rng: np.random.Generator | int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` protocol initial states ``(n, nx)`` and reference start times ``(n,)``."""
+        if not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n must be a positive integer; got {n!r}")
+        return self.sampler(np.random.default_rng(rng), int(n))
+
+    def metric(self, states) -> float:
+        """The protocol cost of one episode's states ``(T+1, nx)``."""
+        return self.metric_fn(states)
+
+    def success(self, cost: float) -> bool:
+        """Finite cost at most the failure threshold (100)."""
+        return bool(np.isfinite(cost) and cost <= self.failure_threshold)
+
+
+# --------------------------------------------------------------------- quadcopter
+QUAD_DT = 0.02
+QUAD_TEST_STEPS = 750  # 15 s, one lap
+QUAD_TRAIN_STEPS = 150  # 3 s
+
+# Tracking weights (position, attitude, velocity, body rates) and thrust weight.
+QUAD_STATE_WEIGHTS = np.array([20, 20, 20, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1], float)
+QUAD_INPUT_WEIGHT = 0.1
+QUAD_TERMINAL_FACTOR = 5.0
+
+
+def quad_reference_states(curve: Curve, times, mass: float, gravity: float) -> np.ndarray:
+    """Reference ``(T, 16)`` = state (12) and per-rotor feed-forward thrust (4)."""
+    t = np.atleast_1d(np.asarray(times, float))
+    att, thrust = curve.feedforward(t, mass, gravity)
+    ref = np.zeros((t.size, 16))
+    ref[:, 0:3] = curve.position(t)
+    ref[:, 3:6] = att
+    ref[:, 6:9] = curve.velocity(t)
+    ref[:, 12:16] = thrust[:, None]
+    return ref
+
+
+def quad_tracking_cost(
+    state_weights=QUAD_STATE_WEIGHTS,
+    input_weight: float = QUAD_INPUT_WEIGHT,
+    terminal_factor: float = QUAD_TERMINAL_FACTOR,
+) -> Cost:
+    """Quadratic tracking cost on ``r = [x_ref (12), u_ref (4)]``; yaw error wrapped."""
+    x = ca.SX.sym("x", 12)
+    u = ca.SX.sym("u", 4)
+    r = ca.SX.sym("r", 16)
+    dx = x - r[:12]
+    dx[5] = ca.sin(dx[5])  # yaw error, smooth and wrap-free
+    du = u - r[12:]
+    Q = ca.DM(np.diag(state_weights))
+    stage = 0.5 * ca.bilin(Q, dx, dx) + 0.5 * input_weight * ca.dot(du, du)
+    return Cost.from_expressions(
+        x=x,
+        u=u,
+        r=r,
+        running=stage,
+        terminal=terminal_factor * 0.5 * ca.bilin(Q, dx, dx),
+        default_reference=np.r_[np.zeros(12), np.full(4, 9.81 / 4)],
+    )
+
+
+def quad_task(kind: str = "circle", plant: Plant | None = None) -> Task:
+    """The quadcopter tracking task on the circle or the figure-of-8."""
+    plant = plant or Quadcopter()
+    curve = Curve(kind=kind)
+    mass, gravity = plant.params.mass, plant.params.gravity
+
+    def reference_fn(times):
+        return quad_reference_states(curve, times, mass, gravity)
+
+    def sampler(rng: np.random.Generator, n: int):
+        t0 = rng.uniform(0.0, curve.period, size=n)
+        X0 = np.zeros((n, 12))
+        X0[:, 0:3] = curve.position(t0)
+        X0[:, 6:9] = curve.velocity(t0)
+        return X0, t0
+
+    x0 = np.zeros(12)
+    x0[0:3] = curve.position(0.0)[0]
+    x0[6:9] = curve.velocity(0.0)[0]
+    return Task(
+        name=kind,
+        plant=plant,
+        cost=quad_tracking_cost(),
+        dt=QUAD_DT,
+        steps=QUAD_TEST_STEPS,
+        train_steps=QUAD_TRAIN_STEPS,
+        reference_fn=reference_fn,
+        sampler=sampler,
+        metric_fn=lambda states: tracking_cost(states, curve),
+        nominal_x0=x0,
+        curve=curve,
+    )
+
+
+# --------------------------------------------------------------------- cart-pole
+CARTPOLE_DT = 0.05
+CARTPOLE_STEPS = 100  # 5 s
+
+
+def swingup_cost_function(
+    position_weight: float = 1.0,
+    angle_weight: float = 10.0,
+    velocity_weight: float = 0.1,
+    input_weight: float = 0.01,
+    terminal_factor: float = 5.0,
+) -> Cost:
+    """Smooth swing-up cost: ``w_x x^2 + w_th 2 (1 - cos theta) + velocities + w_u u^2``.
+
+    ``2 (1 - cos theta)`` equals ``theta^2`` near upright and is periodic, so
+    the cost has no seam at ``theta = pi``. No reference (``nr = 0``).
+    """
+    x = ca.SX.sym("x", 4)
+    u = ca.SX.sym("u", 1)
+    state_cost = (
+        position_weight * x[0] ** 2
+        + angle_weight * 2 * (1 - ca.cos(x[1]))
+        + velocity_weight * (x[2] ** 2 + x[3] ** 2)
+    )
+    return Cost.from_expressions(
+        x=x,
+        u=u,
+        running=state_cost + input_weight * u[0] ** 2,
+        terminal=terminal_factor * state_cost,
+    )
+
+
+def swingup_task(plant: Plant | None = None) -> Task:
+    """The cart-pole swing-up: 5 s episodes from random cart positions and angles."""
+    plant = plant or CartPole()
+
+    def sampler(rng: np.random.Generator, n: int):
+        X0 = np.zeros((n, 4))
+        X0[:, 0] = rng.uniform(-5.0, 5.0, size=n)
+        X0[:, 1] = rng.uniform(0.0, 2 * np.pi, size=n)
+        return X0, np.zeros(n)
+
+    return Task(
+        name="swingup",
+        plant=plant,
+        cost=swingup_cost_function(),
+        dt=CARTPOLE_DT,
+        steps=CARTPOLE_STEPS,
+        train_steps=CARTPOLE_STEPS,
+        reference_fn=lambda times: np.zeros((np.atleast_1d(times).size, 0)),
+        sampler=sampler,
+        metric_fn=swingup_cost,
+        nominal_x0=np.array([0.0, np.pi, 0.0, 0.0]),
+    )
+
+
+TASKS: dict[str, dict[str, Callable[..., Task]]] = {
+    "quadcopter": {"circle": lambda plant=None: quad_task("circle", plant),
+                   "fig8": lambda plant=None: quad_task("fig8", plant)},
+    "cartpole": {"swingup": swingup_task},
+}
+DEFAULT_TASK = {"quadcopter": "circle", "cartpole": "swingup"}
+PLANT_ALIASES = {"quad": "quadcopter", "quadcopter": "quadcopter", "cartpole": "cartpole"}
+
+
+def task_names(plant: str) -> tuple[str, ...]:
+    """Task names available for a plant name (``quad``, ``quadcopter``, ``cartpole``)."""
+    check_choice(plant, "plant", PLANT_ALIASES)
+    return tuple(TASKS[PLANT_ALIASES[plant]])
+
+
+def make_task(plant: str, task: str | None = None) -> Task:
+    """Build a registered task; ``task=None`` picks the plant's default."""
+    check_choice(plant, "plant", PLANT_ALIASES)
+    key = PLANT_ALIASES[plant]
+    task = task or DEFAULT_TASK[key]
+    check_choice(task, f"task for plant {plant!r}", TASKS[key])
+    return TASKS[key][task]()
+
+
+__all__ = ["Task", "make_task", "task_names", "quad_task", "swingup_task", "wrap_angle"]

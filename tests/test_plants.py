@@ -1,0 +1,257 @@
+"""Plant models against independent truths: finite differences, physics, RK4 order."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from octoolbox import CartPole, Plant, Quadcopter, make_plant
+from octoolbox.plants import plant_names
+from octoolbox.plants.cartpole import cartpole_energy
+
+RNG = np.random.default_rng(0)
+
+
+def _random_point(plant):
+    x = RNG.normal(size=plant.nx) * 0.5
+    lo = np.where(np.isfinite(plant.u_min), plant.u_min, -1)
+    hi = np.where(np.isfinite(plant.u_max), plant.u_max, 1)
+    u = RNG.uniform(lo, hi)
+    return x, u
+
+
+def _fd_jacobian(fun, z, eps=1e-6):
+    base = fun(z)
+    J = np.zeros((base.size, z.size))
+    for i in range(z.size):
+        dz = np.zeros_like(z)
+        dz[i] = eps
+        J[:, i] = (fun(z + dz) - fun(z - dz)) / (2 * eps)
+    return J
+
+
+def _rel_err(A, B):
+    return np.max(np.abs(A - B)) / max(1.0, np.max(np.abs(B)))
+
+
+@pytest.mark.parametrize("name", ["cartpole", "quadcopter"])
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_discrete_jacobians_match_finite_differences(name, method):
+    plant = make_plant(name)
+    model = plant.discretize(0.02, method, substeps=2)
+    for _ in range(3):
+        x, u = _random_point(plant)
+        A, B = model.jacobians(x, u)
+        A_fd = _fd_jacobian(lambda z: model.step(z, u), x)
+        B_fd = _fd_jacobian(lambda z: model.step(x, z), u)
+        assert _rel_err(A, A_fd) < 1e-6
+        assert _rel_err(B, B_fd) < 1e-6
+
+
+@pytest.mark.parametrize("name", ["cartpole", "quadcopter"])
+def test_continuous_linearization_matches_finite_differences(name):
+    plant = make_plant(name)
+    x, u = _random_point(plant)
+    sys = plant.linearize(x, u)
+    A_fd = _fd_jacobian(lambda z: plant.dynamics(z, u), x)
+    B_fd = _fd_jacobian(lambda z: plant.dynamics(x, z), u)
+    assert _rel_err(sys.A, A_fd) < 1e-6
+    assert _rel_err(sys.B, B_fd) < 1e-6
+    assert sys.dt == 0
+    assert list(sys.state_labels) == list(plant.state_names)
+
+
+def test_horizon_jacobians_equal_stepwise():
+    model = Quadcopter().discretize(0.02)
+    H = 6
+    X = RNG.normal(size=(H, 12)) * 0.3
+    U = RNG.uniform(0, 4.9, size=(H, 4))
+    A, B = model.horizon_jacobians(X, U)
+    for k in range(H):
+        Ak, Bk = model.jacobians(X[k], U[k])
+        np.testing.assert_allclose(A[k], Ak, atol=1e-12)
+        np.testing.assert_allclose(B[k], Bk, atol=1e-12)
+
+
+def test_rollout_equals_repeated_steps():
+    model = CartPole().discretize(0.05)
+    U = RNG.uniform(-5, 5, size=(10, 1))
+    x0 = np.array([0.1, 2.0, 0.0, 0.3])
+    X = model.rollout(x0, U)
+    x = x0
+    for k in range(10):
+        x = model.step(x, U[k])
+        np.testing.assert_allclose(X[k + 1], x, atol=1e-13)
+
+
+def test_rk4_is_fourth_order():
+    plant = CartPole()
+    x0 = np.array([0.0, 2.5, 0.3, -1.0])
+    u = np.array([1.5])
+    T = 1.0
+
+    def endpoint(dt, method="rk4"):
+        model = plant.discretize(dt, method)
+        x = x0
+        for _ in range(round(T / dt)):
+            x = model.step(x, u)
+        return x
+
+    truth = endpoint(T / 4096)
+    errors = [np.linalg.norm(endpoint(T / n) - truth) for n in (20, 40, 80)]
+    ratios = [errors[i] / errors[i + 1] for i in range(2)]
+    assert all(14 < r < 18 for r in ratios), ratios
+    euler_errors = [np.linalg.norm(endpoint(T / n, "euler") - truth) for n in (200, 400)]
+    assert 1.8 < euler_errors[0] / euler_errors[1] < 2.2
+
+
+def test_frictionless_cartpole_conserves_energy():
+    plant = CartPole(friction=0.0)
+    model = plant.discretize(0.001)
+    x = np.array([0.0, 2.0, 0.5, 1.0])
+    E0 = cartpole_energy(x, plant.params)
+    U = np.zeros((10000, 1))
+    X = model.rollout(x, U)
+    drift = np.max(np.abs(cartpole_energy(X, plant.params) - E0)) / abs(E0)
+    assert drift < 1e-6
+    # friction dissipates
+    lossy = CartPole().discretize(0.001).rollout(x, U)
+    assert cartpole_energy(lossy[-1], plant.params) < E0 - 1e-3
+
+
+def test_cartpole_upright_and_hanging_are_equilibria():
+    plant = CartPole()
+    for theta in (0.0, np.pi):
+        np.testing.assert_allclose(plant.dynamics([0.3, theta, 0, 0], [0.0]), 0, atol=1e-12)
+    # a push to the right accelerates the cart to the right and tips the upright pole back
+    xd = plant.dynamics([0, 0, 0, 0], [1.0])
+    assert xd[2] > 0 and xd[3] < 0
+
+
+def test_quadcopter_hover_is_equilibrium():
+    plant = Quadcopter()
+    hover = np.full(4, plant.params.mass * plant.params.gravity / 4)
+    x = np.zeros(12)
+    x[:3] = [0.3, -0.2, 1.0]
+    np.testing.assert_allclose(plant.dynamics(x, hover), 0, atol=1e-12)
+    heavy = plant.with_params(mass=1.3)
+    np.testing.assert_allclose(heavy.dynamics(x, np.full(4, 1.3 * 9.81 / 4)), 0, atol=1e-12)
+
+
+def test_quadcopter_zero_thrust_is_free_fall():
+    plant = Quadcopter()
+    x = np.zeros(12)
+    x[3:6] = [0.2, -0.1, 0.7]  # attitude does not matter without thrust
+    xd = plant.dynamics(x, np.zeros(4))
+    np.testing.assert_allclose(xd[6:9], [0, 0, -9.81], atol=1e-12)
+    X = plant.discretize(0.01).rollout(x, np.zeros((100, 4)))
+    np.testing.assert_allclose(X[-1, 2], -0.5 * 9.81 * 1.0**2, atol=1e-10)
+
+
+def test_quadcopter_yaw_torque_sign_and_magnitude():
+    plant = Quadcopter()
+    f = plant.params.hover_thrust
+    d = 0.2
+    u = np.array([f + d, f - d, f + d, f - d])  # same total thrust, yaw torque k * 4d
+    xd = plant.dynamics(np.zeros(12), u)
+    k, Jzz = plant.params.yaw_coefficient, plant.params.inertia[2]
+    np.testing.assert_allclose(xd[11], k * 4 * d / Jzz, rtol=1e-12)
+    assert xd[11] > 0  # counter-clockwise seen from above
+    np.testing.assert_allclose(xd[[9, 10]], 0, atol=1e-12)
+    np.testing.assert_allclose(xd[6:9], 0, atol=1e-12)
+
+
+def test_quadcopter_roll_pitch_torques():
+    plant = Quadcopter()
+    f = plant.params.hover_thrust
+    l, J = plant.params.arm_length, plant.params.inertia
+    xd = plant.dynamics(np.zeros(12), [f, f + 0.1, f, f - 0.1])
+    np.testing.assert_allclose(xd[9], l * 0.2 / J[0], rtol=1e-12)  # rotor 2 (+y) up: +roll
+    xd = plant.dynamics(np.zeros(12), [f - 0.1, f, f + 0.1, f])
+    np.testing.assert_allclose(xd[10], l * 0.2 / J[1], rtol=1e-12)  # rotor 3 (-x) up: +pitch
+
+
+def test_halving_arm_scales_inertia_by_quarter():
+    plant = Quadcopter()
+    half = plant.with_params(arm_length=0.125)
+    f = plant.params.hover_thrust
+    u = np.array([f - 0.1, f, f + 0.1, f])
+    # torque halves with the arm, inertia falls to 1/4: angular acceleration doubles
+    np.testing.assert_allclose(half.dynamics(np.zeros(12), u)[10],
+                               2 * plant.dynamics(np.zeros(12), u)[10], rtol=1e-12)
+    u = np.array([f + 0.1, f - 0.1, f + 0.1, f - 0.1])
+    # yaw torque does not depend on the arm, so yaw acceleration grows 4x
+    np.testing.assert_allclose(half.dynamics(np.zeros(12), u)[11],
+                               4 * plant.dynamics(np.zeros(12), u)[11], rtol=1e-12)
+
+
+def test_with_params_shares_casadi_functions():
+    plant = CartPole()
+    longer = plant.with_params(pole_length=0.7)
+    assert longer.f is plant.f
+    assert longer.discretize(0.05).F is plant.discretize(0.05).F
+    assert longer.params.pole_length == 0.7 and plant.params.pole_length == 0.5
+
+
+def test_user_defined_plant_from_expressions():
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u", 1)
+    p = ca.SX.sym("p", 2)
+    # damped oscillator: q'' = -k q - c q' + u
+    plant = Plant.from_expressions(
+        x=x, u=u, p=p, xdot=ca.vertcat(x[1], -p[0] * x[0] - p[1] * x[1] + u[0]),
+        params={"stiffness": 4.0, "damping": 0.0}, state_names=["q", "qdot"],
+        input_names=["force"], name="oscillator",
+    )
+    assert plant.nx == 2 and plant.nu == 1 and plant.params.stiffness == 4.0
+    # undamped, unforced: q(t) = cos(2 t)
+    X = plant.discretize(0.001).rollout([1.0, 0.0], np.zeros((1000, 1)))
+    np.testing.assert_allclose(X[-1, 0], np.cos(2.0), atol=1e-9)
+    stiffer = plant.with_params(stiffness=9.0)
+    X = stiffer.discretize(0.001).rollout([1.0, 0.0], np.zeros((1000, 1)))
+    np.testing.assert_allclose(X[-1, 0], np.cos(3.0), atol=1e-9)
+    no_params = Plant.from_expressions(x=x, u=u, xdot=ca.vertcat(x[1], u[0]))
+    assert no_params.np == 0
+
+
+def test_discrete_linearization_matches_rk4_jacobian():
+    plant = Quadcopter()
+    x = np.zeros(12)
+    u = np.full(4, plant.params.hover_thrust)
+    sys = plant.linearize(x, u, dt=0.02)
+    A, B = plant.discretize(0.02).jacobians(x, u)
+    np.testing.assert_allclose(sys.A, A)
+    np.testing.assert_allclose(sys.B, B)
+    assert sys.dt == 0.02
+
+
+def test_registry_names():
+    assert set(plant_names()) >= {"quad", "quadcopter", "cartpole"}
+    assert make_plant("quad").nx == 12
+
+
+# ------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "call, words",
+    [
+        (lambda: make_plant("rocket"), ["rocket", "cartpole", "quad"]),
+        (lambda: CartPole(cart_mass=-1.0), ["cart_mass", "> 0", "-1.0"]),
+        (lambda: CartPole(pole_length=0.0), ["pole_length", "> 0", "0.0"]),
+        (lambda: Quadcopter(mass=0), ["mass", "> 0"]),
+        (lambda: Quadcopter(arm_length=-0.1), ["arm_length", "-0.1"]),
+        (lambda: Quadcopter(inertia=(0.01, -0.01, 0.02)), ["inertia[1]", "-0.01"]),
+        (lambda: CartPole().with_params(mass=1.0), ["mass", "cart_mass", "pole_length"]),
+        (lambda: CartPole(friction=-0.1), ["friction", ">= 0"]),
+        (lambda: CartPole().dynamics([0, np.nan, 0, 0], [0]), ["x", "finite", "1"]),
+        (lambda: CartPole().dynamics([0, 0, 0], [0]), ["x", "(4,)", "(3,)"]),
+        (lambda: Quadcopter().dynamics(np.zeros(12), [1, 2]), ["u", "(4,)", "(2,)"]),
+        (lambda: CartPole().discretize(-0.1), ["dt", "> 0", "-0.1"]),
+        (lambda: CartPole().discretize(0.1, "midpoint"), ["midpoint", "rk4", "euler"]),
+        (lambda: CartPole().discretize(0.1).rollout(np.zeros(4), np.zeros((5, 2))),
+         ["U", "(H, 1)", "(5, 2)"]),
+    ],
+)
+def test_bad_input_names_argument_allowed_and_given(call, words):
+    with pytest.raises(ValueError) as info:
+        call()
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))
