@@ -173,12 +173,12 @@ class Plant:
     @property
     def state_labels(self) -> tuple[str, ...]:
         """``"name [unit]"`` per state, for plots and tables."""
-        return tuple(_label(n, s) for n, s in zip(self.state_names, self.state_units))
+        return tuple(_label(n, s) for n, s in zip(self.state_names, self.state_units, strict=True))
 
     @property
     def input_labels(self) -> tuple[str, ...]:
         """``"name [unit]"`` per input."""
-        return tuple(_label(n, s) for n, s in zip(self.input_names, self.input_units))
+        return tuple(_label(n, s) for n, s in zip(self.input_names, self.input_units, strict=True))
 
     def check_state(self, x: Any, name: str = "x") -> np.ndarray:
         """Validate a state: finite, shape ``(nx,)``."""
@@ -242,7 +242,8 @@ class Plant:
         )
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(name={self.name!r}, nx={self.nx}, nu={self.nu}, {self.params})"
+        kind = type(self).__name__
+        return f"{kind}(name={self.name!r}, nx={self.nx}, nu={self.nu}, {self.params})"
 
 
 class DiscreteModel:

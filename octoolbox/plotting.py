@@ -71,7 +71,7 @@ def plot_trajectory(
     groups = _groups(plant)
     fig, axes = plt.subplots(len(groups) + 1, 1, figsize=(8, 2.1 * (len(groups) + 1)), sharex=True)
     t = traj.times
-    for ax, idx in zip(axes, groups):
+    for ax, idx in zip(axes, groups, strict=False):
         for i in idx:
             (line,) = ax.plot(t, traj.states[:, i], label=plant.state_names[i])
             if reference_states is not None:

@@ -107,7 +107,8 @@ class TrajectoryBatch:
 
     def __getitem__(self, i: int) -> Trajectory:
         return Trajectory(
-            self.times[i], self.states[i], self.inputs[i], self.solve_time[i], bool(self.diverged[i])
+            self.times[i], self.states[i], self.inputs[i], self.solve_time[i],
+            bool(self.diverged[i]),
         )
 
     def save(self, path: str | os.PathLike) -> Path:

@@ -41,8 +41,8 @@ def test_discrete_jacobians_match_finite_differences(name, method):
     for _ in range(3):
         x, u = _random_point(plant)
         A, B = model.jacobians(x, u)
-        A_fd = _fd_jacobian(lambda z: model.step(z, u), x)
-        B_fd = _fd_jacobian(lambda z: model.step(x, z), u)
+        A_fd = _fd_jacobian(lambda z, u=u: model.step(z, u), x)
+        B_fd = _fd_jacobian(lambda z, x=x: model.step(x, z), u)
         assert _rel_err(A, A_fd) < 1e-6
         assert _rel_err(B, B_fd) < 1e-6
 

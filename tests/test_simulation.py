@@ -1,0 +1,130 @@
+"""Simulation: agreement with the model rollout, batches, noise, clamping, divergence, files."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from octoolbox import CartPole, Plant, Quadcopter
+from octoolbox.simulation import Trajectory, TrajectoryBatch, simulate, simulate_batch
+
+
+class OpenLoop:
+    """Replays a fixed input sequence, indexed by time."""
+
+    def __init__(self, U, dt, t0=0.0):
+        self.U, self.dt, self.t0 = np.asarray(U), dt, t0
+
+    def reset(self, seed=None):
+        pass
+
+    def __call__(self, x, t):
+        return self.U[int(round((t - self.t0) / self.dt))]
+
+
+def test_simulate_matches_model_rollout():
+    plant = CartPole()
+    U = np.random.default_rng(0).uniform(-10, 10, size=(40, 1))
+    x0 = np.array([0.5, 3.0, 0.0, 0.1])
+    traj = simulate(plant, OpenLoop(U, 0.05), x0, 40, 0.05)
+    np.testing.assert_allclose(traj.states, plant.discretize(0.05).rollout(x0, U), atol=1e-12)
+    np.testing.assert_allclose(traj.times, 0.05 * np.arange(41))
+    assert not traj.diverged and traj.solve_time.shape == (40,)
+
+
+def test_inputs_are_clamped_to_bounds():
+    plant = Quadcopter()
+    traj = simulate(plant, lambda x, t: np.array([10.0, -1.0, 2.0, 4.905]), np.zeros(12), 5, 0.02)
+    np.testing.assert_allclose(traj.inputs, np.tile([4.905, 0.0, 2.0, 4.905], (5, 1)))
+
+
+def test_batch_equals_single_runs_with_params_seeds_and_noise():
+    plant = CartPole()
+    rng = np.random.default_rng(2)
+    B = 5
+    X0 = rng.uniform(-1, 1, size=(B, 4))
+    lengths = np.linspace(0.3, 0.8, B)
+    P = np.stack([plant.with_params(pole_length=l).p for l in lengths])
+    seeds = [11, 12, 13, 14, 15]
+    U = rng.uniform(-5, 5, size=(30, 1))
+    batch = simulate_batch(plant, [OpenLoop(U, 0.05) for _ in range(B)], X0, 30, 0.05,
+                           params=P, noise_std=0.7, seeds=seeds)
+    assert isinstance(batch, TrajectoryBatch) and len(batch) == B
+    for i in range(B):
+        single = simulate(plant.with_params(pole_length=lengths[i]), OpenLoop(U, 0.05), X0[i], 30,
+                          0.05, noise_std=0.7, rng=seeds[i])
+        np.testing.assert_allclose(batch.states[i], single.states, atol=1e-10)
+        np.testing.assert_allclose(batch.inputs[i], single.inputs, atol=1e-12)
+
+
+def test_batch_controller_interface():
+    plant = CartPole()
+
+    class Damp:
+        batched = True
+
+        def reset(self, seeds=None):
+            pass
+
+        def __call__(self, X, t):
+            assert X.shape == (3, 4) and t.shape == (3,)
+            return -2.0 * X[:, 2:3]
+
+    out = simulate_batch(plant, Damp(), np.tile([0, 0, 1.0, 0], (3, 1)), 20, 0.05, t0=[0, 1, 2])
+    assert np.all(np.abs(out.states[:, -1, 2]) < 1.0)
+    np.testing.assert_allclose(out.times[:, 0], [0, 1, 2])
+
+
+def test_control_noise_has_requested_std():
+    plant = CartPole()
+    traj = simulate(plant, lambda x, t: np.zeros(1), np.zeros(4), 4000, 0.001, noise_std=0.9, rng=5)
+    assert traj.inputs.std() == pytest.approx(0.9, rel=0.05)
+    assert abs(traj.inputs.mean()) < 0.05
+
+
+def test_divergence_is_flagged_and_does_not_stop_the_batch():
+    x = ca.SX.sym("x", 1)
+    u = ca.SX.sym("u", 1)
+    plant = Plant.from_expressions(x=x, u=u, xdot=x**2 + u)  # finite escape time 1/x0
+    X0 = np.array([[5.0], [0.0], [-0.5]])
+    out = simulate_batch(plant, [lambda x, t: np.zeros(1)] * 3, X0, 100, 0.05)
+    np.testing.assert_array_equal(out.diverged, [True, False, False])
+    assert np.isnan(out.states[0, -1, 0]) and np.all(np.isfinite(out.states[1:]))
+    single = simulate(plant, lambda x, t: np.zeros(1), [5.0], 100, 0.05)
+    assert single.diverged and np.isnan(single.states[-1, 0])
+
+
+def test_nan_control_ends_trial_as_diverged():
+    traj = simulate(CartPole(), lambda x, t: np.array([np.nan]), np.zeros(4), 10, 0.05)
+    assert traj.diverged
+
+
+def test_trajectory_npz_round_trip(tmp_path):
+    traj = simulate(CartPole(), lambda x, t: np.ones(1), np.zeros(4), 12, 0.05)
+    path = traj.save(tmp_path / "run" / "traj.npz")
+    back = Trajectory.load(path)
+    for name in ("times", "states", "inputs", "solve_time"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(traj, name))
+    assert back.diverged is False
+    assert not list((tmp_path / "run").glob("*.tmp*"))  # written atomically
+    with pytest.raises(FileNotFoundError, match="missing.npz"):
+        Trajectory.load(tmp_path / "missing.npz")
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"x0": [0, 0, np.nan, 0]}, ["x0", "finite"]),
+        ({"x0": [0, 0]}, ["x0", "(4,)", "(2,)"]),
+        ({"steps": 0}, ["steps", "positive"]),
+        ({"dt": 0.0}, ["dt", "> 0"]),
+        ({"noise_std": -1.0}, ["noise_std", ">= 0"]),
+    ],
+)
+def test_simulate_bad_input(kwargs, words):
+    args = {"x0": np.zeros(4), "steps": 5, "dt": 0.05}
+    args.update(kwargs)
+    with pytest.raises(ValueError) as info:
+        simulate(CartPole(), lambda x, t: np.zeros(1), args.pop("x0"), args.pop("steps"),
+                 args.pop("dt"), **args)
+    for w in words:
+        assert w in str(info.value)

@@ -1,0 +1,119 @@
+"""Reference curves, tasks and the protocol metrics against hand-computed cases."""
+
+import numpy as np
+import pytest
+
+from octoolbox.metrics import is_success, swingup_cost, tracking_cost, wrap_angle
+from octoolbox.plants import Quadcopter
+from octoolbox.tasks import make_task, task_names
+from octoolbox.trajectories import Curve
+
+
+@pytest.mark.parametrize("kind", ["circle", "fig8"])
+def test_curve_derivatives_match_finite_differences(kind):
+    c = Curve(kind)
+    t = np.linspace(0, 15, 17)
+    h = 1e-5
+    np.testing.assert_allclose(c.velocity(t), (c.position(t + h) - c.position(t - h)) / (2 * h),
+                               atol=1e-8)
+    np.testing.assert_allclose(c.acceleration(t), (c.velocity(t + h) - c.velocity(t - h)) / (2 * h),
+                               atol=1e-8)
+    np.testing.assert_allclose(c.position(0.0), c.position(15.0), atol=1e-12)  # one lap in 15 s
+
+
+def test_circle_and_fig8_shapes():
+    t = np.linspace(0, 15, 200)
+    P = Curve("circle").position(t)
+    np.testing.assert_allclose(np.hypot(P[:, 0], P[:, 1]), 1.0)
+    np.testing.assert_allclose(P[:, 2], 1.0)
+    F = Curve("fig8").position(t)
+    np.testing.assert_allclose(F[:, 1], F[:, 0] * np.cos(2 * np.pi / 15 * t), atol=1e-12)
+
+
+def test_track_on_circle_costs_zero_and_radial_offset_costs_75():
+    curve = Curve("circle")
+    t = np.linspace(0, 15, 751)
+    X = np.zeros((751, 12))
+    X[:, :3] = curve.position(t)
+    assert tracking_cost(X, curve) == pytest.approx(0.0, abs=1e-12)
+    X[:, 0:2] *= 1.1  # 0.1 m outwards at radius 1 for the 750 steps after x0
+    assert tracking_cost(X, curve) == pytest.approx(75.0, rel=1e-12)
+
+
+def test_fig8_distance_against_brute_force():
+    curve = Curve("fig8")
+    rng = np.random.default_rng(1)
+    P = rng.uniform([-1.3, -0.7, 0.5], [1.3, 0.7, 1.5], size=(40, 3))
+    dense = curve.position(np.linspace(0, 15, 400001))
+    brute = np.array([np.min(np.linalg.norm(dense - p, axis=1)) for p in P])
+    np.testing.assert_allclose(curve.distance(P), brute, atol=2e-6)
+    on = curve.position(rng.uniform(0, 15, 50))
+    assert np.max(curve.distance(on)) < 1e-6
+
+
+def test_cartpole_metric_upright_centred_second_half_is_zero():
+    X = np.zeros((101, 4))
+    X[:51, 0] = 3.0  # the first half does not count
+    X[:51, 1] = np.pi
+    assert swingup_cost(X) == 0.0
+    X[51:, 1] = 2 * np.pi  # upright modulo 2 pi
+    assert swingup_cost(X) == pytest.approx(0.0, abs=1e-12)
+    X[51:, 0] = 0.3
+    X[51:, 1] = 0.4  # distance 0.5 on each of the 50 counted steps
+    assert swingup_cost(X) == pytest.approx(25.0)
+    X[60, 2] = np.nan
+    assert swingup_cost(X) == np.inf
+
+
+def test_success_threshold_at_100():
+    assert is_success(100.0) and not is_success(100.0001) and not is_success(np.inf)
+    assert not is_success(np.nan)
+
+
+def test_wrap_angle():
+    np.testing.assert_allclose(wrap_angle([0, np.pi / 2, 3 * np.pi / 2, -3 * np.pi / 2, 4 * np.pi]),
+                               [0, np.pi / 2, -np.pi / 2, np.pi / 2, 0], atol=1e-12)
+
+
+def test_quad_feedforward_produces_reference_acceleration():
+    plant = Quadcopter(mass=1.3)
+    curve = Curve("fig8")
+    t = np.linspace(0, 15, 9)
+    att, thrust = curve.feedforward(t, 1.3, 9.81)
+    for k in range(t.size):
+        x = np.zeros(12)
+        x[3:6] = att[k]
+        acc = plant.dynamics(x, np.full(4, thrust[k]))[6:9]
+        np.testing.assert_allclose(acc, curve.acceleration(t[k])[0], atol=1e-12)
+
+
+def test_quad_task_initial_states_lie_on_curve_with_reference_velocity():
+    task = make_task("quad", "fig8")
+    X0, t0 = task.sample_initial_states(64, rng=3)
+    assert X0.shape == (64, 12) and t0.shape == (64,)
+    np.testing.assert_allclose(X0[:, :3], task.curve.position(t0))
+    np.testing.assert_allclose(X0[:, 6:9], task.curve.velocity(t0))
+    np.testing.assert_allclose(X0[:, 3:6], 0)
+    again, _ = task.sample_initial_states(64, rng=3)
+    np.testing.assert_array_equal(X0, again)
+    ref = task.reference(t0[0], 20)
+    assert ref.shape == (21, task.cost.nr)
+    np.testing.assert_allclose(ref[0, :3], X0[0, :3])
+    assert task.steps == 750 and task.dt == 0.02 and task.train_steps == 150
+
+
+def test_cartpole_task_initial_distribution():
+    task = make_task("cartpole")
+    X0, _ = task.sample_initial_states(2000, rng=0)
+    assert X0[:, 0].min() >= -5 and X0[:, 0].max() <= 5
+    assert X0[:, 1].min() >= 0 and X0[:, 1].max() <= 2 * np.pi
+    np.testing.assert_allclose(X0[:, 2:], 0)
+    assert task.steps == 100 and task.dt == 0.05 and task.duration == pytest.approx(5.0)
+
+
+def test_task_registry_errors():
+    assert task_names("quad") == ("circle", "fig8")
+    with pytest.raises(ValueError, match="swingup.*circle.*fig8|circle.*fig8"):
+        make_task("quad", "swingup")
+    with pytest.raises(ValueError, match="rocket"):
+        make_task("rocket")
