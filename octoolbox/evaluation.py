@@ -1,0 +1,147 @@
+"""Protocol evaluation: many seeded trials of a controller under a perturbation.
+
+Every trial has its own seed (derived from the evaluation seed), its own
+initial state from the task's distribution and, under ``x0+R``, its own
+offset, so the same call gives the same numbers. Trials run as one batch:
+a batch controller is stepped once per time step for all trials; otherwise
+one controller per trial is built by a factory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from octoolbox.perturbations import Perturbation
+from octoolbox.simulation import TrajectoryBatch, simulate_batch
+from octoolbox.tasks import Task
+
+
+@dataclasses.dataclass(frozen=True)
+class CellResult:
+    """One cell of a results table.
+
+    ``success_rate`` is in percent; ``cost_mean``/``cost_std`` are over the
+    successful trials only (NaN when none succeeded); ``costs`` per trial
+    (``inf`` for a diverged one).
+    """
+
+    label: str
+    trials: int
+    successes: int
+    success_rate: float
+    cost_mean: float
+    cost_std: float
+    costs: tuple[float, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["costs"] = [c if np.isfinite(c) else None for c in self.costs]
+        for k in ("cost_mean", "cost_std"):
+            d[k] = None if not np.isfinite(d[k]) else d[k]
+        return d
+
+
+def trial_seeds(seed: int, trials: int) -> np.ndarray:
+    """Per-trial seeds ``(trials,)`` derived from one evaluation seed."""
+    state = np.random.SeedSequence(int(seed)).generate_state(trials, dtype=np.uint32)
+    return state.astype(np.int64)
+
+
+def trial_initial_states(
+    task: Task, trials: int, seed: int, perturbation: Perturbation | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Initial states ``(trials, nx)`` and start times ``(trials,)`` for an evaluation.
+
+    Under ``x0+R`` each position is moved by a vector drawn uniformly on the
+    sphere of radius ``R`` (the reference is unchanged).
+    """
+    X0, t0 = task.sample_initial_states(trials, rng=np.random.default_rng([int(seed), 0]))
+    if perturbation is not None and perturbation.x0_offset > 0:
+        rng = np.random.default_rng([int(seed), 1])
+        direction = rng.standard_normal((trials, 3))
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        X0 = X0.copy()
+        X0[:, :3] += perturbation.x0_offset * direction
+    return X0, t0
+
+
+def summarize(label: str, costs: Any, threshold: float) -> CellResult:
+    """Success rate and mean/std cost over successes of per-trial ``costs``."""
+    costs = np.asarray(costs, float)
+    ok = np.isfinite(costs) & (costs <= threshold)
+    good = costs[ok]
+    return CellResult(
+        label=label,
+        trials=int(costs.size),
+        successes=int(ok.sum()),
+        success_rate=float(100.0 * ok.mean()),
+        cost_mean=float(good.mean()) if good.size else float("nan"),
+        cost_std=float(good.std()) if good.size else float("nan"),
+        costs=tuple(float(c) for c in costs),
+    )
+
+
+def run_trials(
+    task: Task,
+    controller: Any,
+    perturbation: Perturbation | None = None,
+    trials: int = 128,
+    seed: int = 0,
+    steps: int | None = None,
+) -> TrajectoryBatch:
+    """Simulate ``trials`` protocol trials of ``controller`` on the perturbed plant.
+
+    Parameters
+    ----------
+    controller : batch controller or callable
+        A batch controller (``batched = True``; ``reset(seeds)`` is called with
+        the per-trial seeds), or a factory ``make(i) -> Controller`` called once
+        per trial (each reset with its seed).
+    steps : int, optional
+        Episode length; defaults to ``task.steps``.
+    """
+    perturbation = perturbation or Perturbation("baseline")
+    seeds = trial_seeds(seed, trials)
+    X0, t0 = trial_initial_states(task, trials, seed, perturbation)
+    if getattr(controller, "batched", False):
+        controller.reset([int(s) for s in seeds])
+        policy = controller
+    elif callable(controller):
+        policy = []
+        for i in range(trials):
+            c = controller(i)
+            c.reset(int(seeds[i]))
+            policy.append(c)
+    else:
+        raise TypeError("controller must be a batch controller or a factory make(i) -> Controller")
+    true_plant = perturbation.apply(task.plant)
+    P = np.tile(true_plant.p, (trials, 1))
+    return simulate_batch(
+        true_plant,
+        policy,
+        X0,
+        steps or task.steps,
+        task.dt,
+        params=P,
+        t0=t0,
+        noise_std=perturbation.noise_std,
+        seeds=[int(s) for s in seeds],
+    )
+
+
+def evaluate(
+    task: Task,
+    controller: Any,
+    perturbation: Perturbation | None = None,
+    trials: int = 128,
+    seed: int = 0,
+    steps: int | None = None,
+) -> CellResult:
+    """Run :func:`run_trials` and summarize it with the task's metric and threshold."""
+    batch = run_trials(task, controller, perturbation, trials, seed, steps)
+    costs = [np.inf if batch.diverged[i] else task.metric(batch.states[i]) for i in range(trials)]
+    label = perturbation.label if perturbation else "baseline"
+    return summarize(label, costs, task.failure_threshold)

@@ -1,0 +1,174 @@
+"""The protocol's perturbations and parameter sweeps, parsed from short specs.
+
+Perturbations change only the simulated plant (the controller keeps the
+nominal model). Specs (``shared/spec/protocol.md``):
+
+=============  ===========  ==============================================
+spec           plant        meaning
+=============  ===========  ==============================================
+``baseline``   both         nothing changed
+``sigma+S``    both         Gaussian noise of std ``S`` on every applied control
+``x0+R``       quadcopter   initial position offset uniform on a sphere of radius ``R`` [m]
+``l/2``        quadcopter   arm length halved (``l*F`` scales by ``F``)
+``m+D``        quadcopter   mass + ``D`` kg
+``M+D``        cart-pole    cart mass + ``D`` kg
+``l+D``        cart-pole    pole length + ``D`` m
+``NAME=V``     both         parameter ``NAME`` set to ``V`` (e.g. ``mass=1.3``)
+=============  ===========  ==============================================
+
+Sweeps are ``NAME=START:STOP:STEP`` with ``STOP`` included (``mass=1.0:1.5:0.05``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import numpy as np
+
+from octoolbox.plant import Plant
+
+# Short symbols of the protocol, per plant family, mapped to parameter names.
+SYMBOLS = {
+    "quadcopter": {"m": "mass", "l": "arm_length"},
+    "cartpole": {"M": "cart_mass", "l": "pole_length", "m": "pole_mass"},
+}
+PROTOCOL_PERTURBATIONS = {
+    "quadcopter": ("baseline", "sigma+0.9", "x0+0.5", "l/2", "m+0.3"),
+    "cartpole": ("baseline", "sigma+0.9", "M+0.2", "l+0.2"),
+}
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+
+
+@dataclasses.dataclass(frozen=True)
+class Perturbation:
+    """What a perturbation does to the simulated plant and the trials.
+
+    Attributes
+    ----------
+    label : str
+        The spec it was parsed from.
+    params : dict
+        Parameter values of the simulated plant (absolute, not offsets).
+    noise_std : float
+        Std of the additive control noise [input units].
+    x0_offset : float
+        Radius [m] of the random initial-position offset (0 for none).
+    """
+
+    label: str
+    params: dict = dataclasses.field(default_factory=dict)
+    noise_std: float = 0.0
+    x0_offset: float = 0.0
+
+    def apply(self, plant: Plant) -> Plant:
+        """The simulated plant: ``plant`` with this perturbation's parameters."""
+        return plant.with_params(**self.params) if self.params else plant
+
+
+def plant_family(plant: Plant) -> str:
+    """``"quadcopter"`` or ``"cartpole"`` for the registered plants, else the plant's name."""
+    return plant.name
+
+
+def _allowed(plant: Plant) -> str:
+    family = plant_family(plant)
+    shorts = ", ".join(PROTOCOL_PERTURBATIONS.get(family, ("baseline", "sigma+S")))
+    names = ", ".join(plant.params.field_names())
+    return f"{shorts}, NAME=VALUE with NAME in ({names})"
+
+
+def parse_perturbation(spec: str, plant: Plant) -> Perturbation:
+    """Parse one perturbation spec for ``plant`` (see the module table).
+
+    Raises
+    ------
+    ValueError
+        Naming the spec and listing what is allowed for this plant.
+    """
+    spec = spec.strip()
+    family = plant_family(plant)
+    symbols = SYMBOLS.get(family, {})
+    nominal = plant.params
+
+    def fail(why: str) -> ValueError:
+        allowed = _allowed(plant)
+        return ValueError(f"bad perturbation {spec!r} for {family}: {why}; allowed: {allowed}")
+
+    if spec == "baseline":
+        return Perturbation(spec)
+    if m := re.fullmatch(rf"sigma\+({_NUMBER})", spec):
+        std = float(m.group(1))
+        if std < 0:
+            raise fail("noise std must be >= 0")
+        return Perturbation(spec, noise_std=std)
+    if m := re.fullmatch(rf"x0\+({_NUMBER})", spec):
+        if family != "quadcopter":
+            raise fail("x0 offsets are defined for the quadcopter only")
+        return Perturbation(spec, x0_offset=float(m.group(1)))
+    if m := re.fullmatch(rf"([A-Za-z])([+\-*/])({_NUMBER})", spec):
+        sym, op, value = m.group(1), m.group(2), float(m.group(3))
+        if sym not in symbols:
+            raise fail(f"unknown symbol {sym!r}")
+        name = symbols[sym]
+        base = getattr(nominal, name)
+        new = {"+": base + value, "-": base - value, "*": base * value}.get(op)
+        if op == "/":
+            if value == 0:
+                raise fail("division by zero")
+            new = base / value
+        return _checked(spec, plant, {name: new}, fail)
+    if "=" in spec:
+        name, _, text = spec.partition("=")
+        name = name.strip()
+        if name not in nominal.field_names():
+            raise fail(f"unknown parameter {name!r}")
+        try:
+            value = float(text)
+        except ValueError:
+            raise fail(f"value {text!r} is not a number") from None
+        return _checked(spec, plant, {name: value}, fail)
+    raise fail("unrecognized form")
+
+
+def _checked(spec: str, plant: Plant, params: dict, fail) -> Perturbation:
+    try:
+        plant.with_params(**params)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    return Perturbation(spec, params=params)
+
+
+def parse_perturbations(specs: str, plant: Plant) -> list[Perturbation]:
+    """Parse a comma-separated list of specs."""
+    parts = [s for s in specs.split(",") if s.strip()]
+    if not parts:
+        raise ValueError(f"no perturbation given; allowed: {_allowed(plant)}")
+    return [parse_perturbation(s, plant) for s in parts]
+
+
+def parse_sweep(spec: str, plant: Plant) -> tuple[str, np.ndarray]:
+    """Parse ``NAME=START:STOP:STEP`` into the parameter name and its values (STOP included)."""
+    names = plant.params.field_names()
+    m = re.fullmatch(rf"\s*(\w+)\s*=\s*({_NUMBER}):({_NUMBER}):({_NUMBER})\s*", spec)
+    if not m:
+        raise ValueError(
+            f"bad sweep {spec!r}: expected NAME=START:STOP:STEP with numbers, e.g. "
+            f"mass=1.0:1.5:0.05; NAME in ({', '.join(names)})"
+        )
+    name = m.group(1)
+    start, stop, step = (float(m.group(i)) for i in (2, 3, 4))
+    if name not in names:
+        raise ValueError(
+            f"bad sweep {spec!r}: unknown parameter {name!r}; allowed: {', '.join(names)}"
+        )
+    if step <= 0 or stop < start:
+        raise ValueError(f"bad sweep {spec!r}: need STEP > 0 and STOP >= START")
+    count = int(np.floor((stop - start) / step + 1e-9)) + 1
+    values = np.round(start + step * np.arange(count), 12)
+    for v in values:
+        try:
+            plant.with_params(**{name: float(v)})
+        except ValueError as exc:
+            raise ValueError(f"bad sweep {spec!r}: {exc}") from None
+    return name, values

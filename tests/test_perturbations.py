@@ -1,0 +1,120 @@
+"""Perturbation and sweep parsing; seeded, batched protocol evaluation."""
+
+import numpy as np
+import pytest
+
+from octoolbox import CartPole, Quadcopter
+from octoolbox.evaluation import evaluate, summarize, trial_initial_states
+from octoolbox.perturbations import (
+    PROTOCOL_PERTURBATIONS,
+    parse_perturbation,
+    parse_perturbations,
+    parse_sweep,
+)
+from octoolbox.tasks import make_task
+
+
+def test_protocol_perturbations_parse_to_their_meanings():
+    quad, cart = Quadcopter(), CartPole()
+    assert parse_perturbation("baseline", quad).params == {}
+    assert parse_perturbation("sigma+0.9", quad).noise_std == 0.9
+    assert parse_perturbation("x0+0.5", quad).x0_offset == 0.5
+    assert parse_perturbation("l/2", quad).params == {"arm_length": 0.125}
+    assert parse_perturbation("m+0.3", quad).params == {"mass": pytest.approx(1.3)}
+    assert parse_perturbation("M+0.2", cart).params == {"cart_mass": pytest.approx(1.2)}
+    assert parse_perturbation("l+0.2", cart).params == {"pole_length": pytest.approx(0.7)}
+    assert parse_perturbation("mass=1.25", quad).params == {"mass": 1.25}
+    for family, plant in (("quadcopter", quad), ("cartpole", cart)):
+        labels = [p.label for p in parse_perturbations(",".join(PROTOCOL_PERTURBATIONS[family]),
+                                                       plant)]
+        assert labels == list(PROTOCOL_PERTURBATIONS[family])
+    assert parse_perturbation("l+0.2", cart).apply(cart).params.pole_length == pytest.approx(0.7)
+
+
+@pytest.mark.parametrize(
+    "spec, plant, words",
+    [
+        ("mass=abc", Quadcopter(), ["mass=abc", "not a number", "arm_length"]),
+        ("wingspan=2", Quadcopter(), ["wingspan", "mass", "arm_length"]),
+        ("M+0.2", Quadcopter(), ["M", "quadcopter", "m+0.3"]),
+        ("x0+0.5", CartPole(), ["x0", "cartpole", "M+0.2", "l+0.2"]),
+        ("m+-2", Quadcopter(), ["mass", "> 0"]),
+        ("wobble", CartPole(), ["wobble", "baseline", "sigma+0.9"]),
+    ],
+)
+def test_bad_perturbations_list_what_is_allowed(spec, plant, words):
+    with pytest.raises(ValueError) as info:
+        parse_perturbation(spec, plant)
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))
+
+
+def test_sweeps():
+    name, values = parse_sweep("mass=1.0:1.5:0.05", Quadcopter())
+    assert name == "mass" and values.size == 11
+    np.testing.assert_allclose(values[[0, -1]], [1.0, 1.5])
+    name, values = parse_sweep("pole_length=0.3:0.8:0.05", CartPole())
+    assert name == "pole_length" and values.size == 11
+    for bad, words in [("mass=a:b:c", ["NAME=START:STOP:STEP"]),
+                       ("span=1:2:0.5", ["span", "mass"]),
+                       ("mass=1.5:1.0:0.1", ["STOP >= START"]),
+                       ("mass=-1:1:0.5", ["mass", "> 0"])]:
+        with pytest.raises(ValueError) as info:
+            parse_sweep(bad, Quadcopter())
+        for w in words:
+            assert w in str(info.value)
+
+
+def test_x0_offsets_lie_on_the_sphere_and_are_seeded():
+    task = make_task("quad")
+    pert = parse_perturbation("x0+0.5", task.plant)
+    X0, t0 = trial_initial_states(task, 64, seed=3, perturbation=pert)
+    base, t0b = trial_initial_states(task, 64, seed=3)
+    np.testing.assert_allclose(np.linalg.norm(X0[:, :3] - base[:, :3], axis=1), 0.5)
+    np.testing.assert_array_equal(t0, t0b)
+    again, _ = trial_initial_states(task, 64, seed=3, perturbation=pert)
+    np.testing.assert_array_equal(X0, again)
+
+
+def test_summarize_counts_only_successes_in_cost():
+    cell = summarize("x", [1.0, 3.0, 150.0, np.inf], threshold=100)
+    assert cell.success_rate == 50.0 and cell.successes == 2
+    assert cell.cost_mean == 2.0 and cell.cost_std == 1.0
+    none = summarize("y", [np.inf, 200.0], threshold=100)
+    assert none.success_rate == 0 and np.isnan(none.cost_mean)
+    assert none.as_dict()["cost_mean"] is None
+
+
+class Damping:
+    """A batch controller that pushes the cart-pole's cart towards 0 (not a swing-up)."""
+
+    batched = True
+
+    def reset(self, seeds=None):
+        self.seeds = seeds
+
+    def __call__(self, X, t):
+        return -(2.0 * X[:, 0:1] + 1.0 * X[:, 2:3])
+
+
+def test_evaluate_is_reproducible_and_uses_the_perturbed_plant():
+    task = make_task("cartpole")
+    a = evaluate(task, Damping(), parse_perturbation("sigma+0.9", task.plant), trials=8, seed=1)
+    b = evaluate(task, Damping(), parse_perturbation("sigma+0.9", task.plant), trials=8, seed=1)
+    assert a.costs == b.costs and a.trials == 8
+    c = evaluate(task, Damping(), parse_perturbation("baseline", task.plant), trials=8, seed=1)
+    assert a.costs != c.costs  # noise changes the outcome
+    # per-trial controllers from a factory give the same result as the batch controller
+    d = evaluate(task, lambda i: _single(Damping()), None, trials=8, seed=1)
+    np.testing.assert_allclose(d.costs, c.costs, rtol=1e-9)
+
+
+def _single(batch):
+    class Single:
+        def reset(self, seed=None):
+            pass
+
+        def __call__(self, x, t):
+            return batch(x[None], np.array([t]))[0]
+
+    return Single()
