@@ -43,6 +43,8 @@ class Cost:
     def __post_init__(self) -> None:
         if self.running.n_in() != 3 or self.terminal.n_in() != 2:
             raise TypeError("running must take (x, u, r) and terminal (x, r)")
+        sizes = tuple(int(self.running.size1_in(i)) for i in range(3))
+        object.__setattr__(self, "_sizes", sizes)  # read on every plan call; CasADi is slow
         ref = np.asarray(self.default_reference, float).reshape(-1)
         if ref.shape != (self.nr,):
             raise ValueError(f"default_reference must have shape ({self.nr},); got {ref.shape}")
@@ -50,15 +52,15 @@ class Cost:
 
     @property
     def nx(self) -> int:
-        return int(self.running.size1_in(0))
+        return self._sizes[0]
 
     @property
     def nu(self) -> int:
-        return int(self.running.size1_in(1))
+        return self._sizes[1]
 
     @property
     def nr(self) -> int:
-        return int(self.running.size1_in(2))
+        return self._sizes[2]
 
     @classmethod
     def from_expressions(
@@ -94,7 +96,7 @@ class Cost:
         X = as_matrix(X, "X", (H + 1, self.nx))
         Rf = self.references(H, reference)
         stage = self.running_map(H)(X[:-1].T, U.T, Rf[:-1].T)
-        return float(np.sum(stage) + float(self.terminal(X[-1], Rf[-1])))
+        return float(np.sum(np.asarray(stage)) + float(self.terminal(X[-1], Rf[-1])))
 
     def _cached(self, key: Any, build) -> Any:
         if key not in self._cache:
@@ -159,10 +161,10 @@ def QuadraticCost(
     x_ref : array_like, shape (nx,), optional (zeros)
     u_ref : array_like, shape (nu,), optional (zeros)
     """
-    Q = _square(Q, "Q")
-    R = _square(R, "R")
+    Q = square_matrix(Q, "Q")
+    R = square_matrix(R, "R")
     nx, nu = Q.shape[0], R.shape[0]
-    Qf = Q if Qf is None else _square(Qf, "Qf")
+    Qf = Q if Qf is None else square_matrix(Qf, "Qf")
     if Qf.shape != Q.shape:
         raise ValueError(f"Qf must have shape {Q.shape}; got {Qf.shape}")
     xr = np.zeros(nx) if x_ref is None else as_vector(x_ref, "x_ref", nx)
@@ -182,7 +184,8 @@ def QuadraticCost(
     )
 
 
-def _square(M: Any, name: str) -> np.ndarray:
+def square_matrix(M: Any, name: str) -> np.ndarray:
+    """``M`` as a finite square matrix; a one-dimensional ``M`` is its diagonal."""
     M = np.asarray(M, float)
     if M.ndim == 1:
         M = np.diag(M)

@@ -122,6 +122,9 @@ def plot_path_3d(
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
+    heights = np.concatenate([ref[:, 2]] + [tr.states[:, 2] for tr in trajs])
+    heights = heights[np.isfinite(heights)]
+    ax.set_zlim(heights.min() - 0.5, heights.max() + 0.5)  # a flat lap is not a spike
     if labels or len(trajs) == 1:
         ax.legend(loc="upper left", fontsize="small")
     if title:

@@ -105,8 +105,11 @@ QUAD_TEST_STEPS = 750  # 15 s, one lap
 QUAD_TRAIN_STEPS = 150  # 3 s
 
 # Tracking weights (position, attitude, velocity, body rates) and thrust weight.
-QUAD_STATE_WEIGHTS = np.array([20, 20, 20, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1], float)
-QUAD_INPUT_WEIGHT = 0.1
+# Tuned for the MPC-iLQG expert (H = 20, one iteration per step): with position 20 and
+# thrust 0.1 the expert flew the m + 0.3 kg lap at cost 91 (threshold 100); with 50 and
+# 0.01 at 20 (paper's expert: 22), nominal 0.06, sigma + 0.9 N 7.6, l/2 0.8.
+QUAD_STATE_WEIGHTS = np.array([50, 50, 50, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1], float)
+QUAD_INPUT_WEIGHT = 0.01
 QUAD_TERMINAL_FACTOR = 5.0
 
 
@@ -186,16 +189,26 @@ CARTPOLE_STEPS = 100  # 5 s
 
 
 def swingup_cost_function(
-    position_weight: float = 1.0,
+    position_weight: float = 5.0,
     angle_weight: float = 10.0,
-    velocity_weight: float = 0.1,
+    velocity_weight: float = 0.5,
     input_weight: float = 0.01,
-    terminal_factor: float = 5.0,
+    terminal_factor: float = 20.0,
 ) -> Cost:
-    """Smooth swing-up cost: ``w_x x^2 + w_th 2 (1 - cos theta) + velocities + w_u u^2``.
+    """Smooth swing-up cost: ``w_x x^2 + w_th 2 (1 - cos theta) + w_v (xdot^2 + thetadot^2)
+    + w_u u^2`` per step, and ``terminal_factor`` times the state part at the horizon's end.
 
     ``2 (1 - cos theta)`` equals ``theta^2`` near upright and is periodic, so
     the cost has no seam at ``theta = pi``. No reference (``nr = 0``).
+
+    The defaults were tuned for the MPPI expert (H = 20, see
+    :data:`octoolbox.controllers.mppi.SWINGUP_CONFIG`) on the protocol metric:
+    a position weight of 5 (against 1) brings the cart from up to 5 m away to
+    the centre within the first half of the episode, the velocity weight of
+    0.5 (against 0.1) damps the cart-and-pole oscillation at the top, and the
+    terminal factor of 20 (against 5) makes the 1 s horizon see the upright,
+    centred goal. Over 32 trials these took the mean protocol cost from about
+    14 to 7 at K = 1000, sigma = 8; the rest of the gain came from the sampler.
     """
     x = ca.SX.sym("x", 4)
     u = ca.SX.sym("u", 1)

@@ -1,0 +1,278 @@
+"""``octool expert``: fly / swing up one episode with an expert controller.
+
+Runs the expert (MPC-iLQG or MPC-MPPI on the nominal model) from the task's
+nominal initial state on the simulated plant, optionally perturbed with
+``--param`` and control noise, and reports the protocol cost and solve
+times. ``--out`` writes ``config.json``, ``metrics.json`` and
+``trajectory.npz``; ``--json`` prints the metrics as one JSON object.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+from octoolbox.compile import MODES
+
+PLANTS = ("quad", "quadcopter", "cartpole")
+
+
+def _parse_params(values: tuple[str, ...], plant) -> dict[str, Any]:
+    """``NAME=VALUE`` strings -> parameter changes (tuple fields take comma lists)."""
+    allowed = plant.params.field_names()
+    allowed_text = ", ".join(allowed)
+    changes: dict[str, Any] = {}
+    for item in values:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or name not in allowed:
+            raise click.BadParameter(
+                f"{item!r} must be NAME=VALUE with NAME one of: {allowed_text}",
+                param_hint="'--param'",
+            )
+        try:
+            numbers = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise click.BadParameter(
+                f"{item!r}: VALUE must be a number (comma-separated for {name!r} if it is a "
+                f"tuple); allowed names: {allowed_text}",
+                param_hint="'--param'",
+            ) from None
+        if isinstance(getattr(plant.params, name), tuple):
+            changes[name] = numbers
+        elif len(numbers) == 1:
+            changes[name] = numbers[0]
+        else:
+            raise click.BadParameter(f"{item!r}: {name!r} takes one number", param_hint="'--param'")
+    try:
+        plant.with_params(**changes)
+    except ValueError as exc:
+        raise click.BadParameter(
+            f"{exc}; allowed names: {allowed_text}", param_hint="'--param'"
+        ) from None
+    return changes
+
+
+def _summary(task, traj, mpc, options: dict[str, Any]) -> dict[str, Any]:
+    """The metrics of one episode (JSON-ready)."""
+    cost = task.metric(traj.states)
+    solve_ms = np.asarray(traj.solve_time, float)
+    solve_ms = solve_ms[np.isfinite(solve_ms)] * 1e3
+    spent = float(np.sum(solve_ms)) / 1e3
+    planner = mpc.planner
+    return {
+        "plant": task.plant.name,
+        "task": task.name,
+        "controller": options["controller"],
+        "horizon": int(mpc.horizon),
+        "iterations": options["iterations"],
+        "steps": int(traj.steps),
+        "duration": float(traj.steps * task.dt),
+        "dt": task.dt,
+        "seed": options["seed"],
+        "noise": options["noise"],
+        "params": options["params"],
+        "cost": float(cost) if math.isfinite(cost) else None,
+        "success": task.success(cost),
+        "diverged": bool(traj.diverged),
+        "tracking_rms": _tracking_rms(task, traj),
+        "solve_ms_median": float(np.median(solve_ms)),
+        "solve_ms_p95": float(np.percentile(solve_ms, 95)),
+        "solve_ms_max": float(np.max(solve_ms)),
+        "realtime_factor": float(traj.steps * task.dt / spent) if spent > 0 else None,
+        "compile_seconds": float(getattr(planner, "compile_seconds", 0.0)),
+        "native": bool(getattr(planner, "native", False)),
+    }
+
+
+def _tracking_rms(task, traj) -> float | None:
+    """Quadcopter: RMS distance [m] to the reference point of the same time; cart-pole:
+    RMS of ``|(x, wrap(theta))|`` over the second half (the metric's window)."""
+    X = traj.states
+    if not np.all(np.isfinite(X)):
+        return None
+    if task.curve is not None:
+        ref = task.reference(float(traj.times[0]), traj.steps)[:, :3]
+        err = np.linalg.norm(X[:, :3] - ref, axis=1)
+    else:
+        from octoolbox.metrics import wrap_angle
+
+        tail = X[X.shape[0] // 2 :]
+        err = np.hypot(tail[:, 0], wrap_angle(tail[:, 1]))
+    return float(np.sqrt(np.mean(err**2)))
+
+
+def _table(summary: dict[str, Any]) -> str:
+    def fmt(v: Any, spec: str = ".3f") -> str:
+        return "-" if v is None else format(v, spec)
+
+    s = summary
+    success = "yes" if s["success"] else "no"
+    rows = [
+        ("episode", f"{s['plant']} {s['task']}, {s['steps']} steps ({s['duration']:.2f} s)"),
+        ("expert", f"{s['controller']}, H={s['horizon']}, {s['iterations']} iteration(s)/step"),
+        ("protocol cost", f"{fmt(s['cost'])}  (success: {success})"),
+        ("tracking RMS", f"{fmt(s['tracking_rms'], '.4f')}"),
+        ("solve time [ms]", f"median {s['solve_ms_median']:.3f}, p95 {s['solve_ms_p95']:.3f}, "
+                            f"max {s['solve_ms_max']:.3f}"),
+        ("real-time factor", fmt(s["realtime_factor"], ".1f")),
+        ("compile [s]", f"{s['compile_seconds']:.2f} (native code: {s['native']})"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _plot(path: str, traj, plant, task) -> list[str]:
+    """States/inputs (and, for the quadcopter, the 3-D path) as PNG files."""
+    reference = task.reference(float(traj.times[0]), traj.steps)[:, : plant.nx]
+    reference = reference if task.curve is not None else None
+    written = [path]
+    try:
+        from octoolbox.plotting import plot_path_3d, plot_trajectory
+    except ImportError:
+        _fallback_plot(path, traj, plant, reference)
+        return written
+    plot_trajectory(traj, plant, path, reference_states=reference,
+                    title=f"{plant.name} {task.name}")
+    if task.curve is not None:
+        p = Path(path)
+        path_3d = str(p.with_name(f"{p.stem}_3d{p.suffix or '.png'}"))
+        plot_path_3d(traj, task.curve, path_3d)
+        written.append(path_3d)
+    return written
+
+
+def _fallback_plot(path: str, traj, plant, reference) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_x, ax_u) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax_x.plot(traj.times, traj.states)
+    if reference is not None:
+        ax_x.plot(traj.times, reference, "--", alpha=0.5)
+    ax_x.legend(plant.state_labels, fontsize="x-small", ncol=4)
+    ax_u.step(traj.times[:-1], traj.inputs, where="post")
+    ax_u.legend(plant.input_labels, fontsize="x-small")
+    ax_u.set_xlabel("time [s]")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _animate(path: str, traj, plant, task) -> None:
+    try:
+        from octoolbox.plotting import animate
+    except ImportError:
+        _fallback_animation(path, traj)
+        return
+    try:
+        animate(traj, plant, path, curve=task.curve)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="'--animate'") from exc
+
+
+def _fallback_animation(path: str, traj) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import animation
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    X = traj.states
+    ax.plot(X[:, 0], X[:, 1], alpha=0.3)
+    (dot,) = ax.plot([], [], "o")
+    frames = np.unique(np.linspace(0, X.shape[0] - 1, 200).astype(int))
+    anim = animation.FuncAnimation(fig, lambda i: dot.set_data([X[i, 0]], [X[i, 1]]),
+                                   frames=frames)
+    anim.save(path, writer=animation.PillowWriter(fps=25))
+    plt.close(fig)
+
+
+@click.command("expert")
+@click.option("--plant", "plant_name", type=click.Choice(PLANTS), default="quad",
+              show_default=True, help="Plant to control.")
+@click.option("--task", "task_name", default=None,
+              help="circle|fig8 (quadcopter) or swingup (cart-pole); default per plant.")
+@click.option("--controller", type=click.Choice(["ilqg", "mppi"]), default=None,
+              help="Expert; default ilqg for the quadcopter, mppi for the cart-pole.")
+@click.option("--horizon", type=click.IntRange(min=1), default=None,
+              help="Planning horizon [steps]; default per expert (quad 20).")
+@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Episode length [s]; default the task's test episode.")
+@click.option("--iterations", type=click.IntRange(min=1), default=None,
+              help="Solver iterations per MPC step; default per expert.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of the control noise and the planner.")
+@click.option("--noise", type=click.FloatRange(min=0), default=0.0, show_default=True,
+              help="Std of Gaussian noise added to every applied control [input units].")
+@click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
+              help="Change a parameter of the SIMULATED plant (repeatable).")
+@click.option("--compile", "compile_mode", type=click.Choice(MODES), default="auto",
+              show_default=True, help="Native code for iLQG.")
+@click.option("--plot", type=click.Path(dir_okay=False), default=None,
+              help="Write a PNG of states and inputs (quad: also PATH_3d.png).")
+@click.option("--animate", "animation_path", type=click.Path(dir_okay=False), default=None,
+              help="Write an animation (.gif, or .mp4 with ffmpeg).")
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Directory for config.json, metrics.json and trajectory.npz.")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as one JSON object.")
+def expert(plant_name, task_name, controller, horizon, duration, iterations, seed, noise,
+           params, compile_mode, plot, animation_path, out, as_json) -> None:
+    """Run one episode of an expert controller and report protocol cost and solve times."""
+    from octoolbox.experts import build_expert, default_controller, expert_defaults
+    from octoolbox.simulation import simulate
+    from octoolbox.tasks import make_task, task_names
+
+    allowed = task_names(plant_name)
+    if task_name is not None and task_name not in allowed:
+        raise click.BadParameter(
+            f"{task_name!r} is not a task of plant {plant_name!r}; allowed: "
+            + ", ".join(allowed),
+            param_hint="'--task'",
+        )
+    task = make_task(plant_name, task_name)
+    changes = _parse_params(params, task.plant)
+    simulated = task.plant.with_params(**changes) if changes else task.plant
+    controller = controller or default_controller(task)
+    iterations = iterations or expert_defaults(task, controller).iterations
+    try:
+        mpc = build_expert(task, controller, horizon, iterations, seed, compile_mode)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="'--controller'") from exc
+    steps = task.steps if duration is None else max(1, int(round(duration / task.dt)))
+    traj = simulate(simulated, mpc, task.nominal_x0, steps, task.dt, noise_std=noise, rng=seed)
+    options = {"controller": controller, "iterations": iterations, "seed": seed,
+               "noise": noise, "params": changes}
+    summary = _summary(task, traj, mpc, options)
+    if out is not None:
+        directory = Path(out)
+        directory.mkdir(parents=True, exist_ok=True)
+        config = dict(summary_keys(summary, ("plant", "task", "controller", "horizon",
+                                             "iterations", "steps", "dt", "seed", "noise",
+                                             "params")),
+                      compile=compile_mode, x0=task.nominal_x0.tolist())
+        (directory / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+        (directory / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+        traj.save(directory / "trajectory.npz")
+    if plot is not None:
+        summary["plots"] = _plot(plot, traj, simulated, task)
+    if animation_path is not None:
+        _animate(animation_path, traj, simulated, task)
+        summary["animation"] = animation_path
+    if as_json:
+        click.echo(json.dumps(summary))
+    else:
+        click.echo(_table(summary))
+
+
+def summary_keys(summary: dict[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
+    """The entries of ``summary`` named in ``keys``."""
+    return {k: summary[k] for k in keys}

@@ -1,0 +1,26 @@
+"""The ``octool`` command-line interface (a click group).
+
+Commands only parse options and call library functions.
+"""
+
+from __future__ import annotations
+
+import click
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="octoolbox")
+def main() -> None:
+    """octoolbox: optimal control on symbolic CasADi plants."""
+
+
+def _register() -> None:
+    from cli.expert import expert
+
+    main.add_command(expert)
+
+
+_register()
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,243 @@
+"""Compile CasADi functions to native code, cached on disk.
+
+:func:`compiled` turns a ``casadi.Function`` into an equivalent one backed by
+C code that CasADi generates and a C compiler (``gcc``, else ``cc`` or
+``clang``) builds into a shared library, loaded back with
+``casadi.external``. Without a compiler (``mode="auto"``) the function is
+returned unchanged and runs in CasADi's virtual machine.
+
+The shared library is cached under ``$OCTOOLBOX_CACHE`` (default
+``$XDG_CACHE_HOME/octoolbox`` or ``~/.cache/octoolbox``), keyed by a SHA-256
+hash of the function's serialization, the compiler, its flags and the CasADi
+version, so the same function built again, in this process or another one,
+is loaded in milliseconds instead of being recompiled. Libraries are written
+to a temporary name and renamed into place, so concurrent processes never
+load a half-written file.
+
+The default flags ``-O3 -march=native`` ran the quadcopter iLQG iteration
+about 20 % faster than ``-O1`` for about 1.5 s more compile time. Code built
+for the native CPU is cached under a key that includes a fingerprint of the
+CPU, so a shared cache directory never hands it to another machine; if the
+compiler rejects the flags, the build is retried once with the portable
+:data:`PORTABLE_FLAGS`. Fast-math flags are never used, so compiled results
+match the virtual machine to rounding (fused multiply-adds aside).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import casadi as ca
+
+from octoolbox.errors import check_choice
+
+MODES = ("auto", "jit", "none")
+DEFAULT_FLAGS: tuple[str, ...] = ("-O3", "-march=native")
+PORTABLE_FLAGS: tuple[str, ...] = ("-O1",)
+_COMPILERS = ("gcc", "cc", "clang")
+_COMPILE_TIMEOUT_S = 600
+_LIBRARY_SUFFIX = ".dll" if sys.platform == "win32" else ".so"
+
+
+class CompilerNotFoundError(RuntimeError):
+    """``mode="jit"`` was requested but no C compiler is on the ``PATH``."""
+
+
+@dataclasses.dataclass(frozen=True)
+class CompileResult:
+    """The outcome of :func:`compile_function`.
+
+    Attributes
+    ----------
+    function : casadi.Function
+        The function to call: native code, or the original function.
+    native : bool
+        ``True`` when ``function`` runs compiled C code.
+    seconds : float
+        Wall time spent generating and compiling C code [s]; 0 when the
+        library came from the cache or nothing was compiled.
+    cached : bool
+        The shared library was already in the cache.
+    path : pathlib.Path or None
+        The shared library, when ``native``.
+    """
+
+    function: ca.Function
+    native: bool
+    seconds: float = 0.0
+    cached: bool = False
+    path: Path | None = None
+
+
+def cache_dir() -> Path:
+    """Directory of compiled libraries: ``$OCTOOLBOX_CACHE``, else the user cache."""
+    env = os.environ.get("OCTOOLBOX_CACHE")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "octoolbox"
+
+
+def _writable_cache_dir() -> Path:
+    """:func:`cache_dir`, or a per-user temporary directory when it cannot be written."""
+    directory = cache_dir()
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        if os.access(directory, os.W_OK):
+            return directory
+    except OSError:
+        pass
+    user = os.getuid() if hasattr(os, "getuid") else "user"
+    fallback = Path(tempfile.gettempdir()) / f"octoolbox-cache-{user}"
+    fallback.mkdir(parents=True, exist_ok=True)
+    return fallback
+
+
+def find_compiler() -> str | None:
+    """Absolute path of the first C compiler found (``gcc``, ``cc``, ``clang``), or ``None``."""
+    for name in _COMPILERS:
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def _cpu_fingerprint() -> str:
+    """Architecture, CPU model and feature flags (Linux ``/proc/cpuinfo`` when readable)."""
+    parts = [platform.machine(), platform.processor()]
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                key = line.split(":", 1)[0].strip()
+                if key in ("model name", "flags", "Features", "CPU part"):
+                    parts.append(line.strip())
+                if line.strip() == "":  # the first processor block is enough
+                    break
+    except OSError:
+        pass
+    return "\n".join(parts)
+
+
+def function_key(fn: ca.Function, compiler: str, flags: tuple[str, ...]) -> str:
+    """Hex digest identifying the compiled form of ``fn``: its serialization, the
+    compiler, the flags, CasADi's version and, for ``-march=native``, the CPU."""
+    h = hashlib.sha256()
+    native = any(f.endswith("=native") for f in flags)
+    cpu = _cpu_fingerprint() if native else ""
+    for part in (ca.__version__, compiler, " ".join(flags), cpu, fn.name(), fn.serialize()):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:32]
+
+
+def compile_function(
+    fn: ca.Function, mode: str = "auto", flags: tuple[str, ...] = DEFAULT_FLAGS
+) -> CompileResult:
+    """Compile ``fn`` to a cached shared library according to ``mode``.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Any function CasADi can generate C code for (SX or MX, with ``map``
+        and ``mapaccum`` nodes).
+    mode : {"auto", "jit", "none"}
+        ``"none"``: return ``fn`` unchanged. ``"jit"``: compile, raising
+        :class:`CompilerNotFoundError` without a compiler and
+        ``RuntimeError`` if compilation fails. ``"auto"``: compile when a
+        compiler is present, otherwise (or on a compiler error, with a
+        warning) return ``fn``.
+    flags : tuple of str
+        Extra compiler flags (``-fPIC -shared`` are always added).
+
+    Returns
+    -------
+    CompileResult
+    """
+    check_choice(mode, "compile mode", MODES)
+    if not isinstance(fn, ca.Function):
+        raise TypeError(f"fn must be a casadi.Function; got {type(fn).__name__}")
+    if mode == "none":
+        return CompileResult(fn, native=False)
+    compiler = find_compiler()
+    if compiler is None:
+        if mode == "jit":
+            raise CompilerNotFoundError(
+                "compile mode 'jit' needs a C compiler (gcc, cc or clang) on the PATH; none found."
+                " Use compile='auto' or 'none' to run in the CasADi virtual machine."
+            )
+        return CompileResult(fn, native=False)
+    flags = tuple(flags)
+    key = function_key(fn, compiler, flags)
+    library = _writable_cache_dir() / f"{fn.name()}_{key}{_LIBRARY_SUFFIX}"
+    if library.exists():
+        try:
+            return CompileResult(ca.external(fn.name(), str(library)), True, 0.0, True, library)
+        except RuntimeError:  # a corrupt cache entry: rebuild it below
+            library.unlink(missing_ok=True)
+    start = time.perf_counter()
+    try:
+        try:
+            _build_library(fn, compiler, flags, library)
+        except RuntimeError:
+            if flags == PORTABLE_FLAGS:
+                raise
+            return compile_function(fn, mode, PORTABLE_FLAGS)
+        loaded = ca.external(fn.name(), str(library))
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        if mode == "jit":
+            raise RuntimeError(f"compiling CasADi function {fn.name()!r} failed: {exc}") from exc
+        warnings.warn(
+            f"compiling {fn.name()!r} failed ({exc}); using the CasADi virtual machine",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return CompileResult(fn, native=False)
+    return CompileResult(loaded, True, time.perf_counter() - start, False, library)
+
+
+def compiled(fn: ca.Function, mode: str = "auto") -> ca.Function:
+    """``fn`` as native code when possible (see :func:`compile_function`)."""
+    return compile_function(fn, mode).function
+
+
+def _build_library(fn: ca.Function, compiler: str, flags: tuple[str, ...], target: Path) -> None:
+    """Generate C code for ``fn`` and compile it to ``target`` (atomic rename)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="octoolbox_cg_") as tmp:
+        source = f"{fn.name()}.c"
+        generator = ca.CodeGenerator(source, {"with_header": False})
+        generator.add(fn)
+        generator.generate(tmp + os.sep)
+        fd, partial = tempfile.mkstemp(dir=target.parent, prefix=target.stem, suffix=".tmp.so")
+        os.close(fd)
+        try:
+            cmd = [compiler, *flags, "-fPIC", "-shared", os.path.join(tmp, source), "-o", partial]
+            proc = subprocess.run(
+                [*cmd, "-lm"], capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S
+            )
+            if proc.returncode != 0:
+                raise RuntimeError(proc.stderr.strip()[-2000:] or f"exit status {proc.returncode}")
+            os.replace(partial, target)
+        finally:
+            if os.path.exists(partial):
+                os.remove(partial)
+
+
+__all__ = [
+    "CompileResult",
+    "CompilerNotFoundError",
+    "cache_dir",
+    "compile_function",
+    "compiled",
+    "find_compiler",
+]

@@ -1,0 +1,824 @@
+r"""Control-limited iterative LQG / DDP with exact CasADi derivatives.
+
+Problem
+-------
+Over a horizon of ``H`` steps, from the state ``x_0 (nx,)``, ::
+
+    minimize_U   J = sum_{k=0}^{H-1} l(x_k, u_k, r_k) + lf(x_H, r_H)
+    subject to   x_{k+1} = F(x_k, u_k, p),   u_min <= u_k <= u_max,
+
+with the discrete model ``F`` of a :class:`~octoolbox.plant.DiscreteModel`,
+the running and terminal costs of a :class:`~octoolbox.costs.Cost` and a
+reference sequence ``r (H+1, nr)``.
+
+Algorithm
+---------
+One iteration (Tassa, Erez & Todorov 2012; Tassa, Mansard & Todorov 2014):
+
+1. Roll the nominal controls ``U`` out from ``x_0``: ``X (H+1, nx)``.
+2. Backward pass from ``V_x = lf_x``, ``V_xx = lf_xx`` at ``x_H``: with the
+   exact first derivatives ``f_x, f_u`` of ``F`` and second derivatives of
+   ``l``, ::
+
+       Q_x  = l_x + f_x' V_x'           Q_u  = l_u + f_u' V_x'
+       Q_xx = l_xx + f_x' V_xx' f_x     Q_ux = l_ux + f_u' V_xx' f_x
+       Q_uu = l_uu + f_u' V_xx' f_u
+
+   (plus ``V_x' . F_xx`` etc. when ``second_order``: full DDP). The
+   feed-forward ``k`` solves the box QP
+   ``min_d  d' Q_u + d' (Q_uu + mu I) d / 2`` with
+   ``u_min - u_k <= d <= u_max - u_k`` exactly, by enumerating its active
+   sets (up to 4 bounded inputs, 81 sets), or by a fixed number of
+   projected-Newton iterations (Tassa et al. 2014, Alg. 3; ``qp_method``).
+   The gain is ``K = -(Q_uu + mu I)_ff^{-1} Q_ux,f`` on the free rows and
+   zero on the clamped ones. The value function is propagated with the
+   improved formulas ``V_x = Q_x + K' Q_uu k + K' Q_u + Q_ux' k`` and
+   ``V_xx = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K`` (only its lower triangle
+   is computed), and the expected reduction is
+   ``dJ(a) = a sum k' Q_u + a^2 sum k' Q_uu k / 2``.
+3. Forward pass for every line-search step ``a`` at once:
+   ``u_k = clip(u_k + a k_k + K_k (x̂_k - x_k))``, ``x̂_{k+1} = F(x̂_k, u_k)``.
+   The largest ``a`` whose actual-to-expected reduction ratio lies in
+   ``acceptance_ratio`` is accepted.
+
+``mu`` follows the Levenberg-Marquardt schedule of Tassa et al. (2012): it
+grows (and the backward pass is repeated) when ``Q_uu + mu I`` is not
+positive definite or no step is accepted, and shrinks after a success. The
+schedule state carries over from one :meth:`ILQG.plan` call to the next (a
+warm start for MPC); :meth:`ILQG.reset` restores it.
+
+Implementation
+--------------
+Steps 1-3 form one CasADi function (:func:`iteration_function`), so one
+iteration is one call: the
+rollout is a ``mapaccum`` of ``F``, the backward pass a ``mapaccum`` over the
+reversed horizon of one SX function that computes the stage derivatives, the
+Riccati step and the box QP (straight-line code, no branches), and the
+forward pass a ``mapaccum`` mapped over all line-search steps. The function
+is compiled to native code with :func:`octoolbox.compile.compile_function`
+(cached on disk) when a C compiler is present, and called through a CasADi
+buffer that reads and writes preallocated numpy arrays in place. For the
+quadcopter (12 states, 4 inputs) one backward step is about 16,500 scalar
+instructions and one iteration at ``H = 20`` takes about 0.1 ms of native
+code plus about 40 us of Python.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from octoolbox.compile import MODES, compile_function
+from octoolbox.controllers.base import Plan
+from octoolbox.costs import Cost
+from octoolbox.errors import as_matrix, as_vector, check_choice, check_positive
+from octoolbox.plant import DiscreteModel
+
+_TINY = 1e-300  # floor under Cholesky pivots; a non-positive pivot is flagged, never rooted
+_QP_ARMIJO = 0.1  # sufficient-decrease constant of the box-QP line search
+_QP_STEPS = tuple(0.5**j for j in range(8))  # box-QP line-search steps, tried largest first
+_KKT_TOLERANCE = 1e-10  # relative feasibility / multiplier-sign tolerance of the enumeration
+_ENUMERATE_MAX = 81  # "auto" enumerates box QPs with at most this many active sets (nu <= 4)
+QP_METHODS = ("auto", "enumerate", "newton")
+
+
+@dataclasses.dataclass(frozen=True)
+class ILQGConfig:
+    """Settings of :class:`ILQG`."""
+
+    max_iterations: int = 10
+    """Iterations (backward + forward pass) per :meth:`ILQG.plan` call, >= 1."""
+    tolerance: float = 1e-7
+    """Converged when the predicted or the achieved cost reduction of an iteration
+    is below ``tolerance * (1 + |J|)``; >= 0."""
+    regularization_init: float = 0.0
+    """Initial Levenberg-Marquardt term ``mu`` added to ``Q_uu`` (0: pure Newton step); >= 0."""
+    regularization_min: float = 1e-6
+    """Smallest non-zero ``mu``: below it ``mu`` drops to 0; > 0."""
+    regularization_max: float = 1e10
+    """Largest ``mu``: beyond it the iteration stops and keeps the last good plan; > min."""
+    regularization_factor: float = 1.6
+    """Growth factor of the schedule's multiplier (Tassa et al. 2012); > 1."""
+    line_search_steps: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125)
+    """Forward-pass step sizes ``a`` in (0, 1], all evaluated in one CasADi call; the
+    largest accepted one wins."""
+    acceptance_ratio: tuple[float, float] = (0.0, math.inf)
+    """Bounds ``(low, high)`` on actual / expected cost reduction: a step is accepted
+    when ``low < ratio <= high``; ``0 <= low < high``."""
+    qp_method: str = "auto"
+    """Box-QP solver of the backward pass: ``"enumerate"`` (exact, every active set;
+    code grows as 3^nu), ``"newton"`` (``qp_iterations`` projected-Newton steps) or
+    ``"auto"`` (enumerate up to 4 bounded inputs)."""
+    qp_iterations: int = 6
+    """Projected-Newton iterations of each box QP (a fixed number, unrolled); >= 1."""
+    second_order: bool = False
+    """Include the second derivatives of the dynamics (full DDP) instead of iLQG's
+    Gauss-Newton approximation."""
+    compile: str = "auto"
+    """``"auto"``: native code when a C compiler is present, else the CasADi VM;
+    ``"jit"``: native code or an error; ``"none"``: the CasADi VM."""
+
+    def __post_init__(self) -> None:
+        _check_int(self.max_iterations, "max_iterations", 1)
+        _check_int(self.qp_iterations, "qp_iterations", 1)
+        check_positive(self.tolerance, "tolerance", allow_zero=True)
+        check_positive(self.regularization_init, "regularization_init", allow_zero=True)
+        check_positive(self.regularization_min, "regularization_min")
+        check_positive(self.regularization_max, "regularization_max")
+        if self.regularization_max <= self.regularization_min:
+            raise ValueError(
+                "regularization_max must exceed regularization_min; got "
+                f"{self.regularization_max!r} <= {self.regularization_min!r}"
+            )
+        if check_positive(self.regularization_factor, "regularization_factor") <= 1:
+            raise ValueError(
+                f"regularization_factor must be > 1; got {self.regularization_factor!r}"
+            )
+        steps = tuple(float(a) for a in np.atleast_1d(np.asarray(self.line_search_steps, float)))
+        if not steps or any(not (0 < a <= 1) for a in steps):
+            raise ValueError(
+                "line_search_steps must be a non-empty sequence of numbers in (0, 1]; got "
+                f"{self.line_search_steps!r}"
+            )
+        object.__setattr__(self, "line_search_steps", tuple(sorted(steps, reverse=True)))
+        bounds = tuple(float(b) for b in self.acceptance_ratio)
+        if len(bounds) != 2 or not (0 <= bounds[0] < bounds[1]) or math.isnan(bounds[1]):
+            raise ValueError(
+                "acceptance_ratio must be (low, high) with 0 <= low < high; got "
+                f"{self.acceptance_ratio!r}"
+            )
+        object.__setattr__(self, "acceptance_ratio", bounds)
+        if not isinstance(self.second_order, bool):
+            raise ValueError(f"second_order must be True or False; got {self.second_order!r}")
+        check_choice(self.compile, "compile mode", MODES)
+        check_choice(self.qp_method, "qp_method", QP_METHODS)
+
+
+def _check_int(value: Any, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    return int(value)
+
+
+# ------------------------------------------------------------------ symbolic linear algebra
+def cholesky(A: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Symbolic Cholesky factor of a symmetric ``A (n, n)``.
+
+    Returns
+    -------
+    L : casadi.SX, shape (n, n)
+        Lower-triangular factor, ``A = L L'`` when ``A`` is positive definite.
+    bad : casadi.SX, scalar
+        Number of pivots that are not positive (NaN counts as bad); ``L`` is
+        meaningless unless ``bad == 0``.
+    """
+    n = A.shape[0]
+    L = ca.SX.zeros(n, n)
+    bad = ca.SX(0)
+    for j in range(n):
+        d = A[j, j] - sum((L[j, i] ** 2 for i in range(j)), ca.SX(0))
+        bad += ca.if_else(d > 0, 0, 1)
+        L[j, j] = ca.sqrt(ca.fmax(d, _TINY))
+        for i in range(j + 1, n):
+            s = A[i, j] - sum((L[i, m] * L[j, m] for m in range(j)), ca.SX(0))
+            L[i, j] = s / L[j, j]
+    return L, bad
+
+
+def cholesky_solve(L: ca.SX, B: ca.SX) -> ca.SX:
+    """Solve ``L L' Z = B`` for ``Z (n, m)`` by forward and back substitution."""
+    n = L.shape[0]
+    Y = ca.SX.zeros(B.shape)
+    for i in range(n):
+        head = sum((L[i, m] * Y[m, :] for m in range(i)), ca.SX.zeros(1, B.shape[1]))
+        Y[i, :] = (B[i, :] - head) / L[i, i]
+    Z = ca.SX.zeros(B.shape)
+    for i in reversed(range(n)):
+        tail = sum((L[m, i] * Z[m, :] for m in range(i + 1, n)), ca.SX.zeros(1, B.shape[1]))
+        Z[i, :] = (Y[i, :] - tail) / L[i, i]
+    return Z
+
+
+@dataclasses.dataclass(frozen=True)
+class Box:
+    """Symbolic box ``lo <= z <= hi`` whose open sides are known when building.
+
+    ``has_lo[i]`` / ``has_hi[i]`` say whether coordinate ``i`` has a finite
+    lower / upper bound; entries of ``lo``/``hi`` on open sides are ignored.
+    """
+
+    lo: ca.SX
+    hi: ca.SX
+    has_lo: tuple[bool, ...]
+    has_hi: tuple[bool, ...]
+
+    @property
+    def size(self) -> int:
+        return len(self.has_lo)
+
+    def clip(self, v: ca.SX) -> ca.SX:
+        """Project ``v (n,)`` onto the box (exactly: ``fmax``/``fmin``)."""
+        out = []
+        for i in range(self.size):
+            vi = v[i]
+            if self.has_lo[i]:
+                vi = ca.fmax(vi, self.lo[i])
+            if self.has_hi[i]:
+                vi = ca.fmin(vi, self.hi[i])
+            out.append(vi)
+        return ca.vertcat(*out)
+
+    def free_mask(self, z: ca.SX, grad: ca.SX) -> ca.SX:
+        """1 per free coordinate, 0 where ``z`` sits on a bound the gradient pushes into."""
+        free = []
+        for i in range(self.size):
+            clamped = ca.SX(0)
+            if self.has_lo[i]:
+                clamped = ca.logic_or(clamped, ca.logic_and(z[i] <= self.lo[i], grad[i] > 0))
+            if self.has_hi[i]:
+                clamped = ca.logic_or(clamped, ca.logic_and(z[i] >= self.hi[i], grad[i] < 0))
+            free.append(1 - clamped)
+        return ca.vertcat(*free)
+
+    def active_sets(self) -> int:
+        """Number of (free / at lower / at upper) assignments of the coordinates."""
+        return int(np.prod([1 + lo + hi for lo, hi in zip(self.has_lo, self.has_hi, strict=True)]))
+
+
+def symmetric(n: int, entry: Callable[[int, int], ca.SX]) -> ca.SX:
+    """Symmetric ``(n, n)`` SX matrix from ``entry(i, j)``, evaluated for ``i >= j`` only."""
+    M = ca.SX(n, n)
+    for j in range(n):
+        for i in range(j, n):
+            value = entry(i, j)
+            M[i, j] = value
+            if i != j:
+                M[j, i] = value
+    return M
+
+
+def _masked(Hq: ca.SX, free: ca.SX) -> ca.SX:
+    """``D H D + (I - D)`` with ``D = diag(free)``: the free block, identity elsewhere."""
+    n = Hq.shape[0]
+    return (free @ free.T) * Hq + ca.diag(1 - free) * ca.SX.eye(n)
+
+
+def box_qp(
+    Hq: ca.SX, g: ca.SX, box: Box, method: str = "auto", iterations: int = 6
+) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Solve ``min_z g'z + z'Hz/2`` s.t. ``z`` in ``box`` symbolically (``Hq`` positive definite).
+
+    Parameters
+    ----------
+    Hq : casadi.SX, shape (n, n)
+    g : casadi.SX, shape (n,)
+    box : Box
+    method : {"auto", "enumerate", "newton"}
+        ``"enumerate"``: exact; every active set is solved and the one that
+        satisfies the KKT conditions is selected (straight-line code growing
+        as ``3^n``). ``"newton"``: ``iterations`` projected-Newton steps.
+        ``"auto"``: enumerate when there are at most 81 active sets.
+    iterations : int
+        Projected-Newton iterations.
+
+    Returns
+    -------
+    z : casadi.SX, shape (n,)
+        The minimizer, within the bounds exactly.
+    free : casadi.SX, shape (n,)
+        1 on free coordinates at ``z``, 0 on clamped ones.
+    L : casadi.SX, shape (n, n)
+        Cholesky factor of the masked Hessian ``D H D + (I - D)``, ``D = diag(free)``.
+    """
+    check_choice(method, "box-QP method", QP_METHODS)
+    if method == "enumerate" or (method == "auto" and box.active_sets() <= _ENUMERATE_MAX):
+        z, free = _box_qp_enumerate(Hq, g, box)
+    else:
+        z = _box_qp_newton(Hq, g, box, iterations)
+        free = box.free_mask(z, g + Hq @ z)
+    L, _ = cholesky(_masked(Hq, free))
+    return z, free, L
+
+
+def _box_qp_newton(Hq: ca.SX, g: ca.SX, box: Box, iterations: int) -> ca.SX:
+    """Projected Newton (Tassa, Mansard & Todorov 2014, Alg. 3), a fixed number of steps.
+
+    From ``z = clip(0)``: the clamped set from the current point and gradient,
+    a Newton step on the free coordinates with the clamped ones held, and an
+    Armijo search along the projected arc with the sufficient-decrease test
+    on the projected displacement (Bertsekas 1982). An iteration at the
+    solution leaves it unchanged, so extra iterations are harmless.
+    """
+
+    def value(v: ca.SX) -> ca.SX:
+        return ca.dot(g, v) + 0.5 * ca.bilin(Hq, v, v)
+
+    z = box.clip(ca.SX.zeros(g.numel()))
+    for _ in range(iterations):
+        grad = g + Hq @ z
+        free = box.free_mask(z, grad)
+        L, _ = cholesky(_masked(Hq, free))
+        target = -cholesky_solve(L, free * (g + Hq @ ((1 - free) * z)))
+        search = free * (target - z)
+        current = value(z)
+        best = z
+        for step in reversed(_QP_STEPS):  # the largest step that passes overrides smaller ones
+            trial = box.clip(z + step * search)
+            decrease = ca.dot(grad, trial - z)
+            ok = ca.logic_and(value(trial) - current <= _QP_ARMIJO * decrease, decrease < 0)
+            best = ca.if_else(ok, trial, best)
+        z = best
+    return z
+
+
+def _box_qp_enumerate(Hq: ca.SX, g: ca.SX, box: Box) -> tuple[ca.SX, ca.SX]:
+    """Exact box QP by active-set enumeration (fewest clamped coordinates first).
+
+    For each assignment (free / at lower / at upper) the free coordinates
+    minimize with the clamped ones held; the first candidate that is
+    feasible with correctly signed multipliers (to a relative ``1e-10``) is
+    the unique minimizer. Selection is arithmetic (``sum take_j z_j``),
+    the result is clipped so the bounds hold exactly.
+    """
+    n = box.size
+    tol = _KKT_TOLERANCE
+    lo_ok = [box.lo[i] - tol * (1 + ca.fabs(box.lo[i])) for i in range(n)]
+    hi_ok = [box.hi[i] + tol * (1 + ca.fabs(box.hi[i])) for i in range(n)]
+    grad_tol = tol * (1 + ca.norm_inf(g))
+    choices = [(0,) + ((1,) if box.has_lo[i] else ()) + ((2,) if box.has_hi[i] else ())
+               for i in range(n)]
+    assignments = sorted(itertools.product(*choices), key=lambda a: sum(c != 0 for c in a))
+    factors: dict[tuple[int, ...], ca.SX] = {}
+    found = ca.SX(0)
+    z_sum = ca.SX.zeros(n)
+    free_sum = ca.SX.zeros(n)
+    fallback = None
+    for assign in assignments:
+        F = [i for i in range(n) if assign[i] == 0]
+        C = [i for i in range(n) if assign[i] != 0]
+        z = [box.lo[i] if assign[i] == 1 else box.hi[i] for i in range(n)]
+        ok = ca.SX(1)
+        if F:
+            if tuple(F) not in factors:
+                factors[tuple(F)] = cholesky(Hq[F, F])[0]
+            rhs = g[F]
+            if C:
+                rhs = rhs + Hq[F, C] @ ca.vertcat(*[z[i] for i in C])
+            zF = -cholesky_solve(factors[tuple(F)], rhs)
+            for j, i in enumerate(F):
+                z[i] = zF[j]
+                if box.has_lo[i]:
+                    ok = ca.logic_and(ok, zF[j] >= lo_ok[i])
+                if box.has_hi[i]:
+                    ok = ca.logic_and(ok, zF[j] <= hi_ok[i])
+        zv = ca.vertcat(*z)
+        for i in C:
+            grad_i = g[i] + ca.dot(Hq[i, :].T, zv)
+            ok = ca.logic_and(ok, grad_i >= -grad_tol if assign[i] == 1 else grad_i <= grad_tol)
+        if fallback is None:  # all free: the unconstrained minimizer
+            fallback = zv
+        take = ok * (1 - found)
+        found = found + take
+        z_sum += take * zv
+        free_sum += take * ca.DM([float(a == 0) for a in assign])
+    # no candidate passes only through rounding trouble: take the clipped unconstrained step
+    z = z_sum + (1 - found) * box.clip(fallback)
+    free = free_sum + (1 - found) * box.free_mask(box.clip(fallback), g + Hq @ box.clip(fallback))
+    return box.clip(z), free
+
+
+# ------------------------------------------------------------------ the CasADi program
+def input_box(model: DiscreteModel, u: ca.SX | None = None) -> Box:
+    """The model's input bounds as a :class:`Box`, shifted to ``[u_min - u, u_max - u]``
+    (the box of the step ``d = u_new - u``) when ``u`` is given."""
+    has_lo = tuple(bool(v) for v in np.isfinite(model.u_min))
+    has_hi = tuple(bool(v) for v in np.isfinite(model.u_max))
+    lo = ca.SX(ca.DM(np.where(has_lo, model.u_min, 0.0)))
+    hi = ca.SX(ca.DM(np.where(has_hi, model.u_max, 0.0)))
+    if u is not None:
+        lo, hi = lo - u, hi - u
+    return Box(lo, hi, has_lo, has_hi)
+
+
+def backward_step_function(model: DiscreteModel, cost: Cost, config: ILQGConfig) -> ca.Function:
+    """One step of the control-limited backward pass as an SX function.
+
+    ``(Vx (nx,), Vxx (nx, nx), acc (4,), x (nx,), u (nu,), r (nr,), p (np,), mu)
+    -> (Vx, Vxx, acc, k (nu,), K (nu, nx))`` where ``Vx, Vxx`` are the value
+    derivatives at step ``k+1`` in and step ``k`` out, and ``acc`` accumulates
+    ``[nominal cost, sum k'Q_u, sum k'Q_uu k / 2, non-positive-definite count]``.
+    """
+    nx, nu = model.nx, model.nu
+    Vx = ca.SX.sym("Vx", nx)
+    Vxx = ca.SX.sym("Vxx", nx, nx)
+    acc = ca.SX.sym("acc", 4)
+    x = ca.SX.sym("x", nx)
+    u = ca.SX.sym("u", nu)
+    r = ca.SX.sym("r", cost.nr)
+    p = ca.SX.sym("p", model.np)
+    mu = ca.SX.sym("mu")
+
+    x_next = model.F(x, u, p)
+    fx = ca.jacobian(x_next, x)
+    fu = ca.jacobian(x_next, u)
+    l, lx, lu, lxx, lux, luu = cost.running_derivatives()(x, u, r)
+    Qx = lx + fx.T @ Vx
+    Qu = lu + fu.T @ Vx
+    Vxx_fx = Vxx @ fx
+    Qxx = symmetric(nx, lambda i, j: lxx[i, j] + ca.dot(fx[:, i], Vxx_fx[:, j]))
+    Qux = lux + fu.T @ Vxx_fx
+    Quu = luu + fu.T @ Vxx @ fu
+    if config.second_order:
+        z = ca.vertcat(x, u)
+        Hz, _ = ca.hessian(ca.dot(Vx, model.F(z[:nx], z[nx:], p)), z)
+        Qxx += Hz[:nx, :nx]
+        Qux += Hz[nx:, :nx]
+        Quu += Hz[nx:, nx:]
+    Quu = 0.5 * (Quu + Quu.T)
+    Quu_reg = Quu + mu * ca.SX.eye(nu)
+    L, bad = cholesky(Quu_reg)
+    box = input_box(model, u)
+    if any(box.has_lo) or any(box.has_hi):
+        k, free, L_free = box_qp(Quu_reg, Qu, box, config.qp_method, config.qp_iterations)
+        K = -cholesky_solve(L_free, ca.repmat(free, 1, nx) * Qux)
+    else:
+        k = -cholesky_solve(L, Qu)
+        K = -cholesky_solve(L, Qux)
+    Quu_k = Quu @ k
+    Vx_new = Qx + K.T @ (Quu_k + Qu) + Qux.T @ k
+    # V_xx = Q_xx + K'Q_uu K + K'Q_ux + Q_ux'K = Q_xx + K'(Q_uu K + Q_ux) + Q_ux'K, symmetric:
+    # only its lower triangle is computed
+    M = Quu @ K + Qux
+    Vxx_new = symmetric(
+        nx, lambda i, j: Qxx[i, j] + ca.dot(K[:, i], M[:, j]) + ca.dot(Qux[:, i], K[:, j])
+    )
+    acc_new = acc + ca.vertcat(l, ca.dot(k, Qu), 0.5 * ca.dot(k, Quu_k), bad)
+    return ca.Function(
+        "ilqg_backward_step",
+        [Vx, Vxx, acc, x, u, r, p, mu],
+        [Vx_new, Vxx_new, acc_new, k, K],
+        ["Vx", "Vxx", "acc", "x", "u", "r", "p", "mu"],
+        ["Vx_out", "Vxx_out", "acc_out", "k", "K"],
+    )
+
+
+def forward_step_function(model: DiscreteModel, cost: Cost) -> ca.Function:
+    """One forward-pass step: ``(s = [x̂; J] (nx+1,), x, u, k, K, r, p, a) -> (s', u_new)``."""
+    nx, nu = model.nx, model.nu
+    s = ca.SX.sym("s", nx + 1)
+    x = ca.SX.sym("x", nx)
+    u = ca.SX.sym("u", nu)
+    k = ca.SX.sym("k", nu)
+    K = ca.SX.sym("K", nu, nx)
+    r = ca.SX.sym("r", cost.nr)
+    p = ca.SX.sym("p", model.np)
+    a = ca.SX.sym("a")
+    x_hat = s[:nx]
+    u_new = input_box(model).clip(u + a * k + K @ (x_hat - x))
+    s_next = ca.vertcat(model.F(x_hat, u_new, p), s[nx] + cost.running(x_hat, u_new, r))
+    return ca.Function(
+        "ilqg_forward_step",
+        [s, x, u, k, K, r, p, a],
+        [s_next, u_new],
+        ["s", "x", "u", "k", "K", "r", "p", "a"],
+        ["s_next", "u_new"],
+    )
+
+
+def iteration_function(
+    model: DiscreteModel, cost: Cost, horizon: int, config: ILQGConfig
+) -> ca.Function:
+    """One whole iLQG iteration as a single CasADi function.
+
+    ``(x0 (nx,), U (nu, H), R (nr, H+1), p (np,), mu) ->`` ::
+
+        X    (nx, H+1)        nominal rollout of U from x0
+        info (4,)             [nominal cost, dV1, dV2, non-positive-definite pivots]
+        K    (nu, nx H)       feedback gains, step-major
+        Xa   (nx, H na)       candidate states 1..H per line-search step
+        Ua   (nu, H na)       candidate controls per line-search step
+        Ja   (1, na)          candidate costs
+
+    (CasADi's column layout; ``na = len(config.line_search_steps)``). All
+    outputs are dense.
+    """
+    nx, nu, nr, H = model.nx, model.nu, cost.nr, horizon
+    alphas = config.line_search_steps
+    x0 = ca.MX.sym("x0", nx)
+    U = ca.MX.sym("U", nu, H)
+    R = ca.MX.sym("R", nr, H + 1)
+    p = ca.MX.sym("p", model.np)
+    mu = ca.MX.sym("mu")
+
+    X = ca.horzcat(x0, model.F.mapaccum("ilqg_rollout", H, [0], [0])(x0, U, p))
+    lf, lfx, lfxx = cost.terminal_derivatives()(X[:, H], R[:, H])
+    rev = list(range(H - 1, -1, -1))
+    backward = backward_step_function(model, cost, config).mapaccum(
+        "ilqg_backward", H, [0, 1, 2], [0, 1, 2]
+    )
+    acc0 = ca.vertcat(lf, ca.MX.zeros(3))
+    _, _, acc, k_rev, K_rev = backward(lfx, lfxx, acc0, X[:, rev], U[:, rev], R[:, rev], p, mu)
+    k = k_rev[:, rev]
+    K = K_rev[:, [t * nx + i for t in rev for i in range(nx)]]
+
+    s0 = ca.MX.sym("s0", nx + 1)
+    Xn = ca.MX.sym("Xn", nx, H)
+    Un = ca.MX.sym("Un", nu, H)
+    kn = ca.MX.sym("kn", nu, H)
+    Kn = ca.MX.sym("Kn", nu, nx * H)
+    Rn = ca.MX.sym("Rn", nr, H + 1)
+    pn = ca.MX.sym("pn", model.np)
+    a = ca.MX.sym("a")
+    rollout = forward_step_function(model, cost).mapaccum("ilqg_forward", H, [0], [0])
+    S, U_new = rollout(s0, Xn, Un, kn, Kn, Rn[:, :H], pn, a)
+    J = S[nx, H - 1] + cost.terminal(S[:nx, H - 1], Rn[:, H])
+    single = ca.Function(
+        "ilqg_line_search", [s0, Xn, Un, kn, Kn, Rn, pn, a], [S[:nx, :], U_new, J]
+    )
+    search = single.map("ilqg_line_search_all", "serial", len(alphas), list(range(7)), [])
+    Xa, Ua, Ja = search(
+        ca.vertcat(x0, 0), X[:, :H], U, k, K, R, p, ca.DM(np.asarray(alphas)).T
+    )
+    info = ca.vertcat(acc[0, H - 1], acc[1, H - 1], acc[2, H - 1], acc[3, H - 1])
+    outputs = [X, info, K, Xa, Ua, Ja]
+    return ca.Function(
+        "ilqg_iteration",
+        [x0, U, R, p, mu],
+        [ca.densify(o) for o in outputs],
+        ["x0", "U", "R", "p", "mu"],
+        ["X", "info", "K", "Xa", "Ua", "Ja"],
+    )
+
+
+# ------------------------------------------------------------------ the controller
+class ILQG:
+    """Control-limited iLQG / DDP planner (see the module docstring).
+
+    Parameters
+    ----------
+    model : DiscreteModel
+        The controller's model ``x_next = F(x, u, p)``; its parameters
+        ``model.p`` and input bounds are used.
+    cost : Cost
+        Running and terminal cost; ``cost.nx, cost.nu`` must match the model.
+    horizon : int
+        Number of control steps ``H`` >= 1.
+    config : ILQGConfig
+
+    Attributes
+    ----------
+    horizon, nu, nx : int
+    compile_seconds : float
+        Time spent compiling native code when this planner was built [s]
+        (0 when the library came from the disk cache or no compiler is used).
+    native : bool
+        The iteration runs compiled C code (else the CasADi VM).
+    function : casadi.Function
+        The iteration program :func:`iteration_function` (uncompiled).
+    regularization : float
+        The current Levenberg-Marquardt ``mu``.
+    """
+
+    def __init__(
+        self,
+        model: DiscreteModel,
+        cost: Cost,
+        horizon: int,
+        config: ILQGConfig | None = None,
+    ) -> None:
+        if not isinstance(model, DiscreteModel):
+            raise TypeError(f"model must be a DiscreteModel; got {type(model).__name__}")
+        if not isinstance(cost, Cost):
+            raise TypeError(f"cost must be a Cost; got {type(cost).__name__}")
+        if (cost.nx, cost.nu) != (model.nx, model.nu):
+            raise ValueError(
+                f"cost is for nx={cost.nx}, nu={cost.nu} but the model has nx={model.nx}, "
+                f"nu={model.nu}"
+            )
+        config = ILQGConfig() if config is None else config
+        if not isinstance(config, ILQGConfig):
+            raise TypeError(f"config must be an ILQGConfig; got {type(config).__name__}")
+        self.model = model
+        self.cost = cost
+        self.horizon = _check_int(horizon, "horizon", 1)
+        self.config = config
+        self.nx, self.nu = model.nx, model.nu
+        self.function = iteration_function(model, cost, self.horizon, config)
+        result = compile_function(self.function, config.compile)
+        self.native = result.native
+        self.compile_seconds = result.seconds
+        self._alpha_list = list(config.line_search_steps)
+        self._setup_buffer(result.function)
+        self.reset()
+
+    # ------------------------------------------------------------------ call plumbing
+    def _setup_buffer(self, fn: ca.Function) -> None:
+        """Preallocate numpy arrays in CasADi's layout and bind them to a call buffer."""
+        H, nx, nu, na = self.horizon, self.nx, self.nu, len(self._alpha_list)
+        # numpy (rows, cols) C-order == CasADi (cols, rows) column-major
+        self._in = [
+            np.zeros(nx),
+            np.zeros((H, nu)),
+            np.zeros((H + 1, self.cost.nr)),
+            np.asarray(self.model.p, float).copy(),
+            np.zeros(1),
+        ]
+        self._out = [
+            np.zeros((H + 1, nx)),
+            np.zeros(4),
+            np.zeros((H, nx, nu)),
+            np.zeros((na, H, nx)),
+            np.zeros((na, H, nu)),
+            np.zeros(na),
+        ]
+        self._buffer, self._eval = fn.buffer()
+        for i, arr in enumerate(self._in):
+            if arr.size:
+                self._buffer.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(self._out):
+            self._buffer.set_res(i, memoryview(arr))
+
+    def _iterate(self, x: np.ndarray, U: np.ndarray, R: np.ndarray, mu: float) -> None:
+        self._in[0][:] = x
+        self._in[1][:] = U
+        self._in[2][:] = R
+        self._in[4][0] = mu
+        self._eval()
+
+    # ------------------------------------------------------------------ public API
+    def default_inputs(self) -> np.ndarray:
+        """Initial guess ``(H, nu)``: the cost's reference input when it has one.
+
+        The ``u`` part of ``cost.default_reference`` (when the reference is
+        ``[x_ref, u_ref]``, ``nr = nx + nu``, e.g. the hover thrust), else the
+        midpoint of finite bounds (0 on an open side), clipped to the bounds.
+        """
+        lo, hi = self.model.u_min, self.model.u_max
+        ref = self.cost.default_reference
+        if ref.size == self.nx + self.nu:
+            u = ref[self.nx :].copy()
+        else:
+            u = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+        return np.tile(np.clip(u, lo, hi), (self.horizon, 1))
+
+    def reset(self, seed: int | None = None) -> None:
+        """Restore the regularization schedule (iLQG is deterministic; ``seed`` is unused)."""
+        self.regularization = self.config.regularization_init
+        self._mu_step = 1.0
+
+    def plan(self, x: Any, U_init: Any = None, reference: Any = None) -> Plan:
+        """Optimize the control sequence from state ``x``.
+
+        Parameters
+        ----------
+        x : array_like, shape (nx,)
+            Current state; must be finite.
+        U_init : array_like, shape (H, nu), optional
+            Initial controls (clipped to the bounds); :meth:`default_inputs`
+            when omitted.
+        reference : array_like, shape (H+1, nr), optional
+            Cost references for steps 0..H; the cost's default otherwise.
+
+        Returns
+        -------
+        Plan
+            ``inputs (H, nu)`` within the bounds, ``states (H+1, nx)``,
+            predicted ``cost``, ``status`` (``"converged"``,
+            ``"max_iterations"`` or ``"kept last good plan: ..."``),
+            ``iterations``, ``solve_time`` [s] and ``gains (H, nu, nx)``.
+            Never contains NaN.
+        """
+        start = time.perf_counter()
+        x = as_vector(x, "x", self.nx)
+        if U_init is None:
+            U = self.default_inputs()
+        else:
+            U = np.clip(as_matrix(U_init, "U_init", (self.horizon, self.nu)), *self._bounds)
+        R = self.cost.references(self.horizon, reference)
+        U, X, J, K, status, iterations = self._optimize(x, U, R)
+        return Plan(U, X, J, status, iterations, time.perf_counter() - start, K)
+
+    @property
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.model.u_min, self.model.u_max
+
+    # ------------------------------------------------------------------ the iteration
+    def _optimize(self, x: np.ndarray, U: np.ndarray, R: np.ndarray):
+        cfg = self.config
+        out = self._out
+        self._iterate(x, U, R, self.regularization)
+        X = out[0].copy()
+        J = float(out[1][0])
+        if not (math.isfinite(J) and np.isfinite(X).all()):
+            return self._nominal_trouble(x, R)
+        K = None
+        status = "max_iterations"
+        iterations = 0
+        evaluated = True  # the call above already evaluated the first iteration
+        while iterations < cfg.max_iterations:
+            if not evaluated:
+                self._iterate(x, U, R, self.regularization)
+            evaluated = False
+            J_nominal, dV1, dV2, bad = out[1].tolist()
+            if bad != 0:  # Q_uu + mu I not positive definite: raise mu, redo the backward pass
+                if not self._increase():
+                    status = "kept last good plan: regularization exceeded its maximum"
+                    break
+                continue
+            iterations += 1
+            K = out[2].transpose(0, 2, 1).copy()
+            expected = -(dV1 + dV2)
+            if not expected >= cfg.tolerance * (1 + abs(J_nominal)):  # also catches NaN
+                self._decrease()
+                status = "converged"
+                break
+            best = self._select_step(J_nominal, dV1, dV2)
+            if best is None:
+                if not self._increase():
+                    status = "kept last good plan: no line-search step reduced the cost"
+                    break
+                continue
+            U = out[4][best].copy()
+            X = np.empty((self.horizon + 1, self.nx))
+            X[0] = x
+            X[1:] = out[3][best]
+            J = float(out[5][best])
+            self._decrease()
+            if J_nominal - J < cfg.tolerance * (1 + abs(J_nominal)):
+                status = "converged"
+                break
+        if K is None or not np.isfinite(K).all():
+            K = np.zeros((self.horizon, self.nu, self.nx))
+        return U, X, J, K, status, iterations
+
+    def _select_step(self, J: float, dV1: float, dV2: float) -> int | None:
+        """Index of the largest accepted line-search step, or ``None``.
+
+        Accepted: finite candidate whose ratio of actual to expected reduction
+        ``(J - J_a) / -(a dV1 + a^2 dV2)`` lies in ``acceptance_ratio`` (the sign
+        of the actual reduction when none is expected).
+        """
+        low, high = self.config.acceptance_ratio
+        for i, (a, J_a) in enumerate(zip(self._alpha_list, self._out[5].tolist(), strict=True)):
+            if not math.isfinite(J_a):
+                continue
+            expected = -(a * dV1 + a * a * dV2)
+            actual = J - J_a
+            ratio = actual / expected if expected > 0 else float(np.sign(actual))
+            if low < ratio <= high and np.isfinite(self._out[3][i]).all():
+                return i
+        return None
+
+    def _nominal_trouble(self, x: np.ndarray, R: np.ndarray):
+        """The rollout of ``U`` is not finite: fall back to the default inputs."""
+        fallback = self.default_inputs()
+        self._iterate(x, fallback, R, self.regularization)
+        X, J = self._out[0].copy(), float(self._out[1][0])
+        K = np.zeros((self.horizon, self.nu, self.nx))
+        if np.isfinite(J) and np.all(np.isfinite(X)):
+            status = "kept last good plan: non-finite rollout of U_init, used default inputs"
+            return fallback, X, J, K, status, 0
+        status = "kept last good plan: non-finite model rollout from x; states are x repeated"
+        return fallback, np.tile(x, (self.horizon + 1, 1)), math.inf, K, status, 0
+
+    def _increase(self) -> bool:
+        """Grow ``mu`` (Tassa et al. 2012); ``False`` when it passes the maximum."""
+        cfg = self.config
+        self._mu_step = max(self._mu_step * cfg.regularization_factor, cfg.regularization_factor)
+        self.regularization = max(self.regularization * self._mu_step, cfg.regularization_min)
+        if self.regularization > cfg.regularization_max:
+            self.regularization = cfg.regularization_max
+            return False
+        return True
+
+    def _decrease(self) -> None:
+        cfg = self.config
+        factor = cfg.regularization_factor
+        self._mu_step = min(self._mu_step / factor, 1 / factor)
+        keep = self.regularization > cfg.regularization_min
+        self.regularization = self.regularization * self._mu_step if keep else 0.0
+
+    def __repr__(self) -> str:
+        return (
+            f"ILQG(model={self.model!r}, horizon={self.horizon}, native={self.native}, "
+            f"second_order={self.config.second_order})"
+        )
+
+
+__all__ = [
+    "ILQG",
+    "ILQGConfig",
+    "backward_step_function",
+    "box_qp",
+    "cholesky",
+    "cholesky_solve",
+    "forward_step_function",
+    "iteration_function",
+]

@@ -1,0 +1,133 @@
+"""The experts of the protocol as receding-horizon controllers.
+
+:func:`build_expert` returns an :class:`~octoolbox.controllers.base.MPC`
+around an iLQG or MPPI planner built on the task's *nominal* model (RK4 at
+``task.dt``) and cost; simulate it on any (perturbed) plant. Defaults per
+plant and controller are in :data:`EXPERT_DEFAULTS`:
+
+- quadcopter, iLQG: ``H = 20`` (the learners' horizon), one iteration per
+  MPC step, warm-started by shifting (protocol);
+- cart-pole, iLQG: ``H = 40`` (2 s; a longer horizon than the protocol's 20
+  is allowed and reported as such), two iterations per step. The first
+  warm start is a constant push of :data:`SWINGUP_PUSH` N: at the hanging
+  equilibrium every derivative of the swing-up cost vanishes, so a plan of
+  zeros would stay there;
+- MPPI (the cart-pole expert of the paper): ``H = 20``, one iteration,
+  :func:`octoolbox.controllers.mppi.mppi_expert`'s tuned settings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from octoolbox.controllers.base import MPC
+from octoolbox.errors import check_choice
+from octoolbox.tasks import Task
+
+CONTROLLERS = ("ilqg", "mppi")
+DEFAULT_CONTROLLER = {"quadcopter": "ilqg", "cartpole": "mppi"}
+SWINGUP_PUSH = 0.1  # N, the cart-pole iLQG expert's first warm start
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertDefaults:
+    """Default settings of one expert."""
+
+    horizon: int
+    """Planning horizon ``H`` [steps]."""
+    iterations: int
+    """Solver iterations per MPC step."""
+
+
+EXPERT_DEFAULTS = {
+    ("quadcopter", "ilqg"): ExpertDefaults(horizon=20, iterations=1),
+    ("cartpole", "ilqg"): ExpertDefaults(horizon=40, iterations=2),
+    ("quadcopter", "mppi"): ExpertDefaults(horizon=20, iterations=1),
+    ("cartpole", "mppi"): ExpertDefaults(horizon=20, iterations=1),
+}
+
+
+def default_controller(task: Task) -> str:
+    """The protocol's expert for the task's plant: ``"ilqg"`` (quadcopter), ``"mppi"``."""
+    return DEFAULT_CONTROLLER.get(task.plant.name, "ilqg")
+
+
+def expert_defaults(task: Task, controller: str) -> ExpertDefaults:
+    """Default horizon and iterations of ``controller`` on ``task``."""
+    check_choice(controller, "controller", CONTROLLERS)
+    return EXPERT_DEFAULTS.get((task.plant.name, controller), ExpertDefaults(20, 1))
+
+
+def build_expert(
+    task: Task,
+    controller: str | None = None,
+    horizon: int | None = None,
+    iterations: int | None = None,
+    seed: int | None = 0,
+    compile: str = "auto",
+) -> MPC:
+    """A receding-horizon expert for ``task``.
+
+    Parameters
+    ----------
+    task : Task
+        Supplies the nominal model, the cost and the reference.
+    controller : {"ilqg", "mppi"}, optional
+        Default: :func:`default_controller`.
+    horizon, iterations : int, optional
+        Default: :data:`EXPERT_DEFAULTS`.
+    seed : int, optional
+        Seed of the planner's randomness (MPPI; iLQG is deterministic).
+    compile : {"auto", "jit", "none"}
+        Native code for iLQG (see :mod:`octoolbox.compile`).
+
+    Returns
+    -------
+    MPC
+        ``mpc(x, t) -> u``; ``mpc.planner`` is the ILQG or MPPI planner (an
+        ILQG planner has ``compile_seconds``).
+
+    Raises
+    ------
+    ValueError
+        Unknown controller, or ``"mppi"`` when its module cannot be imported.
+    """
+    controller = default_controller(task) if controller is None else controller
+    defaults = expert_defaults(task, controller)
+    horizon = defaults.horizon if horizon is None else horizon
+    iterations = defaults.iterations if iterations is None else iterations
+    U_init = None
+    if controller == "ilqg":
+        from octoolbox.controllers.ilqg import ILQG, ILQGConfig
+
+        config = ILQGConfig(max_iterations=iterations, compile=compile)
+        planner = ILQG(task.model(), task.cost, horizon, config)
+        if task.plant.name == "cartpole":
+            U_init = np.clip(
+                planner.default_inputs() + SWINGUP_PUSH, task.plant.u_min, task.plant.u_max
+            )
+    else:
+        try:
+            from octoolbox.controllers.mppi import mppi_expert
+        except ImportError as exc:
+            raise ValueError(
+                f"controller 'mppi' is not available ({exc}); allowed now: 'ilqg'"
+            ) from exc
+        seed0 = 0 if seed is None else seed
+        planner = mppi_expert(task, horizon=horizon, seed=seed0, iterations=iterations)
+    mpc = MPC(planner, reference=task.reference, U_init=U_init)
+    mpc.reset(seed)
+    return mpc
+
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_CONTROLLER",
+    "EXPERT_DEFAULTS",
+    "ExpertDefaults",
+    "build_expert",
+    "default_controller",
+    "expert_defaults",
+]
