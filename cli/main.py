@@ -16,8 +16,10 @@ def main() -> None:
 
 def _register() -> None:
     from cli.expert import expert
+    from cli.imitate import imitate
 
     main.add_command(expert)
+    main.add_command(imitate)
 
 
 _register()

@@ -17,6 +17,9 @@ _LAZY = {
     "ILQGConfig": "octoolbox.controllers.ilqg",
     "MPPI": "octoolbox.controllers.mppi",
     "MPPIConfig": "octoolbox.controllers.mppi",
+    "MPPIBatchController": "octoolbox.controllers.mppi",
+    "mppi_expert": "octoolbox.controllers.mppi",
+    "mppi_update": "octoolbox.controllers.mppi",
 }
 
 

@@ -1,0 +1,128 @@
+"""PI-Net training-step time and peak memory versus planning iterations ``U``.
+
+Usage::
+
+    python bench/pinet.py [--batch 64] [--samples 100] [--horizon 20] [--iterations 1 10 50]
+
+For each ``U`` a fresh subprocess builds the cart-pole PI-Net (64 + 64
+units), runs warm-up steps, then times ``--steps`` training steps (forward,
+backward, Adam) at ``torch.set_num_threads(1)``. The naive eager reference
+(``--naive``: an ``nn.RNNCell`` and an ``nn.Sequential`` called per horizon
+step, autograd through everything) is timed the same way.
+
+Memory: the peak resident set size of the subprocess (``ru_maxrss``) during
+the timed steps minus the resident size just before them, i.e. the extra
+memory a training step needs (activations kept for backward, gradients,
+temporaries), as the operating system sees it. ``tracemalloc`` cannot see
+torch's allocations; on CUDA, ``torch.cuda.max_memory_allocated`` is used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
+            naive: bool, device: str) -> dict:
+    import torch
+
+    from learn.policies import PolicyConfig, PolicySpec, build_policy
+
+    torch.set_num_threads(1)
+    spec = PolicySpec(4, 1, horizon, (-20.0,), (20.0,))
+    net = build_policy(spec, PolicyConfig("pinet", samples=samples, iterations=iterations),
+                       seed=0).to(device)
+    x = torch.randn(batch, 4, device=device)
+    U = torch.randn(batch, horizon, 1, device=device)
+    T = torch.randn(batch, horizon, 1, device=device)
+    if naive:
+        from octoolbox.controllers.mppi import mppi_update
+
+        cell = torch.nn.RNNCell(1, 64).to(device)
+        cost = torch.nn.Sequential(torch.nn.Linear(65, 64), torch.nn.Tanh(),
+                                   torch.nn.Linear(64, 1)).to(device)
+        params = [*cell.parameters(), *cost.parameters()]
+
+        def loss_fn():
+            Un = U
+            for _ in range(iterations):
+                eps = torch.randn(batch, samples, horizon, 1, device=device) * 0.5
+                V = (Un[:, None] + eps).reshape(batch * samples, horizon, 1)
+                h = torch.nn.functional.pad(x, (0, 60)).repeat_interleave(samples, 0)
+                S = 0
+                for j in range(horizon):
+                    h = cell(V[:, j], h)
+                    S = S + cost(torch.cat([h, V[:, j]], 1))
+                Un = mppi_update(Un, eps, S.view(batch, samples), 1.0)
+            return ((Un - T) ** 2).mean()
+    else:
+        params = list(net.parameters())
+
+        def loss_fn():
+            return net.loss({"x": x, "U": U, "target": T})
+
+    opt = torch.optim.Adam(params, lr=1e-3)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        loss_fn().backward()
+        opt.step()
+
+    step()
+    step()
+    cuda = device.startswith("cuda")
+    if cuda:
+        torch.cuda.synchronize()
+        torch.cuda.reset_peak_memory_stats()
+        base = torch.cuda.memory_allocated()
+    else:
+        base = _rss_mb()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step()
+    if cuda:
+        torch.cuda.synchronize()
+    ms = (time.perf_counter() - t0) / steps * 1e3
+    if cuda:
+        peak = (torch.cuda.max_memory_allocated() - base) / 2**20
+    else:
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - base
+    return {"U": iterations, "naive": naive, "batch": batch, "K": samples, "H": horizon,
+            "ms_per_step": round(ms, 1), "peak_extra_MB": round(peak, 1), "device": device}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--samples", type=int, default=100)
+    ap.add_argument("--horizon", type=int, default=20)
+    ap.add_argument("--iterations", type=int, nargs="+", default=[1, 10, 50])
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--naive", action="store_true", help="also time the naive reference (U=1)")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        print(json.dumps(measure(**json.loads(args.child))))
+        return
+    runs = [(u, False) for u in args.iterations] + ([(1, True)] if args.naive else [])
+    for u, naive in runs:
+        spec = dict(batch=args.batch, samples=args.samples, horizon=args.horizon, iterations=u,
+                    steps=max(1, args.steps if u < 10 else 2), naive=naive, device=args.device)
+        out = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)],
+                             capture_output=True, text=True, check=True)
+        print(out.stdout.strip().splitlines()[-1], flush=True)
+
+
+if __name__ == "__main__":
+    main()

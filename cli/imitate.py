@@ -1,0 +1,94 @@
+"""``octool imitate``: train a policy by (MPC-)DAgger from an MPC expert.
+
+Resolves a preset (``quick`` for a CPU, ``paper`` = the protocol) plus
+overrides into a run configuration, writes it to ``--out/config.json`` and
+runs :func:`learn.dagger.run`: per-iteration metrics go to
+``--out/metrics.jsonl`` and the chosen policy to ``--out/policy.pt``. A run
+killed at any point continues with ``--resume``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import click
+
+PLANTS = ("cartpole", "quad")
+POLICIES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
+ALGOS = ("mpc-dagger", "dagger", "supervised")
+
+
+@click.command("imitate", context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--plant", "plant", type=click.Choice(PLANTS), default="cartpole", show_default=True)
+@click.option("--task", "task", default=None,
+              help="swingup (cartpole); circle or fig8 (quad). Default: the plant's first.")
+@click.option("--policy", type=click.Choice(POLICIES), required=True, help="Policy to train.")
+@click.option("--algo", type=click.Choice(ALGOS), default=None,
+              help="Default: mpc-dagger for sequence policies, dagger for rnn/fnn.")
+@click.option("--preset", type=click.Choice(["quick", "paper"]), default="quick",
+              show_default=True, help="quick: CPU-sized; paper: the protocol (GPU).")
+@click.option("--iterations", type=click.IntRange(min=1), default=None,
+              help="DAgger iterations (beta schedule resampled).")
+@click.option("--epochs", type=click.IntRange(min=1), default=None,
+              help="Training epochs per iteration.")
+@click.option("--episodes", type=click.IntRange(min=1), default=None,
+              help="Training episodes per iteration (one batch).")
+@click.option("--samples", type=click.IntRange(min=1), default=None,
+              help="PI-Net's training rollouts K (pinet only).")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", type=click.Path(file_okay=False), required=True, help="Run directory.")
+@click.option("--resume", is_flag=True, help="Continue the run in --out.")
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+def imitate(
+    plant: str, task: str | None, policy: str, algo: str | None, preset: str,
+    iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
+    device: str, seed: int, out: str, resume: bool, quiet: bool,
+) -> None:
+    """Train POLICY by imitation of the task's MPC expert."""
+    from learn.dagger import RunDirError, check_combination, default_algorithm, run
+    from learn.presets import resolve
+    from octoolbox.tasks import task_names
+
+    names = task_names(plant)
+    task = task or names[0]
+    if task not in names:
+        raise click.BadParameter(
+            f"{task!r} is not a task of {plant!r}; allowed: {', '.join(names)}",
+            param_hint="'--task'",
+        )
+    algo = algo or default_algorithm(policy)
+    try:
+        check_combination(policy, algo)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    if samples is not None and policy != "pinet":
+        raise click.UsageError(
+            f"--samples (PI-Net's K) applies to --policy pinet only; got {policy!r}"
+        )
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise click.UsageError("--device cuda: no CUDA device is available to torch")
+    config = resolve(plant, task, policy, algo, preset, iterations=iterations, epochs=epochs,
+                     episodes=episodes, samples=samples, seed=seed, device=device)
+    start = time.perf_counter()
+    try:
+        result = run(config, out, resume=resume, progress=not quiet)
+    except RunDirError as exc:
+        raise click.UsageError(str(exc)) from None
+    best = next(m for m in result.metrics if m["iteration"] == result.best_iteration) \
+        if result.metrics else {}
+    summary = {
+        "out": str(Path(out)), "best_iteration": result.best_iteration,
+        "val_success": best.get("val_success"), "val_cost": best.get("val_cost"),
+        "seconds": time.perf_counter() - start,
+    }
+    click.echo(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    imitate()

@@ -1,0 +1,120 @@
+"""Trained policies as controllers for ``octoolbox.simulation``.
+
+:class:`PolicyController` is a batch controller (``batched = True``):
+``U (B, nu) = controller(X (B, nx), t (B,))``, like the toolbox's experts.
+It keeps each trial's warm start (sequence policies: the last output,
+shifted by one and padded with its last control, Alg. 2) or hidden state
+(the ``rnn`` policy); :meth:`reset` starts new episodes. A single state
+``x (nx,)`` is accepted as a batch of one, so it also works with
+``simulate``. Outputs are clamped to the plant's input bounds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from learn.policies import Policy
+from octoolbox.controllers import shift_and_pad
+
+
+class PolicyController:
+    """Closed-loop controller of a trained policy (see module docstring).
+
+    Parameters
+    ----------
+    policy : Policy
+    samples, iterations : int, optional
+        PI-Net only: ``K`` and ``U`` at run time (default: the policy's config).
+    device : str or torch.device, optional
+        Where the policy runs; default: where its parameters are.
+    seed : int
+        Seeds PI-Net's sampling on :meth:`reset` without seeds.
+
+    Attributes
+    ----------
+    last_input : ndarray (B, H, nu) or None
+        The sequence the policy was given at the last call (sequence policies).
+    last_output : ndarray (B, H, nu) or (B, 1, nu)
+        The policy's last output, clamped to the bounds.
+    """
+
+    batched = True
+
+    def __init__(
+        self,
+        policy: Policy,
+        samples: int | None = None,
+        iterations: int | None = None,
+        device: str | torch.device | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.policy = policy.eval()
+        self.device = torch.device(device) if device is not None else _device_of(policy)
+        self.policy.to(self.device)
+        self.kind = policy.kind
+        self._kwargs: dict[str, Any] = {}
+        if samples is not None or iterations is not None:
+            if policy.config.name != "pinet":
+                raise ValueError(
+                    f"samples/iterations apply to PI-Net only; policy is {policy.config.name!r}"
+                )
+            self._kwargs = {"samples": samples, "iterations": iterations}
+        self.seed = int(seed)
+        self._lo = torch.as_tensor(policy.spec.u_min, dtype=torch.float32, device=self.device)
+        self._hi = torch.as_tensor(policy.spec.u_max, dtype=torch.float32, device=self.device)
+        self.reset()
+
+    def reset(self, seeds: int | Sequence[int] | None = None) -> None:
+        """Start new episodes: forget warm starts / hidden states, reseed PI-Net's noise."""
+        if seeds is None:
+            seed = self.seed
+        elif isinstance(seeds, (int, np.integer)):
+            seed = int(seeds)
+        else:
+            seed = int(np.random.SeedSequence([int(s) for s in seeds]).generate_state(1)[0])
+        self._generator = torch.Generator(device=self.device).manual_seed(seed)
+        self._U: torch.Tensor | None = None
+        self._h: torch.Tensor | None = None
+        self.last_input: np.ndarray | None = None
+        self.last_output: np.ndarray | None = None
+
+    @torch.no_grad()
+    def __call__(self, X: Any, t: Any = None) -> np.ndarray:
+        """Controls ``(B, nu)`` for states ``X (B, nx)`` (or ``(nu,)`` for ``x (nx,)``)."""
+        X = np.asarray(X, float)
+        single = X.ndim == 1
+        x = torch.as_tensor(np.atleast_2d(X), dtype=torch.float32, device=self.device)
+        if self.kind == "sequence":
+            if self._U is None or self._U.shape[0] != x.shape[0]:
+                self._U = self.policy.initial_sequence(x.shape[0]).to(self.device)
+            self.last_input = self._U.cpu().numpy()
+            extra = dict(self._kwargs, generator=self._generator) if self._is_pinet else {}
+            out = self._clamp(self.policy(x, self._U, **extra))
+            self._U = torch.as_tensor(
+                shift_and_pad(out.cpu().numpy()), dtype=torch.float32, device=self.device
+            )
+        elif self.kind == "recurrent":
+            seq, self._h = self.policy(x[:, None], self._h)
+            out = self._clamp(seq)
+        else:
+            out = self._clamp(self.policy(x))[:, None]
+        self.last_output = out.cpu().numpy().astype(float)
+        u = self.last_output[:, 0]
+        return u[0] if single else u
+
+    @property
+    def _is_pinet(self) -> bool:
+        return self.policy.config.name == "pinet"
+
+    def _clamp(self, U: torch.Tensor) -> torch.Tensor:
+        return torch.maximum(torch.minimum(U, self._hi), self._lo)
+
+
+def _device_of(policy: Policy) -> torch.device:
+    for p in policy.parameters():
+        return p.device
+    return torch.device("cpu")

@@ -1,0 +1,495 @@
+"""Vanilla DAgger (Alg. 1), MPC-DAgger (Alg. 2) and the supervised baseline, resumable.
+
+One loop serves every algorithm, expert and policy. Iteration ``i`` with
+mixing probability ``beta_i``:
+
+1. Roll out ``episodes`` training episodes as one batch: at each step and
+   in each episode, query the expert (warm-started with its own previous
+   plan, shifted and padded) and the learner (warm-started with its own
+   previous output, Alg. 2; or its carried hidden state), and apply the
+   expert's first control with probability ``beta_i`` (a seeded draw per
+   episode and step), else the learner's. Every visited state is labelled
+   with the expert's sequence.
+2. Aggregate the episodes into the dataset (fit the normalization on the
+   first dataset).
+3. Train the policy on the whole aggregated dataset (minibatch Adam,
+   continuing from the previous iteration's weights and optimizer state).
+4. Score the policy alone on fixed held-out validation episodes; the
+   returned policy is the best iteration by (success rate, then mean cost).
+
+The algorithms differ only in the beta schedule and in which policies they
+accept: ``mpc-dagger`` trains sequence policies, ``dagger`` reactive and
+recurrent ones, ``supervised`` any policy with ``beta = 1`` throughout
+(expert-visited states only).
+
+Run directory (``out``)::
+
+    config.json       the resolved RunConfig
+    dataset.npz       the aggregated dataset (tagged by iteration)
+    state.pt          the commit record: last completed iteration, policy,
+                      optimizer, metrics, best iteration
+    policies/iter_NNN.pt, policy.pt (the best)
+    metrics.jsonl     one JSON line per completed iteration
+
+Every file is written to a temporary name and renamed, and ``state.pt`` is
+written last, so a run killed at any moment resumes from its last completed
+iteration: data of a half-finished iteration is dropped (by its tag) and
+recollected identically, because every random draw of iteration ``i`` comes
+from a seed derived from ``(seed, i)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from learn.controllers import PolicyController
+from learn.datasets import Dataset
+from learn.evaluation import Evaluation, evaluate
+from learn.experts import ExpertConfig, SequenceExpert, make_expert
+from learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
+from learn.training import TrainConfig, make_optimizer, train
+from octoolbox.controllers import shift_and_pad
+from octoolbox.simulation import simulate_batch
+from octoolbox.tasks import make_task
+
+ALGORITHMS = ("mpc-dagger", "dagger", "supervised")
+PROTOCOL_BETAS = (
+    1.0, 0.8, 0.7, 0.6, 0.5, 0.45, 0.4, 0.35, 0.30, 0.25, 0.2, 0.18, 0.16, 0.14, 0.12, 0.10,
+    0.08, 0.06, 0.04, 0.02, 0.0, 0.0, 0.0,
+)
+_VALIDATION_STREAM = 10**6  # seed-sequence key of the validation episodes
+
+
+class RunDirError(ValueError):
+    """The run directory cannot be used with the requested configuration."""
+
+
+# ============================================================================ configuration
+def default_algorithm(policy: str) -> str:
+    """``mpc-dagger`` for sequence policies, ``dagger`` for reactive and recurrent ones."""
+    return "mpc-dagger" if policy_kind(policy) == "sequence" else "dagger"
+
+
+def check_combination(policy: str, algo: str) -> None:
+    """Raise ``ValueError`` if ``algo`` cannot train ``policy``."""
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algo {algo!r}; allowed: {', '.join(map(repr, ALGORITHMS))}")
+    kind = policy_kind(policy)
+    if algo == "mpc-dagger" and kind != "sequence":
+        raise ValueError(
+            f"algo 'mpc-dagger' trains sequence policies (pinet, mpc-rnn, mpc-fnn); "
+            f"{policy!r} is {kind}: use 'dagger' or 'supervised'"
+        )
+    if algo == "dagger" and kind == "sequence":
+        raise ValueError(
+            f"algo 'dagger' trains reactive policies (rnn, fnn); {policy!r} is a sequence "
+            f"policy: use 'mpc-dagger' or 'supervised'"
+        )
+
+
+def beta_schedule(iterations: int, algo: str = "mpc-dagger") -> tuple[float, ...]:
+    """One beta per iteration.
+
+    ``supervised``: all 1. Otherwise the protocol's 23 values for 23 iterations,
+    and for any other count the protocol schedule resampled at evenly spaced
+    positions (first 1.0, last 0.0 when ``iterations >= 2``).
+    """
+    if not isinstance(iterations, (int, np.integer)) or iterations < 1:
+        raise ValueError(f"iterations must be a positive integer; got {iterations!r}")
+    if algo == "supervised":
+        return (1.0,) * iterations
+    if iterations == 1:
+        return (PROTOCOL_BETAS[0],)
+    last = len(PROTOCOL_BETAS) - 1
+    idx = np.rint(np.linspace(0, last, iterations)).astype(int)
+    return tuple(float(PROTOCOL_BETAS[i]) for i in idx)
+
+
+@dataclasses.dataclass(frozen=True)
+class DaggerConfig:
+    """The imitation algorithm.
+
+    Attributes
+    ----------
+    algo : str
+        ``"mpc-dagger"``, ``"dagger"`` or ``"supervised"``.
+    iterations : int
+        DAgger iterations (protocol: 23).
+    episodes : int
+        Training episodes per iteration, run as one batch (protocol: 64).
+    val_episodes : int
+        Held-out validation episodes (test length), the same every iteration.
+    """
+
+    algo: str
+    iterations: int = 23
+    episodes: int = 64
+    val_episodes: int = 32
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            allowed = ", ".join(map(repr, ALGORITHMS))
+            raise ValueError(f"unknown algo {self.algo!r}; allowed: {allowed}")
+        for name in ("iterations", "episodes", "val_episodes"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"DaggerConfig.{name} must be a positive integer; got {v!r}")
+
+    @property
+    def betas(self) -> tuple[float, ...]:
+        return beta_schedule(self.iterations, self.algo)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines an imitation run (``config.json``)."""
+
+    plant: str
+    task: str
+    preset: str
+    seed: int
+    device: str
+    policy: PolicyConfig
+    expert: ExpertConfig
+    dagger: DaggerConfig
+    train: TrainConfig
+
+    def __post_init__(self) -> None:
+        check_combination(self.policy.name, self.dagger.algo)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunConfig:
+        return cls(
+            **{k: d[k] for k in ("plant", "task", "preset", "seed", "device")},
+            policy=PolicyConfig(**d["policy"]),
+            expert=ExpertConfig(**d["expert"]),
+            dagger=DaggerConfig(**d["dagger"]),
+            train=TrainConfig(**d["train"]),
+        )
+
+
+# ============================================================================ collection
+class MixingController:
+    """Batch controller that mixes expert and learner and records the labels (Alg. 1/2).
+
+    Parameters
+    ----------
+    expert : SequenceExpert
+    learner : PolicyController
+    beta : float
+        Probability of applying the expert's control, per episode and step.
+    rng : numpy.random.Generator
+        Source of the mixing draws.
+    progress : callable, optional
+        Called with 1 after every step.
+    """
+
+    batched = True
+
+    def __init__(
+        self,
+        expert: SequenceExpert,
+        learner: PolicyController,
+        beta: float,
+        rng: np.random.Generator,
+        progress: Callable[[int], None] | None = None,
+    ) -> None:
+        self.expert = expert
+        self.learner = learner
+        self.beta = float(beta)
+        self.rng = rng
+        self.progress = progress
+        self.records: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
+        self._U: np.ndarray | None = None
+
+    def reset(self, seeds: Any = None) -> None:
+        self.records = []
+        self._U = None
+        self.learner.reset(seeds)
+
+    def __call__(self, X: np.ndarray, t: np.ndarray) -> np.ndarray:
+        if self._U is None:
+            self._U = self.expert.initial_sequence(X.shape[0])
+        plan = self.expert.plan_batch(X, self._U, t)
+        self._U = shift_and_pad(plan)
+        u_learner = self.learner(X, t)
+        self.records.append((X.copy(), plan, self.learner.last_input))
+        use_expert = self.rng.random(X.shape[0]) < self.beta
+        if self.progress is not None:
+            self.progress(1)
+        return np.where(use_expert[:, None], plan[:, 0], u_learner)
+
+
+def collect(
+    task: Any,
+    expert: SequenceExpert,
+    learner: PolicyController,
+    beta: float,
+    episodes: int,
+    iteration: int,
+    seed: int,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[Dataset, Evaluation]:
+    """Roll out ``episodes`` training episodes of iteration ``iteration`` as one batch.
+
+    Returns the new episodes (tagged ``iteration``) and their protocol score.
+    """
+    s_x0, s_mix, s_expert, s_learner = _iteration_seeds(seed, iteration).spawn(4)
+    X0, t0 = task.sample_initial_states(episodes, np.random.default_rng(s_x0))
+    expert.reset(int(s_expert.generate_state(1)[0] % 2**31))
+    mixer = MixingController(expert, learner, beta, np.random.default_rng(s_mix), progress)
+    mixer.reset([int(s) for s in s_learner.generate_state(episodes)])
+    batch = simulate_batch(task.plant, mixer, X0, task.train_steps, task.dt, t0=t0)
+    states = np.stack([r[0] for r in mixer.records], 1)
+    plans = np.stack([r[1] for r in mixer.records], 1)
+    if mixer.records[0][2] is None:
+        learner_in = np.zeros_like(plans)
+    else:
+        learner_in = np.stack([r[2] for r in mixer.records], 1)
+    T = states.shape[1]
+    valid = np.all(np.isfinite(batch.states[:, :T]), axis=2)
+    data = Dataset(
+        np.where(valid[..., None], states, np.nan).astype(np.float32),
+        plans.astype(np.float32),
+        learner_in.astype(np.float32),
+        valid,
+        np.full(episodes, iteration, np.int32),
+    )
+    from learn.evaluation import score
+
+    return data, score(task, batch.states, batch.diverged)
+
+
+def _iteration_seeds(seed: int, iteration: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence([int(seed), int(iteration)])
+
+
+def _int_seed(ss: np.random.SeedSequence) -> int:
+    return int(ss.generate_state(1)[0] % 2**31)
+
+
+# ============================================================================ files
+def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def save_torch(obj: Any, path: Path) -> None:
+    """``torch.save`` atomically (temporary file, then ``os.replace``)."""
+    _atomic_write(Path(path), lambda tmp: torch.save(obj, tmp))
+
+
+def save_text(text: str, path: Path) -> None:
+    """Write ``text`` atomically."""
+    _atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text))
+
+
+def _config_diff(saved: dict[str, Any], wanted: dict[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for key in sorted(set(saved) | set(wanted)):
+        a, b = saved.get(key), wanted.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _config_diff(a, b, f"{prefix}{key}.")
+        elif a != b and not (isinstance(a, list) and tuple(a) == b):
+            out.append(f"{prefix}{key}: run dir has {a!r}, requested {b!r}")
+    return out
+
+
+# ============================================================================ the run
+@dataclasses.dataclass(frozen=True)
+class RunResult:
+    """What :func:`run` returns: the best policy and the per-iteration metrics."""
+
+    policy: Policy
+    best_iteration: int
+    metrics: list[dict[str, Any]]
+    out: Path
+
+
+def spec_for(config: RunConfig, task: Any) -> PolicySpec:
+    return PolicySpec.from_task(task, config.expert.horizon)
+
+
+def run(
+    config: RunConfig,
+    out: str | os.PathLike,
+    resume: bool = False,
+    *,
+    task: Any = None,
+    expert: SequenceExpert | None = None,
+    progress: bool = True,
+    hook: Callable[[str, int], None] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> RunResult:
+    """Run (or resume) imitation learning as configured; files under ``out``.
+
+    Parameters
+    ----------
+    config : RunConfig
+    out : path
+        Run directory. A directory holding a run needs ``resume=True``, and
+        then the same configuration (``device`` aside).
+    resume : bool
+        Continue from the last completed iteration.
+    task, expert : optional
+        Overrides of ``make_task(config.plant, config.task)`` and of the
+        configured expert (tests use a stand-in).
+    progress : bool
+        tqdm bars for collection and training.
+    hook : callable, optional
+        ``hook(stage, iteration)`` after each stage (``"collected"``,
+        ``"trained"``, ``"validated"``, ``"dataset-saved"``, ``"committed"``);
+        tests raise from it to simulate a kill.
+    log : callable, optional
+        Receives one human-readable line per event (default: ``tqdm.write``).
+    """
+    log = log or tqdm.write
+    out = Path(out)
+    task = task or make_task(config.plant, config.task)
+    wanted = config.to_dict()
+    state_path, config_path = out / "state.pt", out / "config.json"
+    device = torch.device(config.device)
+
+    if state_path.exists() or config_path.exists():
+        if not resume:
+            raise RunDirError(
+                f"run directory {str(out)!r} already holds a run; pass --resume to continue "
+                f"it or choose another --out"
+            )
+        saved = json.loads(config_path.read_text())
+        diff = [d for d in _config_diff(saved, wanted) if not d.startswith("device:")]
+        if diff:
+            raise RunDirError(
+                f"cannot resume {str(out)!r}: its configuration differs from the requested one:\n  "
+                + "\n  ".join(diff)
+            )
+    out.mkdir(parents=True, exist_ok=True)
+    save_text(json.dumps(wanted, indent=2) + "\n", config_path)
+
+    spec = spec_for(config, task)
+    policy = build_policy(spec, config.policy, seed=config.seed).to(device)
+    optimizer = make_optimizer(policy, config.train)
+    log(f"policy {config.policy.name}: {policy.parameter_count} parameters")
+    metrics: list[dict[str, Any]] = []
+    best: dict[str, Any] | None = None
+    start_iteration = 0
+    data = Dataset.empty(task.train_steps, spec.nx, spec.horizon, spec.nu)
+    if resume and state_path.exists():
+        state = torch.load(state_path, map_location=device, weights_only=True)
+        policy.load_state_dict(state["policy"]["state_dict"])
+        optimizer.load_state_dict(state["optimizer"])
+        metrics, best = list(state["metrics"]), state["best"]
+        start_iteration = int(state["iteration"]) + 1
+        data = Dataset.load(out / "dataset.npz").upto(start_iteration - 1)
+        _write_outputs(out, metrics, best)
+        log(f"resuming {str(out)!r} after iteration {start_iteration - 1}: {data.size} samples")
+
+    if expert is None:
+        expert = make_expert(task, config.expert, config.dagger.episodes, config.device)
+    betas = config.dagger.betas
+    val_seed = _int_seed(np.random.SeedSequence([config.seed, _VALIDATION_STREAM]))
+    _hook = hook or (lambda stage, i: None)
+
+    for i in range(start_iteration, config.dagger.iterations):
+        t_start = time.perf_counter()
+        learner = PolicyController(policy, device=device)
+        with tqdm(total=task.train_steps, desc=f"iter {i} collect (beta={betas[i]:.2f})",
+                  disable=not progress, leave=False) as bar:
+            new, expert_score = collect(
+                task, expert, learner, betas[i], config.dagger.episodes, i, config.seed,
+                bar.update,
+            )
+        data = data.concat(new)
+        _hook("collected", i)
+        t_collect = time.perf_counter() - t_start
+
+        if not bool(policy.normalizer.fitted):
+            steps = data.steps()
+            policy.normalizer.fit(
+                steps["states"].numpy(), steps["expert"].reshape(-1, spec.nu).numpy()
+            )
+        examples = {k: v.to(device) for k, v in policy.examples(data).items()}
+        shuffle = torch.Generator().manual_seed(_int_seed(_iteration_seeds(config.seed, i)))
+        with torch.random.fork_rng(devices=[]), tqdm(
+            total=config.train.epochs, desc=f"iter {i} train", disable=not progress, leave=False
+        ) as bar:
+            torch.manual_seed(_int_seed(_iteration_seeds(config.seed, i + 7919)))
+            losses = train(policy, examples, optimizer, config.train, shuffle, bar.update)
+        _hook("trained", i)
+        t_train = time.perf_counter() - t_start - t_collect
+
+        val = evaluate(task, PolicyController(policy, device=device),
+                       config.dagger.val_episodes, val_seed)
+        _hook("validated", i)
+        row = {
+            "iteration": i,
+            "beta": betas[i],
+            "loss": losses[-1],
+            "samples": data.size,
+            "val_success": val.success_rate,
+            "val_cost": _finite_or_none(val.cost_mean),
+            "collect_success": expert_score.success_rate,
+            "seconds": time.perf_counter() - t_start,
+            "collect_seconds": t_collect,
+            "train_seconds": t_train,
+        }
+        key = (val.success_rate, -(val.cost_mean if np.isfinite(val.cost_mean) else np.inf))
+        if best is None or key > (best["val_success"], -(best["val_cost"] or np.inf)):
+            best = {"iteration": i, "val_success": val.success_rate,
+                    "val_cost": _finite_or_none(val.cost_mean)}
+        metrics.append(row)
+
+        data.save(out / "dataset.npz")
+        _hook("dataset-saved", i)
+        ckpt = policy.checkpoint()
+        save_torch(ckpt, out / "policies" / f"iter_{i:03d}.pt")
+        save_torch({"iteration": i, "policy": ckpt, "optimizer": optimizer.state_dict(),
+                    "metrics": metrics, "best": best}, state_path)
+        _write_outputs(out, metrics, best)
+        _hook("committed", i)
+        log(
+            f"iteration {i}: beta {betas[i]:.2f}  loss {row['loss']:.4g}  val success "
+            f"{val.success_rate:.0%}  cost {val.cost_mean:.1f}  samples {data.size}  "
+            f"{row['seconds']:.0f}s (collect {t_collect:.0f}s, train {t_train:.0f}s)"
+        )
+
+    final = torch.load(out / "policy.pt", map_location=device, weights_only=True)
+    best_policy = build_policy(spec, config.policy).to(device)
+    best_policy.load_state_dict(final["state_dict"])
+    return RunResult(best_policy.eval(), int(final["iteration"]), metrics, out)
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def _write_outputs(out: Path, metrics: list[dict[str, Any]], best: dict[str, Any] | None) -> None:
+    """``metrics.jsonl`` and ``policy.pt`` (the best iteration) from the committed state."""
+    save_text("".join(json.dumps(r) + "\n" for r in metrics), out / "metrics.jsonl")
+    if best is not None:
+        ckpt = torch.load(out / "policies" / f"iter_{best['iteration']:03d}.pt",
+                          weights_only=True)
+        ckpt.update(iteration=int(best["iteration"]), val_success=float(best["val_success"]),
+                    val_cost=best["val_cost"])
+        save_torch(ckpt, out / "policy.pt")

@@ -1,0 +1,194 @@
+"""Sequence experts: the one interface the DAgger loop talks to.
+
+A :class:`SequenceExpert` plans for a batch of states at once::
+
+    U (B, H, nu) = expert.plan_batch(X (B, nx), U_init (B, H, nu), t (B,))
+
+``t`` is each trial's absolute time [s] (the reference of a tracking cost is
+``task.reference(t, H)``). Adapters wrap the toolbox's planners:
+:class:`PlannerExpert` loops a single-trajectory planner
+(``plan(x, U_init, reference) -> Plan``, e.g. iLQG) over the batch and
+:class:`BatchPlannerExpert` calls a batched one (``plan_batch(X, U_init,
+reference)``, e.g. ``E`` MPPI experts stepped at once). :class:`FeedbackExpert`
+is a cheap stand-in for tests: the nominal model rolled out under a linear
+state feedback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+EXPERT_NAMES = ("mppi", "ilqg", "lqr")
+
+
+@runtime_checkable
+class SequenceExpert(Protocol):
+    """A planner of control sequences for a batch of trials (see module docstring)."""
+
+    horizon: int
+    nu: int
+
+    def initial_sequence(self, batch: int) -> np.ndarray:
+        """The first warm start ``(batch, H, nu)``."""
+        ...
+
+    def reset(self, seed: int) -> None:
+        """Reseed (a stochastic expert) and forget any solver state."""
+        ...
+
+    def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Plans ``(B, H, nu)`` from ``X (B, nx)``, warm starts ``(B, H, nu)``, times ``(B,)``."""
+        ...
+
+
+def _references(task: Any, t: np.ndarray, horizon: int) -> np.ndarray | None:
+    """``(B, H+1, nr)`` references of the task's cost at times ``t (B,)``, ``None`` if nr = 0."""
+    if task.cost.nr == 0:
+        return None
+    return np.stack([task.reference(float(ti), horizon) for ti in np.asarray(t, float)])
+
+
+class PlannerExpert:
+    """A single-trajectory planner (``plan(x, U_init, reference) -> Plan``) over a batch."""
+
+    def __init__(self, planner: Any, task: Any) -> None:
+        self.planner = planner
+        self.task = task
+        self.horizon = int(planner.horizon)
+        self.nu = int(task.plant.nu)
+
+    def initial_sequence(self, batch: int) -> np.ndarray:
+        default = getattr(self.planner, "default_inputs", None)
+        U = default() if callable(default) else np.zeros((self.horizon, self.nu))
+        return np.tile(np.asarray(U, float), (batch, 1, 1))
+
+    def reset(self, seed: int) -> None:
+        self.planner.reset(int(seed))
+
+    def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
+        R = _references(self.task, t, self.horizon)
+        out = np.empty((X.shape[0], self.horizon, self.nu))
+        for b in range(X.shape[0]):
+            plan = self.planner.plan(X[b], U_init[b], None if R is None else R[b])
+            out[b] = plan.inputs
+        return out
+
+
+class BatchPlannerExpert:
+    """A batched planner (``plan_batch(X (E, nx), U_init (E, H, nu), reference)``)."""
+
+    def __init__(self, planner: Any, task: Any) -> None:
+        self.planner = planner
+        self.task = task
+        self.horizon = int(planner.horizon)
+        self.nu = int(task.plant.nu)
+
+    def initial_sequence(self, batch: int) -> np.ndarray:
+        default = getattr(self.planner, "default_inputs", None)
+        U = default() if callable(default) else np.zeros((self.horizon, self.nu))
+        return np.tile(np.asarray(U, float), (batch, 1, 1))
+
+    def reset(self, seed: int) -> None:
+        experts = int(getattr(self.planner, "experts", 1))
+        self.planner.reset([int(seed) * 1009 + e for e in range(experts)])
+
+    def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
+        R = _references(self.task, t, self.horizon)
+        return np.asarray(self.planner.plan_batch(X, U_init, R), float)
+
+
+class FeedbackExpert:
+    """Stand-in expert: the nominal model rolled out under ``u = clip(u0 - L (x - x_ref))``.
+
+    Deterministic and cheap (one batched model step per horizon step); used by
+    the tests. ``gain`` defaults to the discrete LQR gain about ``x_ref, u0``.
+    """
+
+    def __init__(
+        self, task: Any, horizon: int, x_ref: Any = None, u0: Any = None, gain: Any = None
+    ) -> None:
+        plant = task.plant
+        self.task = task
+        self.horizon = int(horizon)
+        self.nu = int(plant.nu)
+        self.x_ref = np.zeros(plant.nx) if x_ref is None else np.asarray(x_ref, float)
+        self.u0 = np.zeros(plant.nu) if u0 is None else np.asarray(u0, float)
+        if gain is None:
+            import control
+
+            sys = plant.linearize(self.x_ref, self.u0, dt=task.dt)
+            gain, _, _ = control.dlqr(sys.A, sys.B, np.eye(plant.nx), 0.1 * np.eye(plant.nu))
+        self.gain = np.asarray(gain, float)
+        self._step = task.model().batch("numpy")
+        self._p = np.asarray(plant.p, float)
+        self._lo, self._hi = np.asarray(plant.u_min, float), np.asarray(plant.u_max, float)
+
+    def initial_sequence(self, batch: int) -> np.ndarray:
+        return np.tile(self.u0, (batch, self.horizon, 1))
+
+    def reset(self, seed: int) -> None:
+        """Deterministic: nothing to reseed."""
+
+    def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
+        x = np.asarray(X, float)
+        P = np.broadcast_to(self._p, (x.shape[0], self._p.size))
+        out = np.empty((x.shape[0], self.horizon, self.nu))
+        for j in range(self.horizon):
+            u = np.clip(self.u0 - (x - self.x_ref) @ self.gain.T, self._lo, self._hi)
+            out[:, j] = u
+            (x,) = self._step(x, u, P)
+            x = np.asarray(x)
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertConfig:
+    """Which expert, and its size.
+
+    Attributes
+    ----------
+    name : str
+        ``"mppi"`` (cart-pole, protocol), ``"ilqg"`` (quadcopter, protocol) or
+        ``"lqr"`` (the :class:`FeedbackExpert` stand-in).
+    horizon : int
+        ``H`` (protocol: 20), shared with the MPC-type policies.
+    samples : int or None
+        MPPI samples ``K``; ``None`` keeps the toolbox's tuned default.
+    """
+
+    name: str
+    horizon: int = 20
+    samples: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in EXPERT_NAMES:
+            raise ValueError(
+                f"unknown expert {self.name!r}; allowed: {', '.join(map(repr, EXPERT_NAMES))}"
+            )
+        if not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
+            raise ValueError(
+                f"ExpertConfig.horizon must be a positive integer; got {self.horizon!r}"
+            )
+        if self.samples is not None and (
+            not isinstance(self.samples, (int, np.integer)) or self.samples < 1
+        ):
+            raise ValueError(f"ExpertConfig.samples must be None or >= 1; got {self.samples!r}")
+
+
+def make_expert(task: Any, config: ExpertConfig, batch: int, device: str = "cpu") -> SequenceExpert:
+    """Build the expert named by ``config`` for ``batch`` parallel trials of ``task``."""
+    if config.name == "mppi":
+        from octoolbox.controllers.mppi import mppi_expert
+
+        planner = mppi_expert(
+            task, horizon=config.horizon, samples=config.samples, experts=batch, device=device
+        )
+        return BatchPlannerExpert(planner, task)
+    if config.name == "ilqg":
+        from octoolbox.controllers.ilqg import ILQG, ILQGConfig
+
+        return PlannerExpert(ILQG(task.model(), task.cost, config.horizon, ILQGConfig()), task)
+    return FeedbackExpert(task, config.horizon)

@@ -1,0 +1,234 @@
+"""PI-Net: MPPI planning on a learned abstract dynamics RNN and a learned cost FNN.
+
+Architecture (paper, section 4; protocol "PI-Net")
+--------------------------------------------------
+From the normalized state ``x`` and input sequence ``U (H, nu)``, one planning
+iteration draws ``K`` perturbations ``eps_k ~ N(0, sigma^2)`` (normalized
+control units) and rolls ``v_kj = u_j + eps_kj`` out in an abstract state::
+
+    h_0 = [x, 0]                                   (the state padded with zeros)
+    h_{j+1} = tanh(W h_j + W_u v_j + b)            dynamics RNN, j = 0 .. H-1
+    q_j = w . tanh(C h_{j+1} + C_u v_j + c) + c_0  cost FNN
+    S_k = sum_j q_j
+
+and applies the toolbox's MPPI update ``U <- U + sum_k softmax(-S / lambda)_k eps_k``
+(:func:`octoolbox.controllers.mppi.mppi_update`, the paper's eq. ``finalcontrol``),
+``U`` times. The result is denormalized to input units.
+
+Implementation
+--------------
+The rollout is the hot path (``H`` steps over ``B K`` rows). It uses the
+identity ``tanh(a) = 2 sigmoid(2 a) - 1`` (``sigmoid`` runs several times
+faster than ``tanh`` on CPU): with ``s_j = sigmoid(2 a_j)`` the affine
+``2 s - 1`` is folded into the next layer's weights and bias, so a step is one
+matrix product ``s_j [4 W | 4 C]`` (next recurrent and current cost
+pre-activation at once), two in-place sigmoids, into preallocated buffers.
+:class:`_Rollout` is a ``torch.autograd.Function`` with a hand-written
+backward pass (one matrix product per step, one large product for the weight
+gradient), checked against autograd by ``torch.autograd.gradcheck`` in the
+tests. The function is mathematically the tanh network above, exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from learn.policies.base import Policy, PolicyConfig, PolicySpec
+from learn.policies.fnn import sequence_examples, sequence_loss
+
+_sigmoid_backward = torch.ops.aten.sigmoid_backward
+
+
+def _mppi_update():
+    from octoolbox.controllers.mppi import mppi_update
+
+    return mppi_update
+
+
+class _Rollout(torch.autograd.Function):
+    """Sum over the horizon of the cost layer's sigmoid activations.
+
+    Inputs: ``a1 (N, n)`` first recurrent pre-activation (already doubled),
+    ``P (H-1, N, n)`` input terms of steps 2..H, ``Q (H, N, m)`` input terms
+    of the cost layer, ``Wcat (n, n+m)`` the folded weights ``[4 W' | 4 C']``.
+    Output: ``sum_j sigmoid(s_j C4 + Q_j)`` of shape ``(N, m)``.
+    """
+
+    @staticmethod
+    def forward(ctx, a1, P, Q, Wcat):  # noqa: D102
+        H, N, m = Q.shape
+        n = a1.shape[1]
+        states = torch.empty(H, N, n, dtype=a1.dtype, device=a1.device)
+        costs = torch.empty(H, N, m, dtype=a1.dtype, device=a1.device)
+        tmp = torch.empty(N, n + m, dtype=a1.dtype, device=a1.device)
+        torch.sigmoid(a1, out=states[0])
+        for j in range(H):
+            torch.mm(states[j], Wcat, out=tmp)
+            torch.add(tmp[:, n:], Q[j], out=costs[j]).sigmoid_()
+            if j + 1 < H:
+                torch.add(tmp[:, :n], P[j], out=states[j + 1]).sigmoid_()
+        if torch.is_grad_enabled() or any(ctx.needs_input_grad):
+            ctx.save_for_backward(states, costs, Wcat)
+        return costs.sum(0)
+
+    @staticmethod
+    def backward(ctx, grad):  # noqa: D102
+        states, costs, Wcat = ctx.saved_tensors
+        H, N, m = costs.shape
+        n = states.shape[2]
+        G = torch.empty(H, N, n + m, dtype=grad.dtype, device=grad.device)
+        _sigmoid_backward.grad_input(grad.expand(H, N, m), costs, grad_input=G[:, :, n:])
+        G[H - 1, :, :n].zero_()
+        WT = Wcat.t()
+        gs = torch.empty(N, n, dtype=grad.dtype, device=grad.device)
+        for j in range(H - 1, 0, -1):
+            torch.mm(G[j], WT, out=gs)
+            _sigmoid_backward.grad_input(gs, states[j], grad_input=G[j - 1, :, :n])
+        torch.mm(G[0], WT, out=gs)
+        ga1 = _sigmoid_backward(gs, states[0])
+        gW = states.view(H * N, n).t() @ G.view(H * N, n + m)
+        return ga1, G[:-1, :, :n], G[:, :, n:], gW
+
+
+class PINet(Policy):
+    """PI-Net sequence policy (see the module docstring).
+
+    ``forward(x (B, nx), U (B, H, nu)) -> (B, H, nu)``; K, U, lambda and the
+    noise come from :class:`PolicyConfig` unless overridden per call.
+    """
+
+    kind = "sequence"
+
+    def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
+        super().__init__(spec, config)
+        n, nu, m = config.hidden, spec.nu, config.hidden
+        if n < spec.nx:
+            raise ValueError(
+                f"PI-Net hidden={n} must be >= nx={spec.nx}: the abstract state starts as [x, 0]"
+            )
+        self.dyn_W = nn.Parameter(torch.empty(n, n))
+        self.dyn_U = nn.Parameter(torch.empty(nu, n))
+        self.dyn_b = nn.Parameter(torch.empty(n))
+        self.cost_W = nn.Parameter(torch.empty(n, m))
+        self.cost_U = nn.Parameter(torch.empty(nu, m))
+        self.cost_b = nn.Parameter(torch.empty(m))
+        self.cost_w = nn.Parameter(torch.empty(m))
+        self.cost_c = nn.Parameter(torch.empty(()))
+        self.reset_parameters()
+
+    @torch.no_grad()
+    def reset_parameters(self) -> None:
+        """``nn.Linear``'s default: uniform in ``+-1/sqrt(fan_in)``."""
+        n, nu, m = self.config.hidden, self.spec.nu, self.config.hidden
+        for params, fan_in in (
+            ((self.dyn_W, self.dyn_U, self.dyn_b), n + nu),
+            ((self.cost_W, self.cost_U, self.cost_b), n + nu),
+            ((self.cost_w, self.cost_c), m),
+        ):
+            bound = 1.0 / math.sqrt(fan_in)
+            for p in params:
+                p.uniform_(-bound, bound)
+
+    # -- the network's pieces, readable reference versions (tests, toolbox MPPI) ------
+    def abstract_state(self, xn: torch.Tensor) -> torch.Tensor:
+        """``h_0 = [x, 0]``: ``(..., nx)`` normalized states -> ``(..., hidden)``."""
+        return nn.functional.pad(xn, (0, self.config.hidden - self.spec.nx))
+
+    def dynamics(self, h: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """One abstract step ``tanh(W h + W_u v + b)``: ``(N, n), (N, nu) -> (N, n)``."""
+        return torch.tanh(h @ self.dyn_W.t() + v @ self.dyn_U + self.dyn_b)
+
+    def stage_cost(self, h_next: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """Cost FNN ``w . tanh(C h + C_u v + c) + c_0``: ``(N, n), (N, nu) -> (N,)``."""
+        z = torch.tanh(h_next @ self.cost_W + v @ self.cost_U + self.cost_b)
+        return z @ self.cost_w + self.cost_c
+
+    # -- the fused path costs ---------------------------------------------------------
+    def path_costs(self, h0: torch.Tensor, V: torch.Tensor) -> torch.Tensor:
+        """``S (B, K)``: summed learned cost of ``V (B, K, H, nu)`` from ``h0 (B, n)``."""
+        B, K, H, nu = V.shape
+        n = self.config.hidden
+        N = B * K
+        Vt = V.permute(2, 0, 1, 3).reshape(H, N, nu)
+        Wd, Wc = self.dyn_W.t(), self.cost_W
+        # a_j doubled (sigmoid(2a) form); tanh outputs h = 2 s - 1 folded into the next layer
+        a1 = (2 * (h0 @ Wd + self.dyn_b)).unsqueeze(1) + (2 * V[:, :, 0]) @ self.dyn_U
+        P = torch.addmm(
+            2 * (self.dyn_b - Wd.sum(0)), Vt[1:].reshape(-1, nu), 2 * self.dyn_U
+        ).view(H - 1, N, n)
+        Q = torch.addmm(
+            2 * (self.cost_b - Wc.sum(0)), Vt.reshape(-1, nu), 2 * self.cost_U
+        ).view(H, N, -1)
+        acc = _Rollout.apply(a1.reshape(N, n), P, Q, torch.cat([4 * Wd, 4 * Wc], 1))
+        S = 2 * (acc @ self.cost_w) + H * (self.cost_c - self.cost_w.sum())
+        return S.view(B, K)
+
+    def reference_path_costs(self, h0: torch.Tensor, V: torch.Tensor) -> torch.Tensor:
+        """Same as :meth:`path_costs`, through the toolbox's generic MPPI rollout."""
+        from octoolbox.controllers.mppi import rollout_path_costs
+
+        return rollout_path_costs(
+            lambda h, v: self.dynamics(h, v),
+            lambda h, v: self.stage_cost(self.dynamics(h, v), v),
+            h0,
+            V,
+        )
+
+    # -- the policy ---------------------------------------------------------------------
+    def plan_normalized(
+        self,
+        xn: torch.Tensor,
+        Un: torch.Tensor,
+        noise: list[torch.Tensor] | None = None,
+        generator: torch.Generator | None = None,
+        samples: int | None = None,
+        iterations: int | None = None,
+    ) -> torch.Tensor:
+        """``iterations`` MPPI updates of ``Un (B, H, nu)`` in normalized units.
+
+        ``noise`` (one ``(B, K, H, nu)`` tensor per iteration) replaces sampling.
+        """
+        K = samples or self.config.samples
+        iters = iterations or self.config.iterations
+        if noise is not None and len(noise) != iters:
+            raise ValueError(
+                f"noise must hold {iters} tensors (one per iteration); got {len(noise)}"
+            )
+        update = _mppi_update()
+        h0 = self.abstract_state(xn)
+        B, H, nu = Un.shape
+        for i in range(iters):
+            if noise is None:
+                eps = torch.randn(
+                    (B, K, H, nu), generator=generator, dtype=Un.dtype, device=Un.device
+                ).mul_(self.config.noise_std)
+            else:
+                eps = noise[i]
+            S = self.path_costs(h0, Un.unsqueeze(1) + eps)
+            Un = update(Un, eps, S, self.config.temperature)
+        return Un
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        U: torch.Tensor,
+        generator: torch.Generator | None = None,
+        samples: int | None = None,
+        iterations: int | None = None,
+    ) -> torch.Tensor:
+        """Planned sequences ``(B, H, nu)`` [input units] from ``x (B, nx)``, ``U (B, H, nu)``."""
+        nz = self.normalizer
+        Un = self.plan_normalized(
+            nz.state(x), nz.control(U), generator=generator, samples=samples,
+            iterations=iterations,
+        )
+        return nz.uncontrol(Un)
+
+    def examples(self, data) -> dict[str, torch.Tensor]:
+        return sequence_examples(data)
+
+    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return sequence_loss(self, batch)

@@ -1,0 +1,73 @@
+"""The learned policies of the protocol and a registry to build them by name.
+
+================  ==========  =============================================
+name              kind        input -> output
+================  ==========  =============================================
+``pinet``         sequence    state, sequence (H) -> sequence (H)
+``mpc-rnn``       sequence    state, sequence (H) -> sequence (H)
+``mpc-fnn``       sequence    state ++ sequence -> sequence (H)
+``rnn``           recurrent   states visited so far -> control
+``fnn``           reactive    state -> control
+================  ==========  =============================================
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from learn.policies.base import POLICY_KINDS, Normalizer, Policy, PolicyConfig, PolicySpec
+
+POLICY_NAMES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
+
+
+def policy_class(name: str) -> type[Policy]:
+    """The class implementing policy ``name``."""
+    from learn.pinet import PINet
+    from learn.policies.fnn import FNNPolicy, MPCFNNPolicy
+    from learn.policies.rnn import MPCRNNPolicy, RNNPolicy
+
+    classes = {"pinet": PINet, "mpc-rnn": MPCRNNPolicy, "mpc-fnn": MPCFNNPolicy,
+               "rnn": RNNPolicy, "fnn": FNNPolicy}
+    if name not in classes:
+        raise ValueError(f"unknown policy {name!r}; allowed: {', '.join(map(repr, POLICY_NAMES))}")
+    return classes[name]
+
+
+def policy_kind(name: str) -> str:
+    """``"sequence"``, ``"reactive"`` or ``"recurrent"`` for policy ``name``."""
+    return policy_class(name).kind
+
+
+def build_policy(spec: PolicySpec, config: PolicyConfig, seed: int | None = None) -> Policy:
+    """A freshly initialized policy; ``seed`` fixes its initial weights."""
+    if seed is None:
+        return policy_class(config.name)(spec, config)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return policy_class(config.name)(spec, config)
+
+
+def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy:
+    """Rebuild a policy from :meth:`Policy.checkpoint` output or a file holding it.
+
+    Files are read with ``torch.load(..., weights_only=True)``.
+    """
+    ckpt = source
+    if not isinstance(source, dict):
+        ckpt = torch.load(source, map_location=map_location, weights_only=True)
+    for key in ("spec", "config", "state_dict"):
+        if key not in ckpt:
+            raise ValueError(f"not a policy checkpoint: missing {key!r} (has {sorted(ckpt)})")
+    spec = PolicySpec(**{k: tuple(v) if isinstance(v, list) else v
+                         for k, v in ckpt["spec"].items()})
+    policy = policy_class(ckpt["config"]["name"])(spec, PolicyConfig(**ckpt["config"]))
+    policy.load_state_dict(ckpt["state_dict"])
+    return policy.to(map_location)
+
+
+__all__ = [
+    "POLICY_KINDS", "POLICY_NAMES", "Normalizer", "Policy", "PolicyConfig", "PolicySpec",
+    "build_policy", "load_policy", "policy_class", "policy_kind",
+]

@@ -1,0 +1,216 @@
+"""What every learned policy shares: its signature, input/output scaling and checkpoints.
+
+A policy is a ``torch.nn.Module`` in physical units (states and controls as
+the plant defines them); inputs and outputs are scaled internally by a
+:class:`Normalizer` whose statistics are fitted once, on the first DAgger
+dataset, and stored as buffers (so they travel in the state dict).
+
+Three kinds of policy exist (``Policy.kind``):
+
+``"sequence"``  ``forward(x (B, nx), U (B, H, nu)) -> (B, H, nu)`` (MPC-type)
+``"reactive"``  ``forward(x (B, nx)) -> (B, nu)``
+``"recurrent"`` ``forward(X (B, T, nx), h0) -> (U (B, T, nu), h_T)``, carried over an episode
+
+Each policy turns the aggregated dataset into training tensors
+(:meth:`Policy.examples`) and scores a minibatch of them (:meth:`Policy.loss`),
+so the DAgger loop and the trainer never branch on the policy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+POLICY_KINDS = ("sequence", "reactive", "recurrent")
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicySpec:
+    """What a policy must know about the plant and the task.
+
+    Attributes
+    ----------
+    nx, nu : int
+        State and input dimensions.
+    horizon : int
+        Length ``H`` of the control sequences (experts' and MPC-type policies').
+    u_min, u_max : tuple of float, length nu
+        Input bounds; the policy controllers clamp to them.
+    """
+
+    nx: int
+    nu: int
+    horizon: int
+    u_min: tuple[float, ...]
+    u_max: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        for name in ("nx", "nu", "horizon"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"PolicySpec.{name} must be a positive integer; got {value!r}")
+        for name in ("u_min", "u_max"):
+            value = tuple(float(v) for v in getattr(self, name))
+            if len(value) != self.nu:
+                raise ValueError(f"PolicySpec.{name} must have {self.nu} entries; got {value}")
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_task(cls, task: Any, horizon: int) -> PolicySpec:
+        """The spec of ``task``'s nominal plant with sequences of length ``horizon``."""
+        plant = task.plant
+        return cls(
+            nx=int(plant.nx),
+            nu=int(plant.nu),
+            horizon=int(horizon),
+            u_min=tuple(np.asarray(plant.u_min, float).reshape(-1)),
+            u_max=tuple(np.asarray(plant.u_max, float).reshape(-1)),
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyConfig:
+    """Architecture of a learned policy (one hidden layer of ``hidden`` tanh units).
+
+    Attributes
+    ----------
+    name : str
+        ``"pinet"``, ``"mpc-rnn"``, ``"mpc-fnn"``, ``"rnn"`` or ``"fnn"``.
+    hidden : int
+        Hidden units (PI-Net: of the dynamics RNN and of the cost FNN each);
+        PI-Net needs ``hidden >= nx``, its abstract state starts as ``[x, 0]``.
+    samples : int
+        PI-Net: perturbed sequences ``K`` rolled out per planning iteration.
+    iterations : int
+        PI-Net: planning iterations ``U`` per call.
+    temperature : float
+        PI-Net: MPPI temperature ``lambda`` (> 0).
+    noise_std : float
+        PI-Net: standard deviation of the control perturbations, in
+        normalized control units (multiples of the fitted control scale).
+    """
+
+    name: str
+    hidden: int = 64
+    samples: int = 100
+    iterations: int = 1
+    temperature: float = 1.0
+    noise_std: float = 0.5
+
+    def __post_init__(self) -> None:
+        from learn.policies import POLICY_NAMES
+
+        if self.name not in POLICY_NAMES:
+            raise ValueError(
+                f"unknown policy {self.name!r}; allowed: {', '.join(map(repr, POLICY_NAMES))}"
+            )
+        for field in ("hidden", "samples", "iterations"):
+            value = getattr(self, field)
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"PolicyConfig.{field} must be a positive integer; got {value!r}")
+        for field in ("temperature", "noise_std"):
+            value = getattr(self, field)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"PolicyConfig.{field} must be a finite number > 0; got {value!r}")
+
+
+class Normalizer(nn.Module):
+    """Affine scaling of states and controls, ``z = (v - mean) / scale``.
+
+    Buffers ``x_mean, x_scale (nx,)``, ``u_mean, u_scale (nu,)`` start as the
+    identity and are set by :meth:`fit`; ``fitted`` records whether it was.
+    """
+
+    def __init__(self, nx: int, nu: int) -> None:
+        super().__init__()
+        self.register_buffer("x_mean", torch.zeros(nx))
+        self.register_buffer("x_scale", torch.ones(nx))
+        self.register_buffer("u_mean", torch.zeros(nu))
+        self.register_buffer("u_scale", torch.ones(nu))
+        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
+
+    @torch.no_grad()
+    def fit(self, states: np.ndarray, controls: np.ndarray, floor: float = 1e-3) -> None:
+        """Fit means and standard deviations (floored at ``floor``).
+
+        Parameters
+        ----------
+        states : ndarray, shape (N, nx)
+        controls : ndarray, shape (M, nu)
+        """
+        for prefix, data in (("x", states), ("u", controls)):
+            data = np.asarray(data, np.float64)
+            mean = getattr(self, f"{prefix}_mean")
+            if data.ndim != 2 or data.shape[1] != mean.numel() or data.shape[0] == 0:
+                raise ValueError(
+                    f"Normalizer.fit: {prefix} data must have shape (N, {mean.numel()}) with "
+                    f"N >= 1; got {data.shape}"
+                )
+            mean.copy_(torch.as_tensor(data.mean(0)))
+            getattr(self, f"{prefix}_scale").copy_(
+                torch.as_tensor(np.maximum(data.std(0), floor))
+            )
+        self.fitted.fill_(True)
+
+    def state(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalized states, any shape ``(..., nx)``."""
+        return (x - self.x_mean) / self.x_scale
+
+    def control(self, u: torch.Tensor) -> torch.Tensor:
+        """Normalized controls, any shape ``(..., nu)``."""
+        return (u - self.u_mean) / self.u_scale
+
+    def uncontrol(self, z: torch.Tensor) -> torch.Tensor:
+        """Physical controls from normalized ones, any shape ``(..., nu)``."""
+        return z * self.u_scale + self.u_mean
+
+
+class Policy(nn.Module):
+    """Base class: a :class:`PolicySpec`, a :class:`PolicyConfig` and a :class:`Normalizer`.
+
+    Subclasses set ``kind`` and implement ``forward``, ``examples`` and ``loss``.
+    """
+
+    kind: ClassVar[str] = ""
+
+    def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
+        super().__init__()
+        self.spec = spec
+        self.config = config
+        self.normalizer = Normalizer(spec.nx, spec.nu)
+
+    @property
+    def parameter_count(self) -> int:
+        """Number of trainable weights and biases."""
+        return sum(p.numel() for p in self.parameters() if p.requires_grad)
+
+    # -- training interface ---------------------------------------------------------
+    def examples(self, data: Any) -> dict[str, torch.Tensor]:
+        """Training tensors from a :class:`learn.datasets.Dataset`, equal leading dims."""
+        raise NotImplementedError
+
+    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Mean squared error in normalized control units over a minibatch of examples."""
+        raise NotImplementedError
+
+    def scaled_error(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """``(pred - target) / u_scale`` squared, elementwise (controls on the last axis)."""
+        return ((pred - target) / self.normalizer.u_scale).square()
+
+    def initial_sequence(self, batch: int) -> torch.Tensor:
+        """The first warm start ``(batch, H, nu)``: the fitted mean control, repeated."""
+        mean = self.normalizer.u_mean
+        return mean.expand(batch, self.spec.horizon, self.spec.nu).clone()
+
+    # -- checkpoints ------------------------------------------------------------------
+    def checkpoint(self) -> dict[str, Any]:
+        """Everything needed to rebuild the policy, as tensors and plain types only."""
+        return {
+            "spec": dataclasses.asdict(self.spec),
+            "config": dataclasses.asdict(self.config),
+            "state_dict": {k: v.detach().cpu().clone() for k, v in self.state_dict().items()},
+        }

@@ -1,0 +1,86 @@
+"""Run configurations: the ``paper`` protocol and a CPU-sized ``quick`` version.
+
+``paper`` is ``shared/spec/protocol.md`` exactly: 23 MPC-DAgger / DAgger
+iterations with the paper's beta schedule, 64 episodes per iteration, 500
+epochs per iteration (PI-Net: 100, with ``K = 100``, ``U = 1``), ``H = 20``.
+It is meant for a GPU.
+
+``quick`` is the same algorithm, smaller: 8 iterations on the protocol
+schedule resampled to 10 values (``1.0 0.7 0.45 0.35 0.2 0.16 0.1 0.06 0.0 0.0``),
+64 episodes per iteration and fewer epochs (100; PI-Net: 3). Everything else
+(policy sizes, horizon, experts, validation) is unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from learn.dagger import ALGORITHMS, DaggerConfig, RunConfig, default_algorithm
+from learn.experts import ExpertConfig
+from learn.policies import POLICY_NAMES, PolicyConfig, policy_kind
+from learn.training import TrainConfig
+
+PRESETS = ("quick", "paper")
+EXPERT_FOR_TASK = {"swingup": "mppi", "circle": "ilqg", "fig8": "ilqg"}
+
+_EPOCHS = {  # (preset, is_pinet) -> epochs per iteration
+    ("paper", False): 500, ("paper", True): 100,
+    ("quick", False): 100, ("quick", True): 3,
+}
+_ITERATIONS = {"paper": 23, "quick": 10}
+_BATCH = {False: 512, True: 64}  # minibatch size: others, PI-Net (its rollouts are B x K)
+
+
+def resolve(
+    plant: str,
+    task: str,
+    policy: str,
+    algo: str | None = None,
+    preset: str = "quick",
+    *,
+    iterations: int | None = None,
+    epochs: int | None = None,
+    episodes: int | None = None,
+    samples: int | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+    expert: str | None = None,
+) -> RunConfig:
+    """The full configuration of one imitation run (validated).
+
+    ``samples`` is PI-Net's training ``K`` (protocol: 100).
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
+    if policy not in POLICY_NAMES:
+        allowed = ", ".join(map(repr, POLICY_NAMES))
+        raise ValueError(f"unknown policy {policy!r}; allowed: {allowed}")
+    algo = algo or default_algorithm(policy)
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algo {algo!r}; allowed: {', '.join(map(repr, ALGORITHMS))}")
+    pinet = policy == "pinet"
+    if samples is not None and not pinet:
+        raise ValueError(f"samples (PI-Net's K) applies to policy 'pinet' only; got {policy!r}")
+    pconf = PolicyConfig(name=policy, samples=samples or 100) if pinet else PolicyConfig(policy)
+    if policy_kind(policy) == "recurrent":
+        batch = 16  # episodes per minibatch
+    else:
+        batch = _BATCH[pinet]
+    n_iter = iterations or _ITERATIONS[preset]
+    return RunConfig(
+        plant=plant,
+        task=task,
+        preset=preset,
+        seed=seed,
+        device=device,
+        policy=pconf,
+        expert=ExpertConfig(name=expert or EXPERT_FOR_TASK.get(task, "lqr"), horizon=20),
+        dagger=DaggerConfig(algo=algo, iterations=n_iter, episodes=episodes or 64),
+        train=TrainConfig(epochs=epochs or _EPOCHS[(preset, pinet)], batch_size=batch),
+    )
+
+
+def describe(config: RunConfig) -> dict[str, Any]:
+    """The configuration as plain types (``config.json``)."""
+    return dataclasses.asdict(config)

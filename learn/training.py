@@ -1,0 +1,107 @@
+"""Minibatch training of a policy on its examples (Adam, shuffled, whole tensors).
+
+The examples are a dict of tensors with a common leading dimension (from
+:meth:`learn.policies.Policy.examples`); a minibatch is one index tensor
+applied to all of them, so there is no Python loop over samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from learn.policies import Policy
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Optimizer settings.
+
+    Attributes
+    ----------
+    epochs : int
+        Passes over the aggregated dataset per DAgger iteration (protocol: 500,
+        PI-Net 100).
+    batch_size : int
+        Minibatch size (examples; episodes for the ``rnn`` policy).
+    lr : float
+        Adam learning rate.
+    """
+
+    epochs: int = 500
+    batch_size: int = 512
+    lr: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"TrainConfig.{name} must be a positive integer; got {v!r}")
+        if not (np.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"TrainConfig.lr must be a finite number > 0; got {self.lr!r}")
+
+
+def make_optimizer(policy: Policy, config: TrainConfig) -> torch.optim.Optimizer:
+    """Adam over the policy's trainable parameters."""
+    return torch.optim.Adam(policy.parameters(), lr=config.lr)
+
+
+def train(
+    policy: Policy,
+    examples: dict[str, torch.Tensor],
+    optimizer: torch.optim.Optimizer,
+    config: TrainConfig,
+    generator: torch.Generator,
+    progress: Callable[[int], None] | None = None,
+) -> list[float]:
+    """Train for ``config.epochs`` epochs; returns the mean minibatch loss of each epoch.
+
+    Parameters
+    ----------
+    policy : Policy
+    examples : dict of Tensor, each with leading dimension N
+    optimizer : torch.optim.Optimizer
+    config : TrainConfig
+    generator : torch.Generator
+        Shuffling (CPU generator, so runs are reproducible across devices).
+    progress : callable, optional
+        Called with 1 after every epoch (e.g. ``tqdm.update``).
+    """
+    sizes = {k: v.shape[0] for k, v in examples.items()}
+    N = next(iter(sizes.values()))
+    if len(set(sizes.values())) != 1 or N == 0:
+        raise ValueError(f"examples must share a non-zero leading dimension; got {sizes}")
+    device = next(iter(examples.values())).device
+    policy.train()
+    losses = []
+    for _ in range(config.epochs):
+        order = torch.randperm(N, generator=generator).to(device)
+        total = torch.zeros((), device=device)
+        batches = 0
+        for start in range(0, N, config.batch_size):
+            idx = order[start : start + config.batch_size]
+            loss = policy.loss({k: v[idx] for k, v in examples.items()})
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total += loss.detach()
+            batches += 1
+        losses.append(float(total) / batches)
+        if progress is not None:
+            progress(1)
+    policy.eval()
+    return losses
+
+
+@torch.no_grad()
+def evaluate_loss(policy: Policy, examples: dict[str, torch.Tensor], batch_size: int) -> float:
+    """Mean loss over all examples (minibatches weighted by size), no gradient."""
+    N = next(iter(examples.values())).shape[0]
+    total = 0.0
+    for start in range(0, N, batch_size):
+        batch = {k: v[start : start + batch_size] for k, v in examples.items()}
+        total += float(policy.loss(batch)) * next(iter(batch.values())).shape[0]
+    return total / N

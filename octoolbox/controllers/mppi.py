@@ -1,0 +1,1012 @@
+"""Model Predictive Path Integral control (MPPI), batched over independent experts.
+
+The problem
+-----------
+From the state ``x_0`` and a baseline control sequence ``U = (u_0 .. u_{H-1})``,
+MPPI samples ``K`` perturbed sequences ``V_k = clip(U + du_k)`` with
+``du_k ~ N(0, nu Sigma)`` per step, rolls them out through the discrete model
+``x_{j+1} = F(x_j, v_j)``, and scores each with the control-cost adjusted path
+cost (paper, eq. ``cost``)::
+
+    S_k = sum_{j<H} l(x_j, v_j, r_j) + lf(x_H, r_H)
+          + lambda sum_{j<H} [ u_j' Sigma^-1 du_j + (1 - 1/nu)/2 du_j' Sigma^-1 du_j ]
+
+The update is the cost-weighted average of the perturbations (paper, eq.
+``finalcontrol``)::
+
+    u_j <- u_j + sum_k w_k du_{j,k},   w = softmax(-S / lambda)
+
+computed with the minimum cost subtracted (a log-sum-exp softmax), so costs of
+any size give finite weights.
+
+Mapping to the paper's notation
+-------------------------------
+The paper samples the Brownian increment ``eps ~ N(0, 1)`` and perturbs the
+control by ``eps / sqrt(dt)``; here ``du`` *is* that control perturbation, in
+input units. With ``Sigma = I / dt`` (the covariance of ``eps / sqrt(dt)``)
+and a per-step running cost ``l = q dt``, ``S_k`` above equals the paper's
+``S~(tau_k) = sum_j q~ dt`` term by term: ``lambda u' Sigma^-1 du =
+lambda u' (eps / sqrt(dt)) dt`` and ``lambda (1 - 1/nu)/2 du' Sigma^-1 du =
+lambda (1 - 1/nu)/2 (eps' eps / dt) dt``. The paper's ``1/2 u' R u`` of the
+baseline control is the same for all samples and cancels in the weights.
+The exploration scale ``nu >= 1`` multiplies the sampling *covariance*
+(Williams et al. 2017, "Information theoretic MPC"), which is the sampling
+density the ``(1 - 1/nu)`` importance-sampling term corrects for. MPPI so
+estimates the mean of ``exp(-(J(V) + lambda/2 V' Sigma^-1 V) / lambda)``: the
+noise implies the control cost ``R = lambda Sigma^-1`` on top of the user's cost.
+
+With ``zero_noise_samples = n > 0`` the first ``n`` of the ``K`` samples are
+``U`` itself (``du = 0``, no adjustment), so a good warm start is never
+replaced by a noisier sample; the project's swing-up expert uses one.
+
+Input bounds: sampled controls are clamped to ``[u_min, u_max]`` and the noise
+is *recomputed* after clamping (``du = V - U``), both in the cost adjustment
+and in the update; the update is then the convex combination ``sum_k w_k V_k``
+of feasible sequences, so the plan respects the bounds.
+
+Implementation
+--------------
+The pure torch functions :func:`sample_noise`, :func:`path_cost_adjustment`,
+:func:`softmin_weights`, :func:`mppi_update`, :func:`rollout_path_costs` and
+:func:`mppi_iteration` work with arbitrary torch dynamics and costs and are
+differentiable (PI-Net uses them with learned networks). :class:`MPPI` runs
+``E`` independent controllers as one tensor program over ``(E, K, H, nu)``
+samples. Its rollout is a single CasADi function of ``(x_0, V, references)``
+that unrolls the model and cost over the horizon (nominal parameters inlined
+and folded, common subexpressions merged), lowered once by
+:mod:`octoolbox.lowering` to numpy code (the CPU default: numpy's per-call
+overhead is about a third of torch's for these small elementwise operations)
+or to torch code (CUDA, and ``rollout="torch"``); ``compile=True`` passes
+the torch rollout through :func:`torch.compile`. All randomness comes from one
+``torch.Generator`` per expert, so expert ``e`` of a batch seeded
+``s_1 .. s_E`` plans exactly like a single controller seeded ``s_e``.
+
+Threads: on the 2-core CPU machines of this project one torch intra-op thread
+is the choice (:func:`torch_threads`, used by :func:`evaluate_mppi`): the
+numpy rollout is single-threaded anyway, and with two threads the many small
+torch operations of pytorch-mppi and of a single controller ran several times
+slower whenever another process was busy (``bench/mppi.py`` measures both).
+
+torch is imported by this module only; ``import octoolbox`` does not load it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import torch
+
+from octoolbox.controllers.base import Plan, shift_and_pad
+from octoolbox.costs import Cost
+from octoolbox.errors import as_matrix, check_choice, check_positive
+from octoolbox.lowering import lower
+from octoolbox.plant import DiscreteModel
+
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+ROLLOUTS = ("auto", "numpy", "torch")
+STATUS_OK = "max_iterations"
+STATUS_ALL_INFINITE = "kept last good plan: all sample costs non-finite"
+
+Dynamics = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+RunningCost = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+TerminalCost = Callable[[torch.Tensor], torch.Tensor]
+
+
+# ============================================================================ configuration
+@dataclasses.dataclass(frozen=True)
+class MPPIConfig:
+    """Settings of an MPPI controller (validated on construction).
+
+    See the module docstring for the exact problem and the mapping of
+    ``lambda_``, ``nu_scale``, ``noise_std`` and ``dt`` to the paper.
+    """
+
+    samples: int = 1000
+    """Number ``K`` of sampled control sequences per expert and iteration, >= 1."""
+    horizon: int | None = None
+    """Horizon ``H`` in steps; ``None`` takes the ``horizon`` given to :class:`MPPI`."""
+    lambda_: float = 1.0
+    """Temperature ``lambda`` > 0 [cost units]: smaller averages over fewer, better samples."""
+    nu_scale: float = 1.0
+    """Exploration scale ``nu >= 1`` of the paper: the sampling covariance is ``nu Sigma``."""
+    noise_std: Any = 1.0
+    """``Sigma``: a scalar or ``(nu,)`` per-input standard deviation [input units], or a
+    symmetric positive definite ``(nu, nu)`` covariance [input units^2]."""
+    dt: float | None = None
+    """``None``: ``noise_std`` is the std of the control perturbation ``du`` itself.
+    A number [s]: ``noise_std`` is read in the paper's units, as the std of ``eps`` whose
+    control perturbation is ``eps / sqrt(dt)`` (so ``Sigma`` is divided by ``dt``)."""
+    smoothing: float = 0.0
+    """Low-pass factor ``a`` in ``[0, 1)`` of the noise along the horizon,
+    ``z_j = a z_{j-1} + sqrt(1 - a^2) n_j`` (marginal covariance unchanged; the cost
+    adjustment then uses the marginal ``Sigma``, an approximation). 0 = white noise."""
+    device: str = "cpu"
+    """torch device of the samples (``"cpu"``, ``"cuda"``, ``"cuda:1"``)."""
+    dtype: str = "float32"
+    """Floating type of the samples and rollouts: ``"float32"`` or ``"float64"``."""
+    zero_noise_samples: int = 0
+    """How many of the ``K`` samples are the baseline itself (perturbation 0), so a
+    good warm start is never lost to sampling noise; 0 is plain MPPI."""
+    iterations: int = 1
+    """Number ``U`` of sample-and-update passes per call from the same state, >= 1."""
+    compile: bool = False
+    """Pass the torch rollout through ``torch.compile`` (first call compiles, ~1 min)."""
+    rollout: str = "auto"
+    """Rollout code: ``"numpy"`` (CPU only), ``"torch"``, or ``"auto"`` = numpy on CPU
+    unless ``compile``, torch otherwise."""
+
+    def __post_init__(self) -> None:
+        _check_int(self.samples, "samples", 1)
+        if self.horizon is not None:
+            _check_int(self.horizon, "horizon", 1)
+        object.__setattr__(self, "lambda_", check_positive(self.lambda_, "lambda_"))
+        nu = check_positive(self.nu_scale, "nu_scale")
+        if nu < 1.0:
+            raise ValueError(f"nu_scale must be >= 1 (the paper's nu); got {self.nu_scale!r}")
+        object.__setattr__(self, "nu_scale", nu)
+        object.__setattr__(self, "noise_std", _normalize_noise(self.noise_std))
+        if self.dt is not None:
+            object.__setattr__(self, "dt", check_positive(self.dt, "dt"))
+        a = float(self.smoothing)
+        if not (np.isfinite(a) and 0.0 <= a < 1.0):
+            raise ValueError(f"smoothing must be in [0, 1); got {self.smoothing!r}")
+        object.__setattr__(self, "smoothing", a)
+        check_choice(self.dtype, "dtype", DTYPES)
+        try:
+            torch.device(self.device)
+        except (RuntimeError, TypeError) as exc:
+            raise ValueError(f"device must be a torch device string; got {self.device!r}") from exc
+        _check_int(self.iterations, "iterations", 1)
+        _check_int(self.zero_noise_samples, "zero_noise_samples", 0)
+        if self.zero_noise_samples >= self.samples:
+            raise ValueError(
+                f"zero_noise_samples must be < samples={self.samples};"
+                f" got {self.zero_noise_samples}"
+            )
+        if not isinstance(self.compile, bool):
+            raise TypeError(f"compile must be a bool; got {self.compile!r}")
+        check_choice(self.rollout, "rollout", ROLLOUTS)
+        if self.rollout == "numpy" and torch.device(self.device).type != "cpu":
+            raise ValueError(f"rollout='numpy' needs device 'cpu'; got {self.device!r}")
+        if self.rollout == "numpy" and self.compile:
+            raise ValueError("compile=True compiles the torch rollout; use rollout='torch'")
+
+    def replace(self, **changes: Any) -> MPPIConfig:
+        """A copy with ``changes`` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def torch_dtype(self) -> torch.dtype:
+        """The ``torch.dtype`` named by ``dtype``."""
+        return DTYPES[self.dtype]
+
+    @property
+    def rollout_backend(self) -> str:
+        """The rollout code actually used: ``"numpy"`` or ``"torch"``."""
+        if self.rollout != "auto":
+            return self.rollout
+        on_cpu = torch.device(self.device).type == "cpu"
+        return "numpy" if on_cpu and not self.compile else "torch"
+
+    def covariance(self, nu: int) -> np.ndarray:
+        """``Sigma (nu, nu)`` [input units^2] of the control perturbation, before ``nu_scale``."""
+        std = np.asarray(self.noise_std, float)
+        if std.ndim == 2:
+            if std.shape != (nu, nu):
+                raise ValueError(f"noise_std covariance must be ({nu}, {nu}); got {std.shape}")
+            cov = std
+        else:
+            std = np.broadcast_to(std, (nu,)) if std.ndim == 0 or std.size == 1 else std
+            if std.shape != (nu,):
+                raise ValueError(f"noise_std must be a scalar or ({nu},); got shape {std.shape}")
+            cov = np.diag(std**2)
+        return cov / self.dt if self.dt is not None else cov.copy()
+
+
+def _check_int(value: Any, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    return int(value)
+
+
+def _normalize_noise(value: Any) -> float | tuple:
+    try:
+        arr = np.asarray(value, float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"noise_std must be numeric; got {value!r}") from exc
+    if arr.ndim > 2 or not np.all(np.isfinite(arr)) or arr.size == 0:
+        raise ValueError(
+            "noise_std must be a finite scalar, (nu,) stds or an (nu, nu) covariance;"
+            f" got {value!r}"
+        )
+    if arr.ndim < 2:
+        if np.any(arr <= 0):
+            raise ValueError(f"noise_std must be > 0; got {value!r}")
+        return float(arr) if arr.ndim == 0 else tuple(float(v) for v in arr)
+    if arr.shape[0] != arr.shape[1] or not np.allclose(arr, arr.T):
+        raise ValueError(f"a noise covariance must be square and symmetric; got {value!r}")
+    if np.any(np.linalg.eigvalsh(arr) <= 0):
+        raise ValueError(f"a noise covariance must be positive definite; got {value!r}")
+    return tuple(tuple(float(v) for v in row) for row in arr)
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run a block with ``torch.set_num_threads(n)`` and restore the setting after.
+
+    ``None`` leaves the setting alone. One thread is this module's choice for
+    CPU MPPI: its many small operations ran several times slower with two
+    intra-op threads on a busy 2-core machine (see ``bench/mppi.py``).
+    """
+    if n is None:
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+# ============================================================================ pure functions
+def sample_noise(
+    shape: Sequence[int],
+    chol: torch.Tensor,
+    *,
+    generator: torch.Generator | None = None,
+    smoothing: float = 0.0,
+    time_dim: int = -2,
+) -> torch.Tensor:
+    """Gaussian control perturbations ``du = z L'`` with covariance ``L L'``.
+
+    Parameters
+    ----------
+    shape : sequence of int
+        Shape of the result, last axis ``nu`` (e.g. ``(K, H, nu)``).
+    chol : Tensor, shape (nu, nu)
+        Lower Cholesky factor ``L`` of the covariance (``sqrt(nu_scale) Sigma^(1/2)``);
+        its dtype and device are used.
+    generator : torch.Generator, optional
+    smoothing : float in [0, 1)
+        First-order low-pass filter along ``time_dim`` that keeps the marginal covariance.
+    time_dim : int
+        The time axis of ``shape`` (for ``smoothing``).
+
+    Returns
+    -------
+    Tensor, shape ``shape``
+    """
+    z = torch.randn(tuple(shape), generator=generator, dtype=chol.dtype, device=chol.device)
+    z = _smooth(z, smoothing, time_dim)
+    return _color(z, chol, -1)
+
+
+def _smooth(z: torch.Tensor, a: float, dim: int) -> torch.Tensor:
+    if a == 0.0:
+        return z
+    steps = list(torch.unbind(z, dim))
+    b = math.sqrt(1.0 - a * a)
+    for j in range(1, len(steps)):
+        steps[j] = a * steps[j - 1] + b * steps[j]
+    return torch.stack(steps, dim)
+
+
+def _color(z: torch.Tensor, chol: torch.Tensor, dim: int, inplace: bool = False) -> torch.Tensor:
+    """``z`` with its axis ``dim`` (size nu) multiplied by ``chol`` (in place if diagonal
+    and ``inplace``)."""
+    if chol.shape[0] == 1:
+        c = float(chol[0, 0])
+        return z.mul_(c) if inplace else z * c
+    diag = torch.diagonal(chol)
+    if torch.equal(chol, torch.diag(diag)):
+        shape = [1] * z.dim()
+        shape[dim] = -1
+        return z.mul_(diag.reshape(shape)) if inplace else z * diag.reshape(shape)
+    return torch.movedim(torch.tensordot(chol, z, dims=([1], [dim % z.dim()])), 0, dim)
+
+
+def path_cost_adjustment(
+    U: torch.Tensor,
+    eps: torch.Tensor,
+    lambda_: float,
+    nu_scale: float,
+    sigma_inv: torch.Tensor,
+) -> torch.Tensor:
+    """Control-cost terms of the adjusted path cost (paper, eq. ``cost``).
+
+    ``lambda sum_j [u_j' Sigma^-1 du_j + (1 - 1/nu)/2 du_j' Sigma^-1 du_j]`` per sample.
+
+    Parameters
+    ----------
+    U : Tensor, shape (..., H, nu)
+        Baseline controls.
+    eps : Tensor, shape (..., K, H, nu)
+        Control perturbations ``du`` (after clamping) [input units].
+    lambda_ : float
+        Temperature.
+    nu_scale : float
+        Exploration scale ``nu >= 1``.
+    sigma_inv : Tensor, shape (nu, nu)
+        ``Sigma^-1`` of the unscaled noise.
+
+    Returns
+    -------
+    Tensor, shape (..., K)
+    """
+    Uw = U @ sigma_inv  # (..., H, nu)
+    linear = torch.einsum("...hn,...khn->...k", Uw, eps)
+    if nu_scale == 1.0:
+        return lambda_ * linear
+    quad = torch.einsum("...khn,...khn->...k", eps @ sigma_inv, eps)
+    return lambda_ * (linear + 0.5 * (1.0 - 1.0 / nu_scale) * quad)
+
+
+def softmin_weights(S: torch.Tensor, lambda_: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Normalized weights ``exp(-S_k / lambda) / sum_k exp(-S_k / lambda)`` over the last axis.
+
+    Computed as a softmax of ``-(S - min S) / lambda``, so huge costs stay finite.
+    Non-finite costs (a diverged rollout) get weight 0.
+
+    Parameters
+    ----------
+    S : Tensor, shape (..., K)
+    lambda_ : float
+
+    Returns
+    -------
+    weights : Tensor, shape (..., K)
+        Zero for every sample of a row whose costs are all non-finite.
+    valid : Tensor of bool, shape (...)
+        ``False`` where a row has no finite cost.
+    """
+    finite = torch.isfinite(S)
+    valid = finite.any(dim=-1)
+    logits = torch.where(finite, -S / lambda_, torch.full_like(S, -math.inf))
+    logits = torch.where(valid.unsqueeze(-1), logits, torch.zeros_like(S))
+    w = torch.softmax(logits, dim=-1)
+    return torch.where(valid.unsqueeze(-1), w, torch.zeros_like(w)), valid
+
+
+def mppi_update(
+    U: torch.Tensor, eps: torch.Tensor, S: torch.Tensor, lambda_: float
+) -> torch.Tensor:
+    """The MPPI control update (paper, eq. ``finalcontrol``).
+
+    ``U_new = U + sum_k w_k eps_k`` with ``w = softmax(-S / lambda)``.
+
+    Parameters
+    ----------
+    U : Tensor, shape (..., H, nu)
+        Baseline controls the samples were drawn around.
+    eps : Tensor, shape (..., K, H, nu)
+        Control perturbations ``du_k = V_k - U`` (the paper's ``eps / sqrt(dt)``).
+    S : Tensor, shape (..., K)
+        Adjusted path costs.
+    lambda_ : float
+
+    Returns
+    -------
+    Tensor, shape (..., H, nu)
+        Where a row has no finite cost, ``U`` unchanged (never NaN).
+    """
+    w, _ = softmin_weights(S, lambda_)
+    return U + torch.einsum("...k,...khn->...hn", w, eps)
+
+
+def rollout_path_costs(
+    dynamics: Dynamics,
+    running_cost: RunningCost,
+    x0: torch.Tensor,
+    V: torch.Tensor,
+    terminal_cost: TerminalCost | None = None,
+    *,
+    return_states: bool = False,
+) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+    """State cost ``sum_j l(x_j, v_j) + lf(x_H)`` of sampled sequences, any torch model.
+
+    Parameters
+    ----------
+    dynamics : callable
+        ``(N, n), (N, nu) -> (N, n)``: one step of a batch of (possibly abstract) states.
+    running_cost : callable
+        ``(N, n), (N, nu) -> (N,)`` (or ``(N, 1)``): per-step cost ``l(x_j, v_j)``.
+    x0 : Tensor, shape (..., n)
+        Initial state per batch row, shared by its ``K`` samples.
+    V : Tensor, shape (..., K, H, nu)
+        Sampled control sequences.
+    terminal_cost : callable, optional
+        ``(N, n) -> (N,)``: ``lf(x_H)``.
+    return_states : bool
+        Also return the states.
+
+    Returns
+    -------
+    S : Tensor, shape (..., K)
+    X : Tensor, shape (..., K, H+1, n)
+        Only with ``return_states``.
+    """
+    *lead, K, H, nu = V.shape
+    N = int(np.prod(lead, dtype=int)) * K
+    x = x0.unsqueeze(-2).expand(*lead, K, x0.shape[-1]).reshape(N, x0.shape[-1])
+    Vf = V.reshape(N, H, nu)
+    total = torch.zeros(N, dtype=V.dtype, device=V.device)
+    states = [x]
+    for j in range(H):
+        v = Vf[:, j]
+        total = total + running_cost(x, v).reshape(N)
+        x = dynamics(x, v)
+        states.append(x)
+    if terminal_cost is not None:
+        total = total + terminal_cost(x).reshape(N)
+    S = total.reshape(*lead, K)
+    if return_states:
+        return S, torch.stack(states, 1).reshape(*lead, K, H + 1, x.shape[-1])
+    return S
+
+
+def mppi_iteration(
+    dynamics: Dynamics,
+    running_cost: RunningCost,
+    x0: torch.Tensor,
+    U: torch.Tensor,
+    eps: torch.Tensor,
+    *,
+    lambda_: float,
+    nu_scale: float = 1.0,
+    sigma_inv: torch.Tensor | None = None,
+    terminal_cost: TerminalCost | None = None,
+    u_min: torch.Tensor | None = None,
+    u_max: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """One differentiable MPPI pass with arbitrary torch dynamics and cost.
+
+    Samples ``V = clip(U + eps)``, recomputes ``eps = V - U``, scores with
+    :func:`rollout_path_costs` plus :func:`path_cost_adjustment` (skipped when
+    ``sigma_inv`` is ``None``, e.g. when a learned cost models it), and applies
+    :func:`mppi_update`. Gradients flow through dynamics, cost and ``U``.
+
+    Parameters
+    ----------
+    x0 : Tensor, shape (..., n)
+    U : Tensor, shape (..., H, nu)
+    eps : Tensor, shape (..., K, H, nu)
+        Unclamped perturbations (e.g. from :func:`sample_noise`).
+    u_min, u_max : Tensor, shape (nu,), optional
+        Bounds of the sampled controls.
+
+    Returns
+    -------
+    Tensor, shape (..., H, nu)
+    """
+    V = U.unsqueeze(-3) + eps
+    if u_min is not None or u_max is not None:
+        V = torch.clamp(V, u_min, u_max)
+        eps = V - U.unsqueeze(-3)
+    S = rollout_path_costs(dynamics, running_cost, x0, V, terminal_cost)
+    if sigma_inv is not None:
+        S = S + path_cost_adjustment(U, eps, lambda_, nu_scale, sigma_inv)
+    return mppi_update(U, eps, S, lambda_)
+
+
+# ============================================================================ fused rollout
+def horizon_cost_function(
+    model: DiscreteModel, cost: Cost, horizon: int, params: Any = None
+) -> ca.Function:
+    """CasADi ``(x0 (nx,), V (H nu,), R ((H+1) nr,)) -> S`` of one rollout.
+
+    ``V`` is time-major (``V[j nu + i]`` is input ``i`` at step ``j``), ``R`` the
+    references likewise. The model parameters (default: the model's nominal
+    ``p``) are inlined as constants so they fold, and common subexpressions are
+    merged (e.g. the ``cos(theta)`` of the cost and of the next RK4 stage).
+    """
+    nx, nu, nr = model.nx, model.nu, cost.nr
+    p = model.p if params is None else np.asarray(params, float)
+    x0 = ca.SX.sym("x0", nx)
+    V = ca.SX.sym("V", horizon * nu)
+    R = ca.SX.sym("R", (horizon + 1) * nr)
+    x = x0
+    total = ca.SX(0)
+    for j in range(horizon):
+        v = V[j * nu : (j + 1) * nu]
+        r = R[j * nr : (j + 1) * nr]
+        total = total + cost.running(x, v, r)
+        x = model.F(x, v, p)
+    total = total + cost.terminal(x, R[horizon * nr :])
+    return ca.Function("mppi_path_cost", [x0, V, R], [ca.cse(total)], ["x0", "V", "R"], ["S"])
+
+
+# ============================================================================ the controller
+class MPPI:
+    """``E`` independent MPPI controllers stepped as one tensor computation.
+
+    Parameters
+    ----------
+    model : DiscreteModel
+        The controller's (nominal) model ``x_next = F(x, u, p)``; its bounds clamp samples.
+    cost : Cost
+        Running and terminal cost ``l(x, u, r)``, ``lf(x, r)``.
+    horizon : int, optional
+        ``H`` in steps; may instead come from ``config.horizon``.
+    config : MPPIConfig, optional
+    experts : int
+        Number ``E`` of independent controllers (batch rows of :meth:`plan_batch`).
+    seed : int or sequence of E ints
+        Initial seeds (see :meth:`reset`).
+
+    Attributes
+    ----------
+    horizon, nu, nx, experts : int
+    last_status : tuple of str
+        Per expert, the status of the last call (``"max_iterations"`` or a trouble note).
+    failures : int
+        Number of (expert, call) pairs whose samples all had non-finite costs, since
+        the last reseed.
+
+    Notes
+    -----
+    :meth:`plan` (E = 1) follows the sequence-controller protocol, so
+    ``MPC(MPPI(...))`` is a receding-horizon controller; :meth:`controller`
+    gives the batch controller for :func:`octoolbox.simulation.simulate_batch`.
+    """
+
+    def __init__(
+        self,
+        model: DiscreteModel,
+        cost: Cost,
+        horizon: int | None = None,
+        config: MPPIConfig | None = None,
+        experts: int = 1,
+        seed: int | Sequence[int] = 0,
+    ) -> None:
+        config = MPPIConfig() if config is None else config
+        if not isinstance(config, MPPIConfig):
+            raise TypeError(f"config must be an MPPIConfig; got {type(config).__name__}")
+        if not isinstance(model, DiscreteModel):
+            raise TypeError(f"model must be a DiscreteModel; got {type(model).__name__}")
+        if not isinstance(cost, Cost):
+            raise TypeError(f"cost must be a Cost; got {type(cost).__name__}")
+        if cost.nx != model.nx or cost.nu != model.nu:
+            raise ValueError(
+                f"cost is for nx={cost.nx}, nu={cost.nu} but the model has nx={model.nx},"
+                f" nu={model.nu}"
+            )
+        if horizon is None and config.horizon is None:
+            raise ValueError("give horizon, or set config.horizon")
+        if horizon is not None and config.horizon is not None and horizon != config.horizon:
+            raise ValueError(f"horizon={horizon!r} disagrees with config.horizon={config.horizon}")
+        self.horizon = _check_int(horizon if horizon is not None else config.horizon, "horizon", 1)
+        self.experts = _check_int(experts, "experts", 1)
+        self.config = config
+        self.model = model
+        self.cost = cost
+        self.nx, self.nu, self.nr = model.nx, model.nu, cost.nr
+        self.device = torch.device(config.device)
+        self.dtype = config.torch_dtype
+        tk = {"dtype": self.dtype, "device": self.device}
+        cov = config.covariance(self.nu)
+        self._sigma_inv = torch.as_tensor(np.linalg.inv(cov), **tk)
+        self._chol = torch.as_tensor(np.linalg.cholesky(config.nu_scale * cov), **tk)
+        self._u_min = torch.as_tensor(model.u_min, **tk)
+        self._u_max = torch.as_tensor(model.u_max, **tk)
+        self._bounded = bool(np.isfinite(model.u_min).any() or np.isfinite(model.u_max).any())
+        self._scalar_bounds = (float(model.u_min[0]), float(model.u_max[0]))
+        self._backend = config.rollout_backend
+        self._cost_fn = horizon_cost_function(model, cost, self.horizon)
+        self._kernel = lower(self._cost_fn, self._backend)
+        self._torch_rollout: Callable[..., torch.Tensor] | None = None
+        if self._backend == "torch":
+            kernel = self._kernel
+
+            def rollout(X: torch.Tensor, Vt: torch.Tensor, R: Any) -> torch.Tensor:
+                return kernel(X, Vt, R)[0]
+
+            self._torch_rollout = (
+                torch.compile(rollout, dynamic=False) if config.compile else rollout
+            )
+        self.failures = 0
+        self.last_status: tuple[str, ...] = (STATUS_OK,) * self.experts
+        self._generators = [torch.Generator(device=self.device) for _ in range(self.experts)]
+        self.reset(seed)
+
+    # ------------------------------------------------------------------ protocol
+    def default_inputs(self) -> np.ndarray:
+        """Initial sequence ``(H, nu)``: zeros clamped to the input bounds."""
+        return np.tile(
+            np.clip(np.zeros(self.nu), self.model.u_min, self.model.u_max), (self.horizon, 1)
+        )
+
+    def reset(self, seed: int | Sequence[int] | None = None) -> None:
+        """Reseed the experts' generators.
+
+        Parameters
+        ----------
+        seed : int, sequence of E ints, or None
+            A sequence seeds expert ``e`` with ``seed[e]``; an int ``s`` seeds
+            expert ``e`` with ``s + e``; ``None`` keeps the generators' state.
+        """
+        if seed is None:
+            return
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + e for e in range(self.experts)]
+        else:
+            seeds = [int(s) for s in seed]
+            if len(seeds) != self.experts:
+                raise ValueError(f"need {self.experts} seeds (one per expert); got {len(seeds)}")
+        for g, s in zip(self._generators, seeds, strict=True):
+            g.manual_seed(s)
+        self.failures = 0
+
+    def plan(self, x: Any, U_init: Any = None, reference: Any = None) -> Plan:
+        """One MPPI solve from ``x (nx,)`` (the E = 1 sequence-controller interface).
+
+        Parameters
+        ----------
+        x : array_like, shape (nx,)
+            Current state; NaN or infinite entries raise ``ValueError``.
+        U_init : array_like, shape (H, nu), optional
+            Baseline sequence (warm start); default :meth:`default_inputs`.
+        reference : array_like, shape (H+1, nr), optional
+            Cost references; default the cost's constant reference.
+
+        Returns
+        -------
+        Plan
+            ``inputs (H, nu)``, the model's ``states (H+1, nx)`` under them, their
+            cost (without the noise terms), ``status`` ``"max_iterations"`` or, when
+            every sample's cost was non-finite, the kept ``U_init`` with status
+            ``"kept last good plan: all sample costs non-finite"``.
+        """
+        if self.experts != 1:
+            raise ValueError(
+                f"plan() is for experts=1; this MPPI has {self.experts}: use plan_batch"
+            )
+        start = time.perf_counter()
+        x = self.model.plant.check_state(x, "x")
+        U0 = None if U_init is None else as_matrix(U_init, "U_init", (self.horizon, self.nu))[None]
+        ref = None if reference is None else self.cost.references(self.horizon, reference)
+        if ref is None and self.nr:
+            ref = self.cost.references(self.horizon)
+        U = self.plan_batch(x[None], U0, ref)[0]
+        X = self.model.rollout(x, U)
+        R = np.zeros(0) if ref is None else ref.reshape(-1)
+        J = float(self._cost_fn(x, U.reshape(-1), R)) if np.all(np.isfinite(X)) else math.inf
+        return Plan(
+            inputs=U,
+            states=X,
+            cost=float(J),
+            status=self.last_status[0],
+            iterations=self.config.iterations,
+            solve_time=time.perf_counter() - start,
+        )
+
+    def plan_batch(self, X: Any, U_init: Any = None, reference: Any = None) -> np.ndarray:
+        """One MPPI solve for every expert.
+
+        Parameters
+        ----------
+        X : array_like, shape (E, nx)
+            Expert states; non-finite entries raise ``ValueError``.
+        U_init : array_like, shape (E, H, nu) or (H, nu), optional
+            Baseline sequences; default :meth:`default_inputs` for all.
+        reference : array_like, shape (E, H+1, nr) or (H+1, nr), optional
+            Per-expert or shared cost references.
+
+        Returns
+        -------
+        ndarray, shape (E, H, nu)
+            New sequences (float64). An expert whose samples all had non-finite
+            costs keeps its baseline; see ``last_status``.
+        """
+        E, H, nu = self.experts, self.horizon, self.nu
+        X = as_matrix(X, "X", (E, self.nx))
+        if U_init is None:
+            U = np.tile(self.default_inputs(), (E, 1, 1))
+        else:
+            U = np.asarray(U_init, float)
+            U = np.tile(U, (E, 1, 1)) if U.shape == (H, nu) else U
+            U = as_matrix(U, "U_init", (E, H, nu))
+        R = self._references(reference)
+        tk = {"dtype": self.dtype, "device": self.device}
+        Ut = self.plan_tensor(torch.as_tensor(X, **tk), torch.as_tensor(U, **tk), R)
+        return Ut.detach().cpu().numpy().astype(float)
+
+    def plan_tensor(
+        self, X: torch.Tensor, U: torch.Tensor, R: torch.Tensor | np.ndarray | None = None
+    ) -> torch.Tensor:
+        """The core: ``config.iterations`` MPPI passes on tensors.
+
+        Parameters
+        ----------
+        X : Tensor, shape (E, nx)
+        U : Tensor, shape (E, H, nu)
+            Clamped to the bounds first.
+        R : Tensor or ndarray, shape (E, (H+1) nr) or ((H+1) nr,), optional
+            Flattened time-major references (``None`` when ``nr = 0`` or default).
+
+        Returns
+        -------
+        Tensor, shape (E, H, nu)
+        """
+        U = torch.clamp(U, self._u_min, self._u_max) if self._bounded else U
+        ok = torch.ones(self.experts, dtype=torch.bool, device=self.device)
+        for _ in range(self.config.iterations):
+            U, valid = self._iteration(X, U, R)
+            ok = ok & valid
+        bad = (~ok).cpu().numpy()
+        self.failures += int(bad.sum())
+        self.last_status = tuple(STATUS_ALL_INFINITE if b else STATUS_OK for b in bad)
+        return U
+
+    def controller(
+        self, reference: Callable[[float, int], np.ndarray] | None = None
+    ) -> MPPIBatchController:
+        """A batch controller over the ``E`` experts for ``simulate_batch``."""
+        return MPPIBatchController(self, reference)
+
+    # ------------------------------------------------------------------ internals
+    def _references(self, reference: Any) -> Any:
+        if self.nr == 0:
+            return None
+        H1, nr, E = self.horizon + 1, self.nr, self.experts
+        if reference is None:
+            return np.tile(self.cost.default_reference, H1)
+        R = np.asarray(reference, float)
+        if R.shape == (H1, nr):
+            return as_matrix(R, "reference", (H1, nr)).reshape(-1)
+        return as_matrix(R, "reference", (E, H1, nr)).reshape(E, H1 * nr)
+
+    def _noise(self) -> torch.Tensor:
+        """Standard normal draws ``(H, nu, E, K)``, expert ``e`` from its own generator."""
+        H, nu, K = self.horizon, self.nu, self.config.samples
+        tk = {"dtype": self.dtype, "device": self.device}
+        draws = [torch.randn((H, nu, K), generator=g, **tk) for g in self._generators]
+        Z = draws[0].unsqueeze(2) if len(draws) == 1 else torch.stack(draws, 2)
+        if self.config.zero_noise_samples:
+            Z[..., : self.config.zero_noise_samples] = 0.0
+        return Z
+
+    def _iteration(
+        self, X: torch.Tensor, U: torch.Tensor, R: Any
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        E, nu, K = self.experts, self.nu, self.config.samples
+        cfg = self.config
+        # Time-major sample layout (H, nu, E, K): every (step, input) row of the
+        # rollout is one contiguous (E K,) vector, so the rollout needs no copy.
+        # V is built in place in the noise buffer: V = clip(U + L z).
+        V = _color(_smooth(self._noise(), cfg.smoothing, 0), self._chol, 1, inplace=True)
+        Ut = U.permute(1, 2, 0).unsqueeze(-1)  # (H, nu, E, 1)
+        V.add_(Ut)
+        if self._bounded:
+            if nu == 1:
+                V.clamp_(*self._scalar_bounds)
+            else:
+                V = torch.maximum(
+                    torch.minimum(V, self._u_max.view(1, nu, 1, 1)), self._u_min.view(1, nu, 1, 1)
+                )
+        dU = V - Ut  # the perturbations after clamping
+        S = self._rollout(X, V, R).reshape(E, K)
+        eps = dU.permute(2, 3, 0, 1)  # (E, K, H, nu) view
+        S = S + path_cost_adjustment(U, eps, cfg.lambda_, cfg.nu_scale, self._sigma_inv)
+        return mppi_update(U, eps, S, cfg.lambda_), torch.isfinite(S).any(dim=-1)
+
+    def _rollout(self, X: torch.Tensor, V: torch.Tensor, R: Any) -> torch.Tensor:
+        """State path costs ``(E K,)`` of samples ``V (H, nu, E, K)`` from ``X (E, nx)``."""
+        E, K = self.experts, self.config.samples
+        B = E * K
+        Vrows = V.reshape(self.horizon * self.nu, B).T  # (B, H nu) view of contiguous rows
+        X0 = X[0] if E == 1 else X.repeat_interleave(K, dim=0)
+        if R is not None:
+            R = torch.as_tensor(R, dtype=self.dtype, device=self.device)
+            if R.dim() == 2:
+                R = R.repeat_interleave(K, dim=0)
+        if self._torch_rollout is not None:
+            S = self._torch_rollout(X0, Vrows, R)
+        else:
+            Vn = Vrows.numpy()
+            Rn = np.zeros(0, Vn.dtype) if R is None else R.cpu().numpy()
+            (Sn,) = self._kernel(X0.cpu().numpy(), Vn, Rn)
+            S = torch.from_numpy(Sn)
+        S = S.reshape(B)
+        return torch.where(torch.isnan(S), torch.full_like(S, math.inf), S)
+
+
+class MPPIBatchController:
+    """Receding-horizon batch controller over an :class:`MPPI`'s ``E`` experts.
+
+    ``batched = True``; ``controller(X (E, nx), t (E,)) -> U (E, nu)`` applies each
+    expert's first planned control and warm-starts it with its plan shifted by
+    one step and padded with its last control (Alg. 2 of the paper).
+
+    Parameters
+    ----------
+    mppi : MPPI
+    reference : callable, optional
+        ``(t, H) -> (H+1, nr)`` cost references from time ``t`` [s] (``task.reference``).
+
+    Attributes
+    ----------
+    U : ndarray, shape (E, H, nu)
+        Current warm starts.
+    last_plan : ndarray, shape (E, H, nu) or None
+        The plans of the last call (before shifting).
+    """
+
+    batched = True
+
+    def __init__(
+        self, mppi: MPPI, reference: Callable[[float, int], np.ndarray] | None = None
+    ) -> None:
+        self.mppi = mppi
+        self.reference = reference
+        self.reset()
+
+    def reset(self, seeds: int | Sequence[int] | None = None) -> None:
+        """Restart the warm starts and reseed the experts (see :meth:`MPPI.reset`)."""
+        m = self.mppi
+        self.U = np.tile(m.default_inputs(), (m.experts, 1, 1))
+        self.last_plan: np.ndarray | None = None
+        m.reset(seeds)
+
+    def __call__(self, X: np.ndarray, t: Any) -> np.ndarray:
+        """First controls ``(E, nu)`` for states ``X (E, nx)`` at times ``t (E,)`` [s]."""
+        m = self.mppi
+        ref = None
+        if self.reference is not None and m.nr > 0:
+            times = np.broadcast_to(np.asarray(t, float), (m.experts,))
+            ref = np.stack([self.reference(float(ti), m.horizon) for ti in times])
+        plan = m.plan_batch(X, self.U, ref)
+        self.last_plan = plan
+        self.U = shift_and_pad(plan)
+        return plan[:, 0].copy()
+
+
+# ============================================================================ project expert
+# The cart-pole swing-up expert (protocol: MPPI, H = 20, a batch of 64 experts).
+# Chosen on 32-trial sweeps of the protocol (seed 0) with the swing-up cost's defaults:
+#   K = 1000, lambda = 1, sigma = 8 N:                       mean cost 7.2 (all succeed)
+#   + one zero-noise sample (the warm start kept):           5.5
+#   sigma 8 -> 4, K 1000 -> 4000:                            1.4
+#   sigma 3, K = 4000:                                       1.0 +- 0.4
+# lambda in {5, 20} or smoothing 0.7 were worse; lambda = 2 with sigma 5 was as good
+# as sigma 4. The noise implies the control cost lambda / sigma^2 = 0.11 u^2 per step.
+SWINGUP_SAMPLES = 4000
+SWINGUP_CONFIG = MPPIConfig(
+    samples=SWINGUP_SAMPLES, lambda_=1.0, nu_scale=1.0, noise_std=3.0, zero_noise_samples=1
+)
+
+
+def mppi_expert(
+    task: Any,
+    horizon: int = 20,
+    samples: int | None = None,
+    experts: int = 1,
+    seed: int | Sequence[int] = 0,
+    device: str = "cpu",
+    **overrides: Any,
+) -> MPPI:
+    """The project's MPPI expert for a task (tuned for the cart-pole swing-up).
+
+    Uses the task's nominal model (RK4 at ``task.dt``) and cost with
+    :data:`SWINGUP_CONFIG`; see ``docs`` / the report for how it was chosen.
+
+    Parameters
+    ----------
+    task : Task
+    horizon : int
+        ``H`` (protocol: 20).
+    samples : int, optional
+        ``K``; default :data:`SWINGUP_SAMPLES`.
+    experts : int
+        Number of parallel experts ``E``.
+    seed : int or sequence of E ints
+    device : str
+    **overrides
+        Further :class:`MPPIConfig` fields.
+    """
+    changes = dict(overrides, device=device)
+    if samples is not None:
+        changes["samples"] = samples
+    config = SWINGUP_CONFIG.replace(**changes)
+    return MPPI(task.model(), task.cost, horizon, config, experts=experts, seed=seed)
+
+
+def evaluate_mppi(
+    task: Any,
+    trials: int = 128,
+    seed: int = 0,
+    params: dict[str, float] | None = None,
+    noise_std: Any = 0.0,
+    mppi: MPPI | None = None,
+    threads: int | None = 1,
+    **expert_kwargs: Any,
+) -> dict[str, Any]:
+    """Protocol trials of the MPPI expert, all run as one batch of experts.
+
+    Parameters
+    ----------
+    task : Task
+        Its ``sample_initial_states`` gives the trials' initial states.
+    trials : int
+        Number of trials (one expert each).
+    seed : int
+        Seeds the initial states, the experts (``seed``-derived, one per trial)
+        and the applied-control noise.
+    params : dict, optional
+        Parameter changes of the simulated plant only (e.g. ``{"cart_mass": 1.2}``);
+        the expert keeps the nominal model.
+    noise_std : float or array_like (nu,)
+        Std of the noise added to every applied control [input units].
+    mppi : MPPI, optional
+        A ready expert with ``experts == trials``; default :func:`mppi_expert`.
+    threads : int or None
+        torch intra-op threads during the run (restored after); ``None`` leaves them.
+    **expert_kwargs
+        Passed to :func:`mppi_expert`.
+
+    Returns
+    -------
+    dict
+        ``success_rate`` (fraction), ``cost_mean`` and ``cost_std`` over successful
+        trials (NaN if none), ``costs (trials,)``, ``success (trials,)``,
+        ``failures`` (expert calls with all-infinite costs), ``seconds``, ``batch``.
+    """
+    from octoolbox.simulation import simulate_batch
+
+    trials = _check_int(trials, "trials", 1)
+    ss = np.random.SeedSequence(seed)
+    x_seq, expert_seq, noise_seq = ss.spawn(3)
+    X0, t0 = task.sample_initial_states(trials, np.random.default_rng(x_seq))
+    expert_seeds = [int(s) for s in expert_seq.generate_state(trials) % (2**31)]
+    noise_seeds = [int(s) for s in noise_seq.generate_state(trials)]
+    plant = task.plant if not params else task.plant.with_params(**params)
+    if mppi is None:
+        mppi = mppi_expert(task, experts=trials, seed=expert_seeds, **expert_kwargs)
+    elif mppi.experts != trials:
+        raise ValueError(f"mppi has {mppi.experts} experts; need {trials} (one per trial)")
+    ctrl = mppi.controller(task.reference if task.cost.nr else None)
+    ctrl.reset(expert_seeds)
+    start = time.perf_counter()
+    with torch_threads(threads):
+        batch = simulate_batch(
+            plant, ctrl, X0, task.steps, task.dt, t0=t0, noise_std=noise_std, seeds=noise_seeds
+        )
+    seconds = time.perf_counter() - start
+    costs = np.array([task.metric(batch.states[i]) for i in range(trials)])
+    success = np.array([task.success(c) for c in costs])
+    good = costs[success]
+    return {
+        "success_rate": float(success.mean()),
+        "cost_mean": float(good.mean()) if good.size else math.nan,
+        "cost_std": float(good.std()) if good.size else math.nan,
+        "costs": costs,
+        "success": success,
+        "failures": int(mppi.failures),
+        "seconds": seconds,
+        "batch": batch,
+    }
+
+
+__all__ = [
+    "MPPI",
+    "MPPIBatchController",
+    "MPPIConfig",
+    "SWINGUP_CONFIG",
+    "evaluate_mppi",
+    "horizon_cost_function",
+    "mppi_expert",
+    "mppi_iteration",
+    "mppi_update",
+    "path_cost_adjustment",
+    "rollout_path_costs",
+    "sample_noise",
+    "softmin_weights",
+    "torch_threads",
+]

@@ -1,0 +1,39 @@
+"""``octool imitate``: usage errors and a refused resume."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from cli.imitate import imitate
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--policy", "fnn", "--algo", "mpc-dagger"], "'mpc-dagger' trains sequence policies"),
+    (["--policy", "mpc-fnn", "--algo", "dagger"], "'dagger' trains reactive"),
+    (["--policy", "fnn", "--samples", "10"], "applies to --policy pinet only"),
+    (["--policy", "fnn", "--plant", "quad", "--task", "swingup"], "not a task of 'quad'"),
+    (["--policy", "cnn"], "Invalid value for '--policy'"),
+])
+def test_usage_errors(tmp_path, args, message):
+    result = CliRunner().invoke(imitate, [*args, "--out", str(tmp_path / "r")])
+    assert result.exit_code == 2, result.output
+    assert message in result.output
+
+
+def test_resume_with_a_different_config_is_refused(tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    from learn.presets import resolve
+
+    saved = resolve("cartpole", "swingup", "fnn", "dagger", "quick").to_dict()
+    (out / "config.json").write_text(json.dumps(saved))
+    result = CliRunner().invoke(
+        imitate, ["--policy", "fnn", "--epochs", "7", "--out", str(out), "--resume", "--quiet"]
+    )
+    assert result.exit_code == 2, result.output
+    assert "train.epochs: run dir has 100, requested 7" in result.output
+    result = CliRunner().invoke(imitate, ["--policy", "fnn", "--out", str(out), "--quiet"])
+    assert result.exit_code == 2 and "pass --resume" in result.output

@@ -1,0 +1,152 @@
+"""DAgger loop: beta schedule, aggregation, atomic save and resume, determinism, learning."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from learn.controllers import PolicyController
+from learn.dagger import PROTOCOL_BETAS, RunDirError, beta_schedule, check_combination, run
+from learn.datasets import Dataset
+from learn.experts import FeedbackExpert
+from learn.policies import load_policy
+from learn.presets import resolve
+from octoolbox.tasks import make_task
+
+TASK = make_task("cartpole")
+
+
+class Killed(RuntimeError):
+    pass
+
+
+def tiny(policy="mpc-fnn", iterations=3, **kw):
+    cfg = resolve("cartpole", "swingup", policy, iterations=iterations, epochs=kw.pop("epochs", 3),
+                  episodes=4, expert="lqr", **kw)
+    return dataclasses.replace(cfg, dagger=dataclasses.replace(cfg.dagger, val_episodes=2))
+
+
+def go(cfg, out, **kw):
+    torch.set_num_threads(1)
+    return run(cfg, out, task=TASK, expert=FeedbackExpert(TASK, 20), progress=False,
+               log=lambda s: None, **kw)
+
+
+def test_beta_schedule():
+    assert beta_schedule(23) == PROTOCOL_BETAS
+    assert len(PROTOCOL_BETAS) == 23
+    quick = beta_schedule(8)
+    assert quick[0] == 1.0 and quick[-1] == 0.0 and list(quick) == sorted(quick, reverse=True)
+    assert set(quick) <= set(PROTOCOL_BETAS)
+    assert beta_schedule(5, "supervised") == (1.0,) * 5
+    with pytest.raises(ValueError, match="positive integer; got 0"):
+        beta_schedule(0)
+
+
+def test_algorithm_policy_combinations():
+    check_combination("pinet", "mpc-dagger")
+    check_combination("fnn", "dagger")
+    check_combination("rnn", "supervised")
+    with pytest.raises(ValueError, match="'mpc-dagger' trains sequence policies"):
+        check_combination("fnn", "mpc-dagger")
+    with pytest.raises(ValueError, match="'dagger' trains reactive"):
+        check_combination("mpc-rnn", "dagger")
+
+
+def test_dataset_aggregation_and_atomic_save(tmp_path):
+    d = Dataset.empty(5, 4, 3, 1)
+    rng = np.random.default_rng(0)
+    for it in range(3):
+        new = Dataset(rng.normal(size=(2, 5, 4)).astype(np.float32),
+                      rng.normal(size=(2, 5, 3, 1)).astype(np.float32),
+                      np.zeros((2, 5, 3, 1), np.float32), np.ones((2, 5), bool),
+                      np.full(2, it, np.int32))
+        d = d.concat(new)
+    assert len(d) == 6 and d.size == 30
+    d.save(tmp_path / "d.npz")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.npz"]  # no temporary left
+    back = Dataset.load(tmp_path / "d.npz")
+    np.testing.assert_array_equal(back.states, d.states)
+    assert len(back.upto(1)) == 4
+    with pytest.raises(ValueError, match="must start with shape"):
+        Dataset(d.states[:1], d.expert, d.learner, d.valid, d.iteration)
+
+
+def test_mixing_labels_every_state_and_respects_beta(tmp_path):
+    res = go(tiny(iterations=2, epochs=1), tmp_path / "r")
+    data = Dataset.load(tmp_path / "r" / "dataset.npz")
+    assert len(data) == 8 and set(data.iteration) == {0, 1}
+    assert data.valid.all()
+    # iteration 1 has beta = 0: the learner alone drives, the expert still labels
+    assert np.isfinite(data.expert).all()
+    assert res.metrics[1]["beta"] == 0.0
+
+
+@pytest.mark.parametrize("stage", ["collected", "trained", "dataset-saved"])
+def test_kill_and_resume_equals_uninterrupted_run(tmp_path, stage):
+    cfg = tiny()
+    ref = go(cfg, tmp_path / "ref")
+
+    def kill(s, i):
+        if (s, i) == (stage, 1):
+            raise Killed
+
+    with pytest.raises(Killed):
+        go(cfg, tmp_path / "run", hook=kill)
+    lines = (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(line)["iteration"] for line in lines] == [0]
+    res = go(cfg, tmp_path / "run", resume=True)
+    a = Dataset.load(tmp_path / "ref" / "dataset.npz")
+    b = Dataset.load(tmp_path / "run" / "dataset.npz")
+    assert list(b.iteration) == list(a.iteration) == [0] * 4 + [1] * 4 + [2] * 4
+    np.testing.assert_array_equal(np.nan_to_num(a.states), np.nan_to_num(b.states))
+    np.testing.assert_array_equal(a.expert, b.expert)
+    assert [m["loss"] for m in res.metrics] == [m["loss"] for m in ref.metrics]
+    lines = (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(line)["iteration"] for line in lines] == [0, 1, 2]
+
+
+def test_resume_refuses_a_different_config(tmp_path):
+    go(tiny(iterations=1), tmp_path / "r")
+    with pytest.raises(RunDirError, match="dagger.iterations: run dir has 1, requested 2"):
+        go(tiny(iterations=2), tmp_path / "r", resume=True)
+    with pytest.raises(RunDirError, match="pass --resume"):
+        go(tiny(iterations=1), tmp_path / "r")
+
+
+def test_seeded_runs_are_identical(tmp_path):
+    a = go(tiny(iterations=2), tmp_path / "a")
+    b = go(tiny(iterations=2), tmp_path / "b")
+    c = go(tiny(iterations=2, seed=1), tmp_path / "c")
+    assert [m["loss"] for m in a.metrics] == [m["loss"] for m in b.metrics]
+    assert [m["loss"] for m in a.metrics] != [m["loss"] for m in c.metrics]
+
+
+@pytest.mark.parametrize("policy", ["mpc-fnn", "fnn", "rnn"])
+def test_tiny_dagger_run_improves_the_loss(tmp_path, policy):
+    res = go(tiny(policy, iterations=1, epochs=40), tmp_path / "r")
+    assert res.metrics[0]["loss"] < 0.5  # normalized units: 1.0 is predicting the mean
+
+
+def test_policy_file_reloads_with_weights_only(tmp_path):
+    res = go(tiny(iterations=2), tmp_path / "r")
+    ckpt = torch.load(tmp_path / "r" / "policy.pt", weights_only=True)
+    assert ckpt["iteration"] == res.best_iteration
+    again = load_policy(tmp_path / "r" / "policy.pt")
+    assert bool(again.normalizer.fitted)
+    X = TASK.sample_initial_states(3, 0)[0]
+    np.testing.assert_array_equal(PolicyController(res.policy)(X, np.zeros(3)),
+                                  PolicyController(again)(X, np.zeros(3)))
+
+
+@pytest.mark.slow
+def test_end_to_end_with_the_mppi_expert(tmp_path):
+    cfg = resolve("cartpole", "swingup", "mpc-fnn", iterations=2, epochs=5, episodes=8)
+    cfg = dataclasses.replace(cfg, dagger=dataclasses.replace(cfg.dagger, val_episodes=4),
+                              expert=dataclasses.replace(cfg.expert, samples=100))
+    res = run(cfg, tmp_path / "r", progress=False, log=lambda s: None)
+    assert len(res.metrics) == 2 and (tmp_path / "r" / "policy.pt").exists()

@@ -1,0 +1,146 @@
+"""Learned policies: shapes, sizes, PI-Net against the toolbox MPPI, warm start, checkpoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from learn.controllers import PolicyController
+from learn.pinet import PINet, _Rollout
+from learn.policies import POLICY_NAMES, PolicyConfig, PolicySpec, build_policy, load_policy
+from octoolbox.controllers import shift_and_pad
+from octoolbox.controllers.mppi import mppi_iteration, mppi_update
+
+SPEC = PolicySpec(nx=4, nu=1, horizon=20, u_min=(-20.0,), u_max=(20.0,))
+QUAD_SPEC = PolicySpec(nx=12, nu=4, horizon=20, u_min=(0.0,) * 4, u_max=(4.905,) * 4)
+COUNTS = {"pinet": 8513, "mpc-rnn": 4609, "mpc-fnn": 2900, "rnn": 4545, "fnn": 385}
+
+
+@pytest.mark.parametrize("name", POLICY_NAMES)
+@pytest.mark.parametrize("spec", [SPEC, QUAD_SPEC], ids=["cartpole", "quad"])
+def test_shapes(name, spec):
+    policy = build_policy(spec, PolicyConfig(name, samples=8), seed=0)
+    B, H, nx, nu = 3, spec.horizon, spec.nx, spec.nu
+    x = torch.randn(B, nx)
+    with torch.no_grad():
+        if policy.kind == "sequence":
+            assert policy(x, torch.randn(B, H, nu)).shape == (B, H, nu)
+        elif policy.kind == "recurrent":
+            U, h = policy(torch.randn(B, 7, nx))
+            assert U.shape == (B, 7, nu) and h.shape == (1, B, 64)
+        else:
+            assert policy(x).shape == (B, nu)
+
+
+@pytest.mark.parametrize("name", POLICY_NAMES)
+def test_parameter_counts(name):
+    assert build_policy(SPEC, PolicyConfig(name)).parameter_count == COUNTS[name]
+
+
+def test_bad_config_names_the_value():
+    with pytest.raises(ValueError, match="unknown policy 'cnn'"):
+        PolicyConfig("cnn")
+    with pytest.raises(ValueError, match="hidden=2 must be >= nx=4"):
+        build_policy(SPEC, PolicyConfig("pinet", hidden=2))
+
+
+def _hand_set_pinet() -> PINet:
+    """Weights set by hand: a damped shift dynamics and a near-quadratic cost."""
+    net = build_policy(SPEC, PolicyConfig("pinet", hidden=8, samples=16, temperature=0.5))
+    with torch.no_grad():
+        n = 8
+        net.dyn_W.copy_(0.9 * torch.eye(n) + 0.1 * torch.diag(torch.ones(n - 1), -1))
+        net.dyn_U.copy_(torch.linspace(0.2, -0.2, n)[None])
+        net.dyn_b.zero_()
+        net.cost_W.copy_(0.3 * torch.eye(n))
+        net.cost_U.fill_(0.1)
+        net.cost_b.zero_()
+        net.cost_w.fill_(1.0)
+        net.cost_c.fill_(0.25)
+    return net
+
+
+def test_fused_path_costs_equal_toolbox_rollout():
+    net = _hand_set_pinet()
+    h0 = net.abstract_state(torch.randn(3, 4))
+    V = torch.randn(3, 16, 20, 1)
+    with torch.no_grad():
+        fused = net.path_costs(h0, V)
+        ref = net.reference_path_costs(h0, V)
+    torch.testing.assert_close(fused, ref, rtol=1e-5, atol=1e-4)
+
+
+def test_pinet_update_is_the_toolbox_mppi_update():
+    net = _hand_set_pinet()
+    xn, Un = torch.randn(2, 4), torch.randn(2, 20, 1)
+    eps = [torch.randn(2, 16, 20, 1) * 0.5, torch.randn(2, 16, 20, 1) * 0.5]
+    with torch.no_grad():
+        ours = net.plan_normalized(xn, Un, noise=eps, iterations=2)
+        ref = Un
+        for e in eps:
+            ref = mppi_iteration(
+                net.dynamics, lambda h, v: net.stage_cost(net.dynamics(h, v), v),
+                net.abstract_state(xn), ref, e, lambda_=0.5,
+            )
+        S = net.path_costs(net.abstract_state(xn), Un[:, None] + eps[0])
+        one = mppi_update(Un, eps[0], S, 0.5)
+    torch.testing.assert_close(ours, ref, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(net.plan_normalized(xn, Un, noise=eps[:1], iterations=1), one)
+
+
+def test_rollout_backward_matches_autograd():
+    torch.manual_seed(0)
+    H, N, n, m = 5, 6, 4, 3
+    args = (torch.randn(N, n), torch.randn(H - 1, N, n), torch.randn(H, N, m),
+            torch.randn(n, n + m) * 0.5)
+    args = tuple(a.double().requires_grad_() for a in args)
+    assert torch.autograd.gradcheck(_Rollout.apply, args)
+
+
+def test_gradients_reach_every_pinet_parameter():
+    net = build_policy(SPEC, PolicyConfig("pinet", samples=10, iterations=2), seed=0)
+    with torch.no_grad():
+        net.normalizer.u_scale.fill_(5.0)
+    loss = net.loss({"x": torch.randn(4, 4), "U": torch.randn(4, 20, 1),
+                     "target": torch.randn(4, 20, 1)})
+    loss.backward()
+    for name, p in net.named_parameters():
+        if name == "cost_c":  # a constant cost offset cancels in the softmax weights
+            continue
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+def test_controller_warm_starts_by_shift_and_pad():
+    policy = build_policy(SPEC, PolicyConfig("mpc-fnn"), seed=1)
+    ctrl = PolicyController(policy)
+    X = np.random.default_rng(0).normal(size=(5, 4))
+    u0 = ctrl(X, np.zeros(5))
+    first_out = ctrl.last_output
+    np.testing.assert_allclose(u0, first_out[:, 0])
+    ctrl(X, np.zeros(5))
+    np.testing.assert_allclose(ctrl.last_input, shift_and_pad(first_out), rtol=1e-6)
+    ctrl.reset()
+    ctrl(X, np.zeros(5))
+    np.testing.assert_allclose(ctrl.last_input, policy.initial_sequence(5).numpy())
+
+
+def test_controller_clamps_and_accepts_a_single_state():
+    policy = build_policy(SPEC, PolicyConfig("fnn"), seed=0)
+    with torch.no_grad():
+        policy.normalizer.u_scale.fill_(1e3)
+    u = PolicyController(policy)(np.ones(4), 0.0)
+    assert u.shape == (1,) and -20 <= u[0] <= 20
+
+
+@pytest.mark.parametrize("name", POLICY_NAMES)
+def test_checkpoint_reload_gives_identical_controls(name, tmp_path):
+    policy = build_policy(SPEC, PolicyConfig(name, samples=16), seed=3)
+    policy.normalizer.fit(np.random.default_rng(0).normal(size=(50, 4)),
+                          np.random.default_rng(1).normal(size=(50, 1)) * 5)
+    torch.save(policy.checkpoint(), tmp_path / "p.pt")
+    again = load_policy(tmp_path / "p.pt")  # weights_only=True inside
+    X = np.random.default_rng(2).normal(size=(6, 4))
+    a, b = PolicyController(policy, seed=5), PolicyController(again, seed=5)
+    for _ in range(3):
+        np.testing.assert_array_equal(a(X, np.zeros(6)), b(X, np.zeros(6)))
