@@ -131,12 +131,9 @@ def _plot(path: str, traj, plant, task) -> list[str]:
     """States/inputs (and, for the quadcopter, the 3-D path) as PNG files."""
     reference = task.reference(float(traj.times[0]), traj.steps)[:, : plant.nx]
     reference = reference if task.curve is not None else None
+    from octoolbox.plotting import plot_path_3d, plot_trajectory
+
     written = [path]
-    try:
-        from octoolbox.plotting import plot_path_3d, plot_trajectory
-    except ImportError:
-        _fallback_plot(path, traj, plant, reference)
-        return written
     plot_trajectory(traj, plant, path, reference_states=reference,
                     title=f"{plant.name} {task.name}")
     if task.curve is not None:
@@ -147,53 +144,13 @@ def _plot(path: str, traj, plant, task) -> list[str]:
     return written
 
 
-def _fallback_plot(path: str, traj, plant, reference) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax_x, ax_u) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    ax_x.plot(traj.times, traj.states)
-    if reference is not None:
-        ax_x.plot(traj.times, reference, "--", alpha=0.5)
-    ax_x.legend(plant.state_labels, fontsize="x-small", ncol=4)
-    ax_u.step(traj.times[:-1], traj.inputs, where="post")
-    ax_u.legend(plant.input_labels, fontsize="x-small")
-    ax_u.set_xlabel("time [s]")
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
 def _animate(path: str, traj, plant, task) -> None:
-    try:
-        from octoolbox.plotting import animate
-    except ImportError:
-        _fallback_animation(path, traj)
-        return
+    from octoolbox.plotting import animate
+
     try:
         animate(traj, plant, path, curve=task.curve)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="'--animate'") from exc
-
-
-def _fallback_animation(path: str, traj) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import animation
-
-    fig, ax = plt.subplots(figsize=(5, 5))
-    X = traj.states
-    ax.plot(X[:, 0], X[:, 1], alpha=0.3)
-    (dot,) = ax.plot([], [], "o")
-    frames = np.unique(np.linspace(0, X.shape[0] - 1, 200).astype(int))
-    anim = animation.FuncAnimation(fig, lambda i: dot.set_data([X[i, 0]], [X[i, 1]]),
-                                   frames=frames)
-    anim.save(path, writer=animation.PillowWriter(fps=25))
-    plt.close(fig)
 
 
 @click.command("expert")
@@ -223,9 +180,11 @@ def _fallback_animation(path: str, traj) -> None:
               help="Write an animation (.gif, or .mp4 with ffmpeg).")
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Directory for config.json, metrics.json and trajectory.npz.")
+@click.option("--trials", type=click.IntRange(min=1), default=None,
+              help="Evaluate N seeded protocol initial states (one batch) instead of one episode.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as one JSON object.")
 def expert(plant_name, task_name, controller, horizon, duration, iterations, seed, noise,
-           params, compile_mode, plot, animation_path, out, as_json) -> None:
+           params, compile_mode, plot, animation_path, out, trials, as_json) -> None:
     """Run one episode of an expert controller and report protocol cost and solve times."""
     from octoolbox.experts import build_expert, default_controller, expert_defaults
     from octoolbox.simulation import simulate
@@ -243,11 +202,15 @@ def expert(plant_name, task_name, controller, horizon, duration, iterations, see
     simulated = task.plant.with_params(**changes) if changes else task.plant
     controller = controller or default_controller(task)
     iterations = iterations or expert_defaults(task, controller).iterations
+    steps = task.steps if duration is None else max(1, int(round(duration / task.dt)))
+    if trials is not None:
+        _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, changes,
+                         noise, trials, steps, out, as_json)
+        return
     try:
         mpc = build_expert(task, controller, horizon, iterations, seed, compile_mode)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="'--controller'") from exc
-    steps = task.steps if duration is None else max(1, int(round(duration / task.dt)))
     traj = simulate(simulated, mpc, task.nominal_x0, steps, task.dt, noise_std=noise, rng=seed)
     options = {"controller": controller, "iterations": iterations, "seed": seed,
                "noise": noise, "params": changes}
@@ -271,6 +234,53 @@ def expert(plant_name, task_name, controller, horizon, duration, iterations, see
         click.echo(json.dumps(summary))
     else:
         click.echo(_table(summary))
+
+
+def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, changes, noise,
+                     trials, steps, out, as_json) -> None:
+    """``--trials N``: N seeded protocol trials as one batch; success rate and cost."""
+    import time
+
+    from octoolbox.evaluation import run_trials, summarize
+    from octoolbox.experts import build_trial_controllers, expert_defaults
+    from octoolbox.perturbations import Perturbation
+
+    label = ",".join(f"{k}={v}" for k, v in changes.items()) or "baseline"
+    if noise:
+        label += f",sigma+{noise}"
+    perturbation = Perturbation(label, params=changes, noise_std=noise)
+    start = time.perf_counter()
+    ctrl = build_trial_controllers(task, controller, trials, horizon, iterations, seed,
+                                   compile_mode)
+    batch = run_trials(task, ctrl, perturbation, trials, seed, steps)
+    seconds = time.perf_counter() - start
+    costs = [np.inf if batch.diverged[i] else task.metric(batch.states[i]) for i in range(trials)]
+    cell = summarize(label, costs, task.failure_threshold)
+    solve_ms = batch.solve_time[np.isfinite(batch.solve_time)] * 1e3
+    summary = {
+        "plant": task.plant.name, "task": task.name, "controller": controller,
+        "horizon": horizon or expert_defaults(task, controller).horizon, "steps": steps,
+        "trials": trials, "seed": seed, "perturbation": label,
+        "success_rate": cell.success_rate, "cost_mean": cell.cost_mean,
+        "cost_std": cell.cost_std, "solve_ms_median": float(np.median(solve_ms)),
+        "solve_ms_p95": float(np.percentile(solve_ms, 95)), "seconds": seconds,
+    }
+    summary = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+               for k, v in summary.items()}
+    if out is not None:
+        directory = Path(out)
+        directory.mkdir(parents=True, exist_ok=True)
+        record = dict(summary, costs=cell.as_dict()["costs"])
+        (directory / "trials.json").write_text(json.dumps(record, indent=2) + "\n")
+        batch.save(directory / "trials.npz")
+    if as_json:
+        click.echo(json.dumps(summary))
+        return
+    mean = "-" if summary["cost_mean"] is None else f"{cell.cost_mean:.2f} +- {cell.cost_std:.2f}"
+    click.echo(f"{task.plant.name} {task.name}, {controller}, {trials} trials ({label}), "
+               f"{seconds:.1f} s")
+    click.echo(f"success rate  {cell.success_rate:.1f} %  ({cell.successes}/{trials})")
+    click.echo(f"cost          {mean}  (over successful trials)")
 
 
 def summary_keys(summary: dict[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:

@@ -15,11 +15,15 @@ def main() -> None:
 
 
 def _register() -> None:
+    from cli.evaluate import evaluate_command
     from cli.expert import expert
     from cli.imitate import imitate
+    from cli.report import report
 
     main.add_command(expert)
     main.add_command(imitate)
+    main.add_command(evaluate_command, "evaluate")
+    main.add_command(report)
 
 
 _register()

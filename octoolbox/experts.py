@@ -19,6 +19,7 @@ plant and controller are in :data:`EXPERT_DEFAULTS`:
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -122,12 +123,45 @@ def build_expert(
     return mpc
 
 
+def build_trial_controllers(
+    task: Task,
+    controller: str | None = None,
+    trials: int = 1,
+    horizon: int | None = None,
+    iterations: int | None = None,
+    seed: int = 0,
+    compile: str = "auto",
+) -> Any:
+    """Controllers for ``trials`` protocol trials, in the form ``evaluation.run_trials`` takes.
+
+    MPPI: one batch controller stepping ``trials`` experts at once (the paper's
+    64 parallel experts). iLQG: a factory ``make(i) -> MPC``, one shell per trial
+    (the compiled CasADi functions are shared through the on-disk cache).
+    """
+    controller = default_controller(task) if controller is None else controller
+    check_choice(controller, "controller", CONTROLLERS)
+    if controller == "ilqg":
+        return lambda i: build_expert(task, "ilqg", horizon, iterations, seed, compile)
+    from octoolbox.controllers.mppi import mppi_expert
+
+    defaults = expert_defaults(task, controller)
+    planner = mppi_expert(
+        task,
+        horizon=defaults.horizon if horizon is None else horizon,
+        experts=trials,
+        seed=seed,
+        iterations=defaults.iterations if iterations is None else iterations,
+    )
+    return planner.controller(task.reference if task.cost.nr else None)
+
+
 __all__ = [
     "CONTROLLERS",
     "DEFAULT_CONTROLLER",
     "EXPERT_DEFAULTS",
     "ExpertDefaults",
     "build_expert",
+    "build_trial_controllers",
     "default_controller",
     "expert_defaults",
 ]

@@ -44,6 +44,9 @@ class Plant:
         Input bounds; ``-inf``/``inf`` for none.
     name : str
         Short identifier (used in file names and reports).
+    periodic_states : sequence of int
+        Indices of angle states that matter only modulo ``2 pi`` (the cart-pole's
+        ``theta``); learned policies encode them as ``(sin, cos)``.
     """
 
     def __init__(
@@ -58,6 +61,7 @@ class Plant:
         u_min: Any = None,
         u_max: Any = None,
         name: str = "plant",
+        periodic_states: Sequence[int] = (),
         _cache: dict | None = None,
     ) -> None:
         if not isinstance(f, ca.Function) or f.n_in() != 3 or f.n_out() != 1:
@@ -88,6 +92,10 @@ class Plant:
         if np.any(lo > hi) or np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
             raise ValueError(f"input bounds must satisfy u_min <= u_max; got {lo} and {hi}")
         self.u_min, self.u_max = lo, hi
+        periodic = tuple(int(i) for i in periodic_states)
+        if any(i < 0 or i >= self.nx for i in periodic):
+            raise ValueError(f"periodic_states must be indices in [0, {self.nx}); got {periodic}")
+        self.periodic_states = periodic
         # CasADi functions depend on p only symbolically, so perturbed copies share them.
         self._cache: dict = {} if _cache is None else _cache
 
@@ -108,6 +116,7 @@ class Plant:
         u_min: Any = None,
         u_max: Any = None,
         name: str = "custom",
+        periodic_states: Sequence[int] = (),
     ) -> Plant:
         """Build a plant from CasADi symbols ``x, u, p`` and the expression ``xdot``.
 
@@ -139,6 +148,7 @@ class Plant:
             u_min=u_min,
             u_max=u_max,
             name=name,
+            periodic_states=periodic_states,
         )
 
     def with_params(self, **changes: Any) -> Plant:
@@ -161,6 +171,7 @@ class Plant:
             u_min=self.u_min,
             u_max=self.u_max,
             name=self.name,
+            periodic_states=self.periodic_states,
             _cache=self._cache,
         )
 

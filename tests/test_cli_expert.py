@@ -60,3 +60,19 @@ def test_task_of_another_plant_is_a_usage_error():
     assert "circle, fig8" in result.output and "--task" in result.output
     result = run("--plant", "cartpole", "--task", "circle")
     assert result.exit_code == 2 and "swingup" in result.output
+
+
+def test_trials_batch_reports_success_rate_and_is_reproducible(tmp_path):
+    args = ("--plant", "cartpole", "--trials", "4", "--duration", "1", "--json",
+            "--param", "cart_mass=1.2", "--out", str(tmp_path))
+    first = run(*args)
+    assert first.exit_code == 0, first.output
+    summary = json.loads(first.stdout)
+    assert summary["controller"] == "mppi" and summary["trials"] == 4
+    assert 0.0 <= summary["success_rate"] <= 100.0
+    assert summary["perturbation"] == "cart_mass=1.2"
+    record = json.loads((tmp_path / "trials.json").read_text())
+    assert len(record["costs"]) == 4 and (tmp_path / "trials.npz").exists()
+    again = json.loads(run(*args).stdout)
+    assert again["success_rate"] == summary["success_rate"]
+    assert again["cost_mean"] == summary["cost_mean"]

@@ -93,4 +93,5 @@ def CartPole(params: CartPoleParams | None = None, **changes: float) -> Plant:
         u_min=[-FORCE_LIMIT],
         u_max=[FORCE_LIMIT],
         name="cartpole",
+        periodic_states=(1,),
     )

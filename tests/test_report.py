@@ -1,0 +1,57 @@
+"""octool evaluate / report: reproducible evaluation files, Table 1 layout, paper numbers."""
+
+import json
+
+from click.testing import CliRunner
+
+from cli.main import main
+from learn.paper import SWEEPS, TABLE1
+from learn.report import collect, format_ours, table_markdown
+
+
+def test_paper_table_transcription_spot_checks():
+    assert len(TABLE1) == 14 and all(len(row) == 6 for row in TABLE1.values())
+    assert TABLE1[("circle", "baseline")]["pinet"] == (100.0, 55.0, 16.0)
+    assert TABLE1[("fig8", "m+0.3")]["rnn"] == (0.0, None, None)
+    assert TABLE1[("swingup", "l+0.2")]["expert"] == (100.0, 3.0, 4.0)
+    assert all(len(v) == 11 for sweep in SWEEPS.values() for v in sweep.values())
+
+
+def test_table_marks_missing_cells_not_run():
+    cell = {"label": "baseline", "success_rate": 96.875, "cost_mean": 2.4, "cost_std": 1.1}
+    cells, _ = collect([{"task": "swingup", "source": {"policy": "mpc-fnn"}, "cells": [cell]}])
+    text = table_markdown(cells)
+    assert "96.9 / 2±1 (99 / 1±2)" in text
+    assert text.count("*not run*") == 14 * 6 - 1
+    assert format_ours({"success_rate": 0.0, "cost_mean": None, "cost_std": None}) == "0.0 / -"
+
+
+def test_expert_evaluation_is_reproducible_and_reported(tmp_path):
+    runner = CliRunner()
+    args = ["evaluate", "--expert", "--plant", "cartpole", "--perturb", "baseline,M+0.2",
+            "--trials", "3", "--seed", "4", "--out", str(tmp_path / "ev"), "--quiet", "--json"]
+    first = runner.invoke(main, args)
+    assert first.exit_code == 0, first.output
+    saved = json.loads((tmp_path / "ev" / "evaluation.json").read_text())
+    assert [c["label"] for c in saved["cells"]] == ["baseline", "M+0.2"]
+    assert all(c["trials"] == 3 for c in saved["cells"])
+    again = runner.invoke(main, args)
+    assert json.loads(again.stdout)["cells"] == saved["cells"]
+    rep = runner.invoke(main, ["report", str(tmp_path / "ev"), "--out", str(tmp_path / "rep")])
+    assert rep.exit_code == 0, rep.output
+    assert "| Cart-pole | baseline |" in (tmp_path / "rep" / "report.md").read_text()
+
+
+def test_evaluate_usage_errors(tmp_path):
+    runner = CliRunner()
+    bad = runner.invoke(main, ["evaluate", "--expert", "--plant", "quad", "--perturb", "M+0.2"])
+    assert bad.exit_code == 2 and "m+0.3" in bad.output
+    missing = runner.invoke(main, ["evaluate", str(tmp_path / "nothing")])
+    assert missing.exit_code == 2 and "config.json" in missing.output
+    both = runner.invoke(main, ["evaluate"])
+    assert both.exit_code == 2
+    sweep = runner.invoke(main, ["evaluate", "--expert", "--plant", "cartpole",
+                                 "--sweep", "mass=abc"])
+    assert sweep.exit_code == 2 and "NAME=START:STOP:STEP" in sweep.output
+    report = runner.invoke(main, ["report", str(tmp_path), "--out", str(tmp_path / "r")])
+    assert report.exit_code == 2 and "octool evaluate" in report.output
