@@ -9,9 +9,9 @@ controllers  trained policies as (batched) controllers for ``octoolbox.simulatio
 datasets     the aggregated DAgger dataset (episodes of states and control sequences)
 training     minibatch Adam over a dataset
 dagger       vanilla DAgger, MPC-DAgger and the supervised baseline, resumable
-evaluation   success rate and cost of a controller over protocol trials
 presets      the ``paper`` and ``quick`` configurations
 
 torch is imported here (``learn`` is the torch half of the project); the
-toolbox is used only through its public modules.
+toolbox is used only through its public modules (protocol trials and their
+scores: ``octoolbox.evaluation``).
 """

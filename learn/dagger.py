@@ -55,11 +55,11 @@ from tqdm.auto import tqdm
 
 from learn.controllers import PolicyController
 from learn.datasets import Dataset
-from learn.evaluation import Evaluation, evaluate
 from learn.experts import ExpertConfig, SequenceExpert, make_expert
 from learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
 from learn.training import TrainConfig, make_optimizer, train
 from octoolbox.controllers import shift_and_pad
+from octoolbox.evaluation import CellResult, evaluate, score
 from octoolbox.simulation import simulate_batch
 from octoolbox.tasks import make_task
 
@@ -243,10 +243,11 @@ def collect(
     iteration: int,
     seed: int,
     progress: Callable[[int], None] | None = None,
-) -> tuple[Dataset, Evaluation]:
+) -> tuple[Dataset, CellResult]:
     """Roll out ``episodes`` training episodes of iteration ``iteration`` as one batch.
 
-    Returns the new episodes (tagged ``iteration``) and their protocol score.
+    Returns the new episodes (tagged ``iteration``) and their protocol score
+    (:func:`octoolbox.evaluation.score`; ``success_rate`` in percent).
     """
     s_x0, s_mix, s_expert, s_learner = _iteration_seeds(seed, iteration).spawn(4)
     X0, t0 = task.sample_initial_states(episodes, np.random.default_rng(s_x0))
@@ -269,9 +270,7 @@ def collect(
         valid,
         np.full(episodes, iteration, np.int32),
     )
-    from learn.evaluation import score
-
-    return data, score(task, batch.states, batch.diverged)
+    return data, score(task, batch, "collect")
 
 
 def _iteration_seeds(seed: int, iteration: int) -> np.random.SeedSequence:
@@ -439,24 +438,25 @@ def run(
         _hook("trained", i)
         t_train = time.perf_counter() - t_start - t_collect
 
-        val = evaluate(task, PolicyController(policy, device=device),
+        val = evaluate(task, PolicyController(policy, device=device), None,
                        config.dagger.val_episodes, val_seed)
+        val_success = val.success_rate / 100.0  # metrics keep fractions
         _hook("validated", i)
         row = {
             "iteration": i,
             "beta": betas[i],
             "loss": losses[-1],
             "samples": data.size,
-            "val_success": val.success_rate,
+            "val_success": val_success,
             "val_cost": _finite_or_none(val.cost_mean),
-            "collect_success": expert_score.success_rate,
+            "collect_success": expert_score.success_rate / 100.0,
             "seconds": time.perf_counter() - t_start,
             "collect_seconds": t_collect,
             "train_seconds": t_train,
         }
-        key = (val.success_rate, -(val.cost_mean if np.isfinite(val.cost_mean) else np.inf))
+        key = (val_success, -(val.cost_mean if np.isfinite(val.cost_mean) else np.inf))
         if best is None or key > (best["val_success"], -(best["val_cost"] or np.inf)):
-            best = {"iteration": i, "val_success": val.success_rate,
+            best = {"iteration": i, "val_success": val_success,
                     "val_cost": _finite_or_none(val.cost_mean)}
         metrics.append(row)
 
@@ -470,7 +470,7 @@ def run(
         _hook("committed", i)
         log(
             f"iteration {i}: beta {betas[i]:.2f}  loss {row['loss']:.4g}  val success "
-            f"{val.success_rate:.0%}  cost {val.cost_mean:.1f}  samples {data.size}  "
+            f"{val_success:.0%}  cost {val.cost_mean:.1f}  samples {data.size}  "
             f"{row['seconds']:.0f}s (collect {t_collect:.0f}s, train {t_train:.0f}s)"
         )
 

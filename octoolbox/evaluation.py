@@ -132,6 +132,19 @@ def run_trials(
     )
 
 
+def score(task: Task, batch: TrajectoryBatch, label: str = "baseline") -> CellResult:
+    """Summarize a batch of episodes with the task's metric and failure threshold.
+
+    A diverged episode costs ``inf``. Works for any batch of ``task`` episodes,
+    not only those of :func:`run_trials` (e.g. training roll-outs).
+    """
+    costs = [
+        np.inf if batch.diverged[i] else task.metric(batch.states[i])
+        for i in range(batch.states.shape[0])
+    ]
+    return summarize(label, costs, task.failure_threshold)
+
+
 def evaluate(
     task: Task,
     controller: Any,
@@ -142,6 +155,4 @@ def evaluate(
 ) -> CellResult:
     """Run :func:`run_trials` and summarize it with the task's metric and threshold."""
     batch = run_trials(task, controller, perturbation, trials, seed, steps)
-    costs = [np.inf if batch.diverged[i] else task.metric(batch.states[i]) for i in range(trials)]
-    label = perturbation.label if perturbation else "baseline"
-    return summarize(label, costs, task.failure_threshold)
+    return score(task, batch, perturbation.label if perturbation else "baseline")

@@ -695,13 +695,16 @@ class BatchedFunction:
 
     # ------------------------------------------------------------------
     def _call_numpy(self, args: Sequence[Any]) -> tuple[np.ndarray, ...]:
-        arrs: list[np.ndarray] = []
-        for i, a in enumerate(args):
-            if a is None and self._ins[i].numel == 0:
-                a = np.zeros(self._ins[i].dense_shape)
-            arrs.append(np.asarray(a))
-        fdt = [a.dtype for a in arrs if a.dtype.kind == "f"]
+        # An omitted (None) zero-size input takes the compute dtype of the others,
+        # so it cannot promote float32 arguments to float64.
+        given = [None if a is None else np.asarray(a) for a in args]
+        fdt = [a.dtype for a in given if a is not None and a.dtype.kind == "f"]
         dt = np.result_type(*fdt) if fdt else np.dtype(np.float64)
+        arrs: list[np.ndarray] = []
+        for i, a in enumerate(given):
+            if a is None and self._ins[i].numel == 0:
+                a = np.zeros(self._ins[i].dense_shape, dtype=dt)
+            arrs.append(np.asarray(a))
         B, fast, rows = self._batch([a.shape for a in arrs])
         cols = [
             np.ascontiguousarray(a.astype(dt, copy=False).reshape(r, s.numel).T)

@@ -309,6 +309,28 @@ def test_zero_size_and_no_input():
     np.testing.assert_array_equal(out, [[1.0, 2.0]])
 
 
+def test_none_zero_size_input_keeps_dtype_and_device():
+    # None for a zero-size input must not promote float32 arguments to float64
+    z = ca.SX.sym("z", 0, 1)
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("zs32", [z, x], [x * 2, ca.SX(0, 1)], ["z", "x"], ["y", "e"])
+    x32 = np.ones((5, 2), np.float32)
+    y, e = lower(f)(None, x32)
+    assert y.dtype == np.float32 and e.dtype == np.float32
+    np.testing.assert_array_equal(y, 2.0)
+    (y64, _) = lower(f)(None, x32.astype(np.float64))
+    assert y64.dtype == np.float64
+    torch = pytest.importorskip("torch")
+    bt = lower(f, "torch")
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    for device in devices:
+        xt = torch.ones((5, 2), dtype=torch.float32, device=device)
+        yt, et = bt(None, xt)
+        assert yt.dtype == torch.float32 and et.dtype == torch.float32
+        assert yt.device == xt.device and et.device == xt.device
+        assert torch.equal(yt.cpu(), torch.full((5, 2), 2.0))
+
+
 def test_broadcast_unbatched_params(F):
     x, u, p = cartpole_batch()
     p0 = p[0]

@@ -86,7 +86,9 @@ import torch
 from octoolbox.controllers.base import Plan, shift_and_pad
 from octoolbox.costs import Cost
 from octoolbox.errors import as_matrix, check_choice, check_positive
+from octoolbox.evaluation import run_trials, score
 from octoolbox.lowering import lower
+from octoolbox.perturbations import Perturbation
 from octoolbox.plant import DiscreteModel
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -930,17 +932,20 @@ def evaluate_mppi(
 ) -> dict[str, Any]:
     """Protocol trials of the MPPI expert, all run as one batch of experts.
 
+    A thin wrapper of :func:`octoolbox.evaluation.run_trials` and
+    :func:`octoolbox.evaluation.score`: trial ``i`` has the initial state,
+    control noise and seed of any other controller's trial ``i``, and expert
+    ``i`` is seeded with that trial seed.
+
     Parameters
     ----------
     task : Task
-        Its ``sample_initial_states`` gives the trials' initial states.
     trials : int
         Number of trials (one expert each).
     seed : int
-        Seeds the initial states, the experts (``seed``-derived, one per trial)
-        and the applied-control noise.
+        The evaluation seed (see :func:`octoolbox.evaluation.trial_seeds`).
     params : dict, optional
-        Parameter changes of the simulated plant only (e.g. ``{"cart_mass": 1.2}``);
+        Parameter values of the simulated plant only (e.g. ``{"cart_mass": 1.2}``);
         the expert keeps the nominal model.
     noise_std : float or array_like (nu,)
         Std of the noise added to every applied control [input units].
@@ -955,42 +960,38 @@ def evaluate_mppi(
     -------
     dict
         ``success_rate`` (fraction), ``cost_mean`` and ``cost_std`` over successful
-        trials (NaN if none), ``costs (trials,)``, ``success (trials,)``,
-        ``failures`` (expert calls with all-infinite costs), ``seconds``, ``batch``.
+        trials (NaN if none), ``costs (trials,)`` (``inf`` if diverged),
+        ``success (trials,)``, ``failures`` (expert calls with all-infinite costs),
+        ``seconds``, ``batch``, and ``cell`` (the :class:`~octoolbox.evaluation.CellResult`).
     """
-    from octoolbox.simulation import simulate_batch
-
     trials = _check_int(trials, "trials", 1)
-    ss = np.random.SeedSequence(seed)
-    x_seq, expert_seq, noise_seq = ss.spawn(3)
-    X0, t0 = task.sample_initial_states(trials, np.random.default_rng(x_seq))
-    expert_seeds = [int(s) for s in expert_seq.generate_state(trials) % (2**31)]
-    noise_seeds = [int(s) for s in noise_seq.generate_state(trials)]
-    plant = task.plant if not params else task.plant.with_params(**params)
     if mppi is None:
-        mppi = mppi_expert(task, experts=trials, seed=expert_seeds, **expert_kwargs)
+        mppi = mppi_expert(task, experts=trials, **expert_kwargs)
     elif mppi.experts != trials:
         raise ValueError(f"mppi has {mppi.experts} experts; need {trials} (one per trial)")
+    parts = [f"{k}={v}" for k, v in (params or {}).items()]
+    if np.any(np.asarray(noise_std) != 0):
+        parts.append(f"sigma+{noise_std}")
+    perturbation = Perturbation(
+        ",".join(parts) or "baseline", params=dict(params or {}), noise_std=noise_std
+    )
     ctrl = mppi.controller(task.reference if task.cost.nr else None)
-    ctrl.reset(expert_seeds)
     start = time.perf_counter()
     with torch_threads(threads):
-        batch = simulate_batch(
-            plant, ctrl, X0, task.steps, task.dt, t0=t0, noise_std=noise_std, seeds=noise_seeds
-        )
+        batch = run_trials(task, ctrl, perturbation, trials, seed)
     seconds = time.perf_counter() - start
-    costs = np.array([task.metric(batch.states[i]) for i in range(trials)])
-    success = np.array([task.success(c) for c in costs])
-    good = costs[success]
+    cell = score(task, batch, perturbation.label)
+    costs = np.asarray(cell.costs)
     return {
-        "success_rate": float(success.mean()),
-        "cost_mean": float(good.mean()) if good.size else math.nan,
-        "cost_std": float(good.std()) if good.size else math.nan,
+        "success_rate": cell.success_rate / 100.0,
+        "cost_mean": cell.cost_mean,
+        "cost_std": cell.cost_std,
         "costs": costs,
-        "success": success,
+        "success": np.array([task.success(c) for c in costs], bool),
         "failures": int(mppi.failures),
         "seconds": seconds,
         "batch": batch,
+        "cell": cell,
     }
 
 
