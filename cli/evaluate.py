@@ -12,93 +12,9 @@ or ``out/evaluations/expert-PLANT-TASK``) and a table is printed.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
-import time
 from pathlib import Path
-from typing import Any
 
 import click
-
-
-def _write_json(path: Path, data: Any) -> None:
-    """Atomic JSON write (temporary file, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=2)
-        fh.write("\n")
-    os.replace(tmp, path)
-
-
-def _policy_source(run_dir: Path, samples: int | None, iterations: int | None):
-    """Task, controller factory and a description of a trained run."""
-    from learn.controllers import PolicyController
-    from learn.policies import load_policy
-    from octoolbox.tasks import make_task
-
-    config_path, policy_path = run_dir / "config.json", run_dir / "policy.pt"
-    for path in (config_path, policy_path):
-        if not path.exists():
-            raise click.BadParameter(
-                f"{str(path)!r} does not exist; RUN_DIR must be an `octool imitate --out` "
-                "directory with config.json and policy.pt",
-                param_hint="RUN_DIR",
-            )
-    config = json.loads(config_path.read_text())
-    task = make_task(config["plant"], config["task"])
-    policy = load_policy(policy_path)
-    if (samples or iterations) and policy.config.name != "pinet":
-        raise click.UsageError(
-            f"--K/--U apply to PI-Net runs only; this run is {policy.config.name!r}"
-        )
-
-    def make(trials: int):
-        return PolicyController(policy, samples=samples, iterations=iterations)
-
-    name = policy.config.name
-    return task, make, {"kind": "policy", "policy": name, "run_dir": str(run_dir),
-                        "algo": config.get("dagger", {}).get("algo"), "K": samples, "U": iterations}
-
-
-def _expert_source(plant: str, task_name: str | None, controller: str | None, seed: int):
-    from octoolbox.experts import build_trial_controllers, default_controller
-    from octoolbox.tasks import make_task, task_names
-
-    allowed = task_names(plant)
-    if task_name is not None and task_name not in allowed:
-        raise click.BadParameter(
-            f"{task_name!r} is not a task of plant {plant!r}; allowed: {', '.join(allowed)}",
-            param_hint="'--task'",
-        )
-    task = make_task(plant, task_name)
-    controller = controller or default_controller(task)
-
-    def make(trials: int):
-        return build_trial_controllers(task, controller, trials, seed=seed)
-
-    return task, make, {"kind": "expert", "policy": "expert", "controller": controller}
-
-
-def evaluate_cells(task, make, perturbations, trials: int, seed: int, progress: bool) -> list:
-    """One :class:`~octoolbox.evaluation.CellResult` per perturbation."""
-    from octoolbox.evaluation import evaluate
-
-    cells = []
-    for pert in perturbations:
-        start = time.perf_counter()
-        cell = evaluate(task, make(trials), pert, trials=trials, seed=seed)
-        if progress:
-            click.echo(f"  {pert.label:<14} {cell.success_rate:6.1f} %  "
-                       f"({time.perf_counter() - start:.1f} s)", err=True)
-        cells.append(cell)
-    return cells
-
-
-def _fmt_cell(d: dict[str, Any]) -> str:
-    mean, std = d["cost_mean"], d["cost_std"]
-    cost = "-" if mean is None else f"{mean:.1f} +- {std:.1f}"
-    return f"{d['success_rate']:6.1f} %   {cost}"
 
 
 @click.command("evaluate")
@@ -125,22 +41,28 @@ def _fmt_cell(d: dict[str, Any]) -> str:
 def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, trials, sweep,
                      samples, iterations, seed, out, as_json, quiet) -> None:
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
-    from octoolbox.perturbations import (
-        PROTOCOL_PERTURBATIONS,
-        Perturbation,
-        parse_perturbations,
-        parse_sweep,
-    )
+    from learn.reproduce import evaluate_source, expert_source, run_source, write_json
+    from octoolbox.perturbations import PROTOCOL_PERTURBATIONS, parse_perturbations, parse_sweep
+    from octoolbox.tasks import task_names
 
     if expert == bool(run_dirs) or len(run_dirs) > 1:
         raise click.UsageError("give exactly one RUN_DIR, or --expert with --plant")
     if expert:
         if plant is None:
             raise click.UsageError("--expert needs --plant (quad or cartpole)")
-        task, make, source = _expert_source(plant, task_name, controller, seed)
+        if task_name is not None and task_name not in task_names(plant):
+            raise click.BadParameter(
+                f"{task_name!r} is not a task of plant {plant!r}; allowed: "
+                + ", ".join(task_names(plant)), param_hint="'--task'")
+        task, make, source = expert_source(plant, task_name, controller, seed)
         out = out or Path("out/evaluations") / f"expert-{task.plant.name}-{task.name}"
     else:
-        task, make, source = _policy_source(run_dirs[0], samples, iterations)
+        try:
+            task, make, source = run_source(run_dirs[0], samples, iterations)
+        except FileNotFoundError as exc:
+            raise click.BadParameter(str(exc), param_hint="RUN_DIR") from None
+        except ValueError as exc:
+            raise click.UsageError(str(exc)) from None
         out = out or run_dirs[0]
     try:
         specs = perturb or ",".join(PROTOCOL_PERTURBATIONS[task.plant.name])
@@ -148,26 +70,15 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
         sweep_spec = parse_sweep(sweep, task.plant) if sweep else None
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="'--perturb' / '--sweep'") from None
-    start = time.perf_counter()
-    cells = evaluate_cells(task, make, perturbations, trials, seed, not quiet)
-    result: dict[str, Any] = {
-        "plant": task.plant.name, "task": task.name, "source": source, "trials": trials,
-        "seed": seed, "cells": [c.as_dict() for c in cells],
-    }
-    if sweep_spec is not None:
-        name, values = sweep_spec
-        sweep_perts = [Perturbation(f"{name}={v:g}", params={name: float(v)}) for v in values]
-        sweep_cells = evaluate_cells(task, make, sweep_perts, trials, seed, not quiet)
-        result["sweep"] = {"name": name, "values": [float(v) for v in values],
-                           "cells": [c.as_dict() for c in sweep_cells]}
-    result["seconds"] = time.perf_counter() - start
-    _write_json(out / "evaluation.json", result)
+    log = None if quiet else (lambda line: click.echo(line, err=True))
+    result = evaluate_source(task, make, source, perturbations, trials, seed, sweep_spec, log)
+    write_json(out / "evaluation.json", result)
     if as_json:
         click.echo(json.dumps(result))
         return
-    title = f"{task.plant.name} {task.name}: {source['policy']}, {trials} trials, seed {seed}"
-    click.echo(title)
+    click.echo(f"{task.plant.name} {task.name}: {source['policy']}, {trials} trials, seed {seed}")
     rows = result["cells"] + (result["sweep"]["cells"] if "sweep" in result else [])
     for d in rows:
-        click.echo(f"  {d['label']:<16} {_fmt_cell(d)}")
+        cost = "-" if d["cost_mean"] is None else f"{d['cost_mean']:.1f} +- {d['cost_std']:.1f}"
+        click.echo(f"  {d['label']:<18} {d['success_rate']:6.1f} %   {cost}")
     click.echo(f"wrote {out / 'evaluation.json'} ({result['seconds']:.1f} s)")

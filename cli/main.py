@@ -19,11 +19,13 @@ def _register() -> None:
     from cli.expert import expert
     from cli.imitate import imitate
     from cli.report import report
+    from cli.reproduce import reproduce
 
     main.add_command(expert)
     main.add_command(imitate)
     main.add_command(evaluate_command, "evaluate")
     main.add_command(report)
+    main.add_command(reproduce)
 
 
 _register()

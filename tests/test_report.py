@@ -2,6 +2,7 @@
 
 import json
 
+import pytest
 from click.testing import CliRunner
 
 from cli.main import main
@@ -55,3 +56,21 @@ def test_evaluate_usage_errors(tmp_path):
     assert sweep.exit_code == 2 and "NAME=START:STOP:STEP" in sweep.output
     report = runner.invoke(main, ["report", str(tmp_path), "--out", str(tmp_path / "r")])
     assert report.exit_code == 2 and "octool evaluate" in report.output
+
+
+@pytest.mark.slow
+def test_reproduce_driver_resumes_and_skips_finished_pieces(tmp_path):
+    from learn.reproduce import reproduce
+
+    lines: list[str] = []
+    kwargs = dict(tasks=("swingup",), policies=("fnn",), trials=2,
+                  overrides={"iterations": 1, "epochs": 1, "episodes": 4}, progress=False,
+                  log=lines.append)
+    report = reproduce(tmp_path, **kwargs)
+    text = report.read_text()
+    assert "| Cart-pole | baseline |" in text and "sweep_swingup_pole_length.png" in text
+    first = (tmp_path / "runs" / "swingup-fnn" / "evaluation.json").read_text()
+    lines.clear()
+    reproduce(tmp_path, **kwargs)
+    assert not any(line.startswith("evaluating") for line in lines)  # nothing redone
+    assert (tmp_path / "runs" / "swingup-fnn" / "evaluation.json").read_text() == first

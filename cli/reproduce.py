@@ -1,0 +1,53 @@
+"""``octool reproduce``: the whole Table 1 reproduction in one resumable command.
+
+Trains every (task, policy) pair (``octool imitate``), evaluates each and the
+experts over the protocol's perturbations and sweeps (``octool evaluate``),
+and writes the report (``octool report``) under ``--out``. Interrupt it at
+any time: rerunning the same command skips finished pieces and resumes the
+unfinished training from its last completed iteration.
+"""
+
+from __future__ import annotations
+
+import click
+
+TASKS = ("circle", "fig8", "swingup")
+POLICIES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
+
+
+def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
+    names = tuple(v.strip() for v in value.split(",") if v.strip())
+    bad = [n for n in names if n not in allowed]
+    if bad or not names:
+        raise click.BadParameter(f"{bad or value!r}; allowed: {', '.join(allowed)}",
+                                 param_hint=option)
+    return names
+
+
+@click.command("reproduce")
+@click.option("--preset", type=click.Choice(["quick", "paper"]), default="quick",
+              show_default=True)
+@click.option("--out", type=click.Path(file_okay=False), default="out/reproduction",
+              show_default=True)
+@click.option("--tasks", default=",".join(TASKS), show_default=True)
+@click.option("--policies", default=",".join(POLICIES), show_default=True)
+@click.option("--trials", type=click.IntRange(min=1), default=128, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--iterations", type=click.IntRange(min=1), default=None,
+              help="Override the preset's DAgger iterations (smoke runs).")
+@click.option("--epochs", type=click.IntRange(min=1), default=None)
+@click.option("--episodes", type=click.IntRange(min=1), default=None)
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, epochs, episodes,
+              quiet) -> None:
+    """Train, evaluate and report all policies on all tasks (resumable)."""
+    from learn.reproduce import reproduce as run_reproduction
+
+    overrides = {k: v for k, v in (("iterations", iterations), ("epochs", epochs),
+                                   ("episodes", episodes)) if v is not None}
+    path = run_reproduction(
+        out, preset, _names(tasks, TASKS, "'--tasks'"), _names(policies, POLICIES, "'--policies'"),
+        trials, seed, device, overrides, progress=not quiet, log=click.echo,
+    )
+    click.echo(f"wrote {path}")

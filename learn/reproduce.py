@@ -1,0 +1,193 @@
+"""Evaluate runs and experts, and drive the whole Table 1 reproduction, resumably.
+
+:func:`run_source` and :func:`expert_source` turn a trained run directory or
+an expert into ``(task, make_controller, description)``; :func:`evaluate_source`
+produces the content of an ``evaluation.json`` (one cell per perturbation, an
+optional sweep). :func:`reproduce` trains every (task, policy) pair of the
+paper with ``learn.dagger.run`` (resuming unfinished runs), evaluates each and
+the experts, and writes the report; every finished piece is skipped when it is
+called again, so the fifteen trainings can span several sittings.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from learn.paper import PERTURBATIONS
+from octoolbox.evaluation import CellResult, evaluate
+from octoolbox.perturbations import Perturbation, parse_perturbations
+from octoolbox.tasks import Task, make_task
+
+# The paper's sweeps: which parameter is swept on which task.
+SWEEP_SPECS = {"fig8": "mass=1.0:1.5:0.05", "swingup": "pole_length=0.3:0.8:0.05"}
+PLANT_OF_TASK = {"circle": "quad", "fig8": "quad", "swingup": "cartpole"}
+REPRO_POLICIES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Atomic JSON write (temporary file in the same folder, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh, indent=2)
+        fh.write("\n")
+    os.replace(tmp, path)
+
+
+def run_source(
+    run_dir: str | os.PathLike, samples: int | None = None, iterations: int | None = None
+) -> tuple[Task, Callable[[int], Any], dict[str, Any]]:
+    """The task, a controller factory ``make(trials)`` and a description of a trained run.
+
+    ``samples``/``iterations`` set PI-Net's ``K``/``U`` at test time.
+    """
+    from learn.controllers import PolicyController
+    from learn.policies import load_policy
+
+    run_dir = Path(run_dir)
+    config_path, policy_path = run_dir / "config.json", run_dir / "policy.pt"
+    for path in (config_path, policy_path):
+        if not path.exists():
+            raise FileNotFoundError(
+                f"{str(path)!r} does not exist; a run directory (octool imitate --out) holds "
+                "config.json and policy.pt"
+            )
+    config = json.loads(config_path.read_text())
+    task = make_task(config["plant"], config["task"])
+    policy = load_policy(policy_path)
+    if (samples or iterations) and policy.config.name != "pinet":
+        raise ValueError(f"K/U apply to PI-Net runs only; this run is {policy.config.name!r}")
+
+    def make(trials: int) -> Any:
+        return PolicyController(policy, samples=samples, iterations=iterations)
+
+    source = {"kind": "policy", "policy": policy.config.name, "run_dir": str(run_dir),
+              "algo": config.get("dagger", {}).get("algo"), "K": samples, "U": iterations}
+    return task, make, source
+
+
+def expert_source(
+    plant: str, task_name: str | None = None, controller: str | None = None, seed: int = 0
+) -> tuple[Task, Callable[[int], Any], dict[str, Any]]:
+    """Like :func:`run_source` for the task's expert (nominal model)."""
+    from octoolbox.experts import build_trial_controllers, default_controller
+
+    task = make_task(plant, task_name)
+    controller = controller or default_controller(task)
+
+    def make(trials: int) -> Any:
+        return build_trial_controllers(task, controller, trials, seed=seed)
+
+    return task, make, {"kind": "expert", "policy": "expert", "controller": controller}
+
+
+def evaluate_cells(
+    task: Task,
+    make: Callable[[int], Any],
+    perturbations: Sequence[Perturbation],
+    trials: int,
+    seed: int,
+    log: Callable[[str], None] | None = None,
+) -> list[CellResult]:
+    """One :class:`CellResult` per perturbation, each ``trials`` seeded trials in one batch."""
+    cells = []
+    for pert in perturbations:
+        start = time.perf_counter()
+        cell = evaluate(task, make(trials), pert, trials=trials, seed=seed)
+        if log:
+            seconds = time.perf_counter() - start
+            log(f"  {pert.label:<18} {cell.success_rate:6.1f} %  ({seconds:.1f} s)")
+        cells.append(cell)
+    return cells
+
+
+def evaluate_source(
+    task: Task,
+    make: Callable[[int], Any],
+    source: dict[str, Any],
+    perturbations: Sequence[Perturbation],
+    trials: int = 128,
+    seed: int = 0,
+    sweep: tuple[str, Sequence[float]] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """The content of ``evaluation.json`` for one source on its task."""
+    start = time.perf_counter()
+    cells = evaluate_cells(task, make, perturbations, trials, seed, log)
+    result: dict[str, Any] = {
+        "plant": task.plant.name, "task": task.name, "source": source, "trials": trials,
+        "seed": seed, "cells": [c.as_dict() for c in cells],
+    }
+    if sweep is not None:
+        name, values = sweep
+        perts = [Perturbation(f"{name}={v:g}", params={name: float(v)}) for v in values]
+        sweep_cells = evaluate_cells(task, make, perts, trials, seed, log)
+        result["sweep"] = {"name": name, "values": [float(v) for v in values],
+                           "cells": [c.as_dict() for c in sweep_cells]}
+    result["seconds"] = time.perf_counter() - start
+    return result
+
+
+def _protocol_evaluation(task, make, source, trials, seed, log) -> dict[str, Any]:
+    from octoolbox.perturbations import parse_sweep
+
+    perts = parse_perturbations(",".join(PERTURBATIONS[task.name]), task.plant)
+    spec = SWEEP_SPECS.get(task.name)
+    sweep = parse_sweep(spec, task.plant) if spec else None
+    return evaluate_source(task, make, source, perts, trials, seed, sweep, log)
+
+
+def reproduce(
+    out: str | os.PathLike,
+    preset: str = "quick",
+    tasks: Sequence[str] = ("circle", "fig8", "swingup"),
+    policies: Sequence[str] = REPRO_POLICIES,
+    trials: int = 128,
+    seed: int = 0,
+    device: str = "cpu",
+    overrides: dict[str, int] | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> Path:
+    """Train, evaluate and report every (task, policy) pair; resumable piece by piece.
+
+    Layout: ``OUT/runs/TASK-POLICY/`` (an ``octool imitate`` run directory with its
+    ``evaluation.json``), ``OUT/experts/TASK/evaluation.json``, ``OUT/report/report.md``.
+    A run whose ``policy.pt`` and all iterations exist and an evaluation file that
+    exists are not redone. Returns the report path.
+    """
+    from learn.dagger import run
+    from learn.presets import resolve
+    from learn.report import write_report
+
+    out = Path(out)
+    evaluations = []
+    for task_name in tasks:
+        if task_name not in PLANT_OF_TASK:
+            raise ValueError(f"unknown task {task_name!r}; allowed: {', '.join(PLANT_OF_TASK)}")
+        plant = PLANT_OF_TASK[task_name]
+        expert_file = out / "experts" / task_name / "evaluation.json"
+        if not expert_file.exists():
+            log(f"evaluating the {task_name} expert")
+            task, make, source = expert_source(plant, task_name, seed=seed)
+            write_json(expert_file, _protocol_evaluation(task, make, source, trials, seed, log))
+        evaluations.append(json.loads(expert_file.read_text()))
+        for policy in policies:
+            run_dir = out / "runs" / f"{task_name}-{policy}"
+            config = resolve(plant, task_name, policy, None, preset, seed=seed, device=device,
+                             **(overrides or {}))
+            log(f"training {task_name} / {policy} ({preset}) in {run_dir}")
+            run(config, run_dir, resume=run_dir.exists(), progress=progress, log=log)
+            eval_file = run_dir / "evaluation.json"
+            if not eval_file.exists():
+                log(f"evaluating {task_name} / {policy}")
+                task, make, source = run_source(run_dir)
+                write_json(eval_file, _protocol_evaluation(task, make, source, trials, seed, log))
+            evaluations.append(json.loads(eval_file.read_text()))
+    return write_report(evaluations, out / "report")
