@@ -558,6 +558,21 @@ def iteration_function(
 
 
 # ------------------------------------------------------------------ the controller
+# In-process memo of built iteration functions: evaluations build one ILQG per trial, and
+# building the SX graph (~0.2 s for the quadcopter) dominates otherwise. The key holds the
+# model's F and the cost themselves (not only their ids) so they stay alive.
+_BUILT: dict[tuple, tuple] = {}
+
+
+def _built_iteration(model: DiscreteModel, cost: Cost, horizon: int, config: ILQGConfig):
+    """``(iteration Function, CompileResult)`` for these settings, built once per process."""
+    key = (id(model.F), id(cost), horizon, config)
+    if key not in _BUILT:
+        function = iteration_function(model, cost, horizon, config)
+        _BUILT[key] = (model.F, cost, function, compile_function(function, config.compile))
+    return _BUILT[key][2], _BUILT[key][3]
+
+
 class ILQG:
     """Control-limited iLQG / DDP planner (see the module docstring).
 
@@ -610,8 +625,7 @@ class ILQG:
         self.horizon = _check_int(horizon, "horizon", 1)
         self.config = config
         self.nx, self.nu = model.nx, model.nu
-        self.function = iteration_function(model, cost, self.horizon, config)
-        result = compile_function(self.function, config.compile)
+        self.function, result = _built_iteration(model, cost, self.horizon, config)
         self.native = result.native
         self.compile_seconds = result.seconds
         self._alpha_list = list(config.line_search_steps)
