@@ -264,6 +264,9 @@ def test_compiled_plan_equals_vm(tmp_path, monkeypatch):
             getattr(plans["jit"], field), getattr(plans["none"], field), rtol=0, atol=1e-10
         )
     assert plans["jit"].status == plans["none"].status
+    import octoolbox.controllers.ilqg as ilqg_module
+
+    ilqg_module._BUILT.clear()  # forget the in-process memo: the disk cache must serve it
     again = ILQG(task.model(), task.cost, 12, ILQGConfig(max_iterations=4, compile="jit"))
     assert again.compile_seconds == 0.0  # loaded from the disk cache
 

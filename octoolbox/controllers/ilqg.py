@@ -567,10 +567,13 @@ _BUILT: dict[tuple, tuple] = {}
 def _built_iteration(model: DiscreteModel, cost: Cost, horizon: int, config: ILQGConfig):
     """``(iteration Function, CompileResult)`` for these settings, built once per process."""
     key = (id(model.F), id(cost), horizon, config)
-    if key not in _BUILT:
-        function = iteration_function(model, cost, horizon, config)
-        _BUILT[key] = (model.F, cost, function, compile_function(function, config.compile))
-    return _BUILT[key][2], _BUILT[key][3]
+    if key in _BUILT:
+        _, _, function, result = _BUILT[key]
+        return function, dataclasses.replace(result, seconds=0.0, cached=True)
+    function = iteration_function(model, cost, horizon, config)
+    result = compile_function(function, config.compile)
+    _BUILT[key] = (model.F, cost, function, result)
+    return function, result
 
 
 class ILQG:
