@@ -241,7 +241,7 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
     """``--trials N``: N seeded protocol trials as one batch; success rate and cost."""
     import time
 
-    from octoolbox.evaluation import run_trials, summarize
+    from octoolbox.evaluation import run_trials, score
     from octoolbox.experts import build_trial_controllers, expert_defaults
     from octoolbox.perturbations import Perturbation
 
@@ -254,8 +254,7 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
                                    compile_mode)
     batch = run_trials(task, ctrl, perturbation, trials, seed, steps)
     seconds = time.perf_counter() - start
-    costs = [np.inf if batch.diverged[i] else task.metric(batch.states[i]) for i in range(trials)]
-    cell = summarize(label, costs, task.failure_threshold)
+    cell = score(task, batch, label)
     solve_ms = batch.solve_time[np.isfinite(batch.solve_time)] * 1e3
     summary = {
         "plant": task.plant.name, "task": task.name, "controller": controller,

@@ -51,8 +51,8 @@ def _references(task: Any, t: np.ndarray, horizon: int) -> np.ndarray | None:
     return np.stack([task.reference(float(ti), horizon) for ti in np.asarray(t, float)])
 
 
-class PlannerExpert:
-    """A single-trajectory planner (``plan(x, U_init, reference) -> Plan``) over a batch."""
+class _PlannerAdapter:
+    """What both planner adapters share: the planner, its horizon and first warm start."""
 
     def __init__(self, planner: Any, task: Any) -> None:
         self.planner = planner
@@ -61,9 +61,14 @@ class PlannerExpert:
         self.nu = int(task.plant.nu)
 
     def initial_sequence(self, batch: int) -> np.ndarray:
+        """The planner's default inputs (or zeros), one ``(H, nu)`` copy per episode."""
         default = getattr(self.planner, "default_inputs", None)
         U = default() if callable(default) else np.zeros((self.horizon, self.nu))
         return np.tile(np.asarray(U, float), (batch, 1, 1))
+
+
+class PlannerExpert(_PlannerAdapter):
+    """A single-trajectory planner (``plan(x, U_init, reference) -> Plan``) over a batch."""
 
     def reset(self, seed: int) -> None:
         self.planner.reset(int(seed))
@@ -77,19 +82,8 @@ class PlannerExpert:
         return out
 
 
-class BatchPlannerExpert:
+class BatchPlannerExpert(_PlannerAdapter):
     """A batched planner (``plan_batch(X (E, nx), U_init (E, H, nu), reference)``)."""
-
-    def __init__(self, planner: Any, task: Any) -> None:
-        self.planner = planner
-        self.task = task
-        self.horizon = int(planner.horizon)
-        self.nu = int(task.plant.nu)
-
-    def initial_sequence(self, batch: int) -> np.ndarray:
-        default = getattr(self.planner, "default_inputs", None)
-        U = default() if callable(default) else np.zeros((self.horizon, self.nu))
-        return np.tile(np.asarray(U, float), (batch, 1, 1))
 
     def reset(self, seed: int) -> None:
         experts = int(getattr(self.planner, "experts", 1))
