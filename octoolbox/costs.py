@@ -128,6 +128,44 @@ class Cost:
 
         return self._cached("running_derivatives", build)
 
+    def horizon_derivatives(self, X: Any, U: Any, reference: Any = None) -> dict[str, np.ndarray]:
+        """All running-cost derivatives along a trajectory in one call, plus the terminal ones.
+
+        Parameters
+        ----------
+        X : array_like, shape (H+1, nx)
+        U : array_like, shape (H, nu)
+        reference : array_like, shape (H+1, nr), optional
+
+        Returns
+        -------
+        dict
+            ``l (H,)``, ``lx (H, nx)``, ``lu (H, nu)``, ``lxx (H, nx, nx)``,
+            ``lux (H, nu, nx)``, ``luu (H, nu, nu)``, ``lf``, ``lfx (nx,)``, ``lfxx (nx, nx)``.
+        """
+        U = np.asarray(U, float)
+        if U.ndim != 2 or U.shape[1] != self.nu:
+            raise ValueError(f"U must have shape (H, {self.nu}); got shape {U.shape}")
+        H = U.shape[0]
+        U = as_matrix(U, "U", U.shape)
+        X = as_matrix(X, "X", (H + 1, self.nx))
+        Rf = self.references(H, reference)
+        fn = self._cached(("derivatives_map", H), lambda: self.running_derivatives().map(H))
+        l, lx, lu, lxx, lux, luu = (np.asarray(o) for o in fn(X[:-1].T, U.T, Rf[:-1].T))
+
+        def per_step(block: np.ndarray, rows: int) -> np.ndarray:
+            # map() concatenates the per-step matrices horizontally: (rows, H * cols)
+            return block.reshape(rows, H, -1).transpose(1, 0, 2)
+
+        nx, nu = self.nx, self.nu
+        result: dict[str, Any] = {
+            "l": l.reshape(H), "lx": lx.T, "lu": lu.T, "lxx": per_step(lxx, nx),
+            "lux": per_step(lux, nu), "luu": per_step(luu, nu),
+        }
+        lf, lfx, lfxx = self.terminal_derivatives()(X[-1], Rf[-1])
+        result.update(lf=float(lf), lfx=np.asarray(lfx).reshape(-1), lfxx=np.asarray(lfxx))
+        return result
+
     def terminal_derivatives(self) -> ca.Function:
         """``(x, r) -> (lf, lfx (nx,), lfxx (nx, nx))``."""
 
