@@ -252,7 +252,10 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
     start = time.perf_counter()
     ctrl = build_trial_controllers(task, controller, trials, horizon, iterations, seed,
                                    compile_mode)
-    batch = run_trials(task, ctrl, perturbation, trials, seed, steps)
+    from tqdm import tqdm
+
+    with tqdm(total=steps, desc=f"{trials} trials", disable=as_json, leave=False) as bar:
+        batch = run_trials(task, ctrl, perturbation, trials, seed, steps, bar.update)
     seconds = time.perf_counter() - start
     cell = score(task, batch, label)
     solve_ms = batch.solve_time[np.isfinite(batch.solve_time)] * 1e3

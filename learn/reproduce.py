@@ -96,10 +96,15 @@ def evaluate_cells(
     log: Callable[[str], None] | None = None,
 ) -> list[CellResult]:
     """One :class:`CellResult` per perturbation, each ``trials`` seeded trials in one batch."""
+    from tqdm import tqdm
+
     cells = []
     for pert in perturbations:
         start = time.perf_counter()
-        cell = evaluate(task, make(trials), pert, trials=trials, seed=seed)
+        with tqdm(total=task.steps, desc=f"{task.name} {pert.label}", disable=log is None,
+                  leave=False) as bar:
+            cell = evaluate(task, make(trials), pert, trials=trials, seed=seed,
+                            progress=bar.update)
         if log:
             seconds = time.perf_counter() - start
             log(f"  {pert.label:<18} {cell.success_rate:6.1f} %  ({seconds:.1f} s)")

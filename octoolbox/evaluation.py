@@ -91,6 +91,7 @@ def run_trials(
     trials: int = 128,
     seed: int = 0,
     steps: int | None = None,
+    progress: Any = None,
 ) -> TrajectoryBatch:
     """Simulate ``trials`` protocol trials of ``controller`` on the perturbed plant.
 
@@ -102,6 +103,8 @@ def run_trials(
         per trial (each reset with its seed).
     steps : int, optional
         Episode length; defaults to ``task.steps``.
+    progress : callable, optional
+        Called with 1 after every simulated step (``tqdm.update``).
     """
     perturbation = perturbation or Perturbation("baseline")
     seeds = trial_seeds(seed, trials)
@@ -152,7 +155,8 @@ def evaluate(
     trials: int = 128,
     seed: int = 0,
     steps: int | None = None,
+    progress: Any = None,
 ) -> CellResult:
     """Run :func:`run_trials` and summarize it with the task's metric and threshold."""
-    batch = run_trials(task, controller, perturbation, trials, seed, steps)
+    batch = run_trials(task, controller, perturbation, trials, seed, steps, progress)
     return score(task, batch, perturbation.label if perturbation else "baseline")

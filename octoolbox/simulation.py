@@ -18,7 +18,7 @@ import dataclasses
 import os
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -248,6 +248,7 @@ def simulate_batch(
     seeds: Sequence[int] | None = None,
     method: str = "rk4",
     substeps: int = 1,
+    progress: Callable[[int], Any] | None = None,
 ) -> TrajectoryBatch:
     """Simulate ``B`` trials at once.
 
@@ -267,6 +268,8 @@ def simulate_batch(
     seeds : sequence of B ints, optional
         Per-trial seeds of the control noise: trial ``i`` draws the same noise
         as ``simulate(..., rng=seeds[i])``.
+    progress : callable, optional
+        Called with 1 after every step (e.g. ``tqdm.update``).
 
     Returns
     -------
@@ -334,6 +337,8 @@ def simulate_batch(
         bad = _diverged(x_next) | bad_u
         X[idx[~bad], k + 1] = x_next[~bad]
         alive[idx[bad]] = False
+        if progress is not None:
+            progress(1)
     return TrajectoryBatch(times, X, U, solve, ~alive)
 
 
