@@ -69,6 +69,7 @@ PROTOCOL_BETAS = (
     0.08, 0.06, 0.04, 0.02, 0.0, 0.0, 0.0,
 )
 _VALIDATION_STREAM = 10**6  # seed-sequence key of the validation episodes
+_NORMALIZER_STREAM = 10**6 + 1  # ... of the initial states the normalizer is fitted on
 
 
 class RunDirError(ValueError):
@@ -130,12 +131,17 @@ class DaggerConfig:
         Training episodes per iteration, run as one batch (protocol: 64).
     val_episodes : int
         Held-out validation episodes (test length), the same every iteration.
+    normalizer_initial_states : int
+        Draws from the task's initial-state distribution added to the first
+        dataset's states when the normalizer is fitted (0: the first dataset
+        only). The normalizer stays fixed after the first iteration.
     """
 
     algo: str
     iterations: int = 23
     episodes: int = 64
     val_episodes: int = 32
+    normalizer_initial_states: int = 0
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -145,6 +151,11 @@ class DaggerConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"DaggerConfig.{name} must be a positive integer; got {v!r}")
+        v = self.normalizer_initial_states
+        if not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(
+                f"DaggerConfig.normalizer_initial_states must be an integer >= 0; got {v!r}"
+            )
 
     @property
     def betas(self) -> tuple[float, ...]:
@@ -425,13 +436,19 @@ def run(
 
         if not bool(policy.normalizer.fitted):
             steps = data.steps()
-            policy.normalizer.fit(
-                steps["states"].numpy(), steps["expert"].reshape(-1, spec.nu).numpy()
-            )
+            states = steps["states"].numpy()
+            n_init = config.dagger.normalizer_initial_states
+            if n_init:
+                rng = np.random.default_rng(
+                    np.random.SeedSequence([config.seed, _NORMALIZER_STREAM]))
+                X0, _ = task.sample_initial_states(n_init, rng)
+                states = np.concatenate([states, np.asarray(X0, states.dtype)])
+            policy.normalizer.fit(states, steps["expert"].reshape(-1, spec.nu).numpy())
         examples = {k: v.to(device) for k, v in policy.examples(data).items()}
         shuffle = torch.Generator().manual_seed(_int_seed(_iteration_seeds(config.seed, i)))
+        n_epochs = config.train.epochs_for(len(next(iter(examples.values()))))
         with torch.random.fork_rng(devices=[]), tqdm(
-            total=config.train.epochs, desc=f"iter {i} train", disable=not progress, leave=False
+            total=n_epochs, desc=f"iter {i} train", disable=not progress, leave=False
         ) as bar:
             torch.manual_seed(_int_seed(_iteration_seeds(config.seed, i + 7919)))
             losses = train(policy, examples, optimizer, config.train, shuffle, bar.update)

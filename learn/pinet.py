@@ -105,9 +105,10 @@ class PINet(Policy):
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__(spec, config)
         n, nu, m = config.hidden, spec.nu, config.hidden
-        if n < spec.nx:
+        if n < spec.n_features:
             raise ValueError(
-                f"PI-Net hidden={n} must be >= nx={spec.nx}: the abstract state starts as [x, 0]"
+                f"PI-Net hidden={n} must be >= {spec.n_features} state features: the abstract "
+                f"state starts as [features(x), 0]"
             )
         self.dyn_W = nn.Parameter(torch.empty(n, n))
         self.dyn_U = nn.Parameter(torch.empty(nu, n))
@@ -134,8 +135,8 @@ class PINet(Policy):
 
     # -- the network's pieces, readable reference versions (tests, toolbox MPPI) ------
     def abstract_state(self, xn: torch.Tensor) -> torch.Tensor:
-        """``h_0 = [x, 0]``: ``(..., nx)`` normalized states -> ``(..., hidden)``."""
-        return nn.functional.pad(xn, (0, self.config.hidden - self.spec.nx))
+        """``h_0 = [x, 0]``: ``(..., n_features)`` normalized features -> ``(..., hidden)``."""
+        return nn.functional.pad(xn, (0, self.config.hidden - self.spec.n_features))
 
     def dynamics(self, h: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """One abstract step ``tanh(W h + W_u v + b)``: ``(N, n), (N, nu) -> (N, n)``."""

@@ -2,13 +2,28 @@
 
 ``paper`` is ``shared/spec/protocol.md`` exactly: 23 MPC-DAgger / DAgger
 iterations with the paper's beta schedule, 64 episodes per iteration, 500
-epochs per iteration (PI-Net: 100, with ``K = 100``, ``U = 1``), ``H = 20``.
-It is meant for a GPU.
+epochs per iteration (PI-Net: 100, with ``K = 100``, ``U = 1``), ``H = 20``,
+Adam at a constant ``lr = 1e-3``. It is meant for a GPU.
 
-``quick`` is the same algorithm, smaller: 8 iterations on the protocol
+``quick`` is the same algorithm, smaller: 10 iterations on the protocol
 schedule resampled to 10 values (``1.0 0.7 0.45 0.35 0.2 0.16 0.1 0.06 0.0 0.0``),
-64 episodes per iteration and fewer epochs (100; PI-Net: 3). Everything else
-(policy sizes, horizon, experts, validation) is unchanged.
+64 episodes per iteration and fewer epochs, set per policy:
+
+- ``mpc-fnn``: 300 epochs per iteration, Adam ``lr`` annealed by a cosine from
+  ``3e-3`` to ``1e-5`` within every iteration (restarting on the grown
+  dataset). Cart-pole, seed 0, 128 protocol trials: 100 % / cost 1.0 +- 1.2
+  (expert 1.1), 8 min on a 2-core CPU. (Also fitting the normalizer on 6400
+  initial-state draws, ``DaggerConfig.normalizer_initial_states``, gave
+  1.2 +- 0.8: not adopted, default 0.)
+- ``mpc-rnn``: 100 epochs at ``lr = 1e-3``, capped at 5000 minibatch updates
+  per iteration (the RNN over ``H`` steps costs ~25 ms an update on one CPU
+  core; uncapped, the late iterations alone exceed 30 min). Quadcopter circle:
+  100 % / cost 32.6 +- 10.9 (paper 9 +- 1) in 23 min on a 2-core CPU.
+- ``pinet``: 3 epochs; the others (``fnn``, ``rnn``): 100 epochs at ``1e-3``.
+
+Everything else (policy sizes, horizon, experts, validation) is unchanged.
+Every policy sees periodic states (the cart-pole's angle) as ``(sin, cos)``
+(:mod:`learn.policies.base`), in both presets.
 """
 
 from __future__ import annotations
@@ -30,6 +45,14 @@ _EPOCHS = {  # (preset, is_pinet) -> epochs per iteration
 }
 _ITERATIONS = {"paper": 23, "quick": 10}
 _BATCH = {False: 512, True: 64}  # minibatch size: others, PI-Net (its rollouts are B x K)
+# quick: cap on minibatch updates per iteration, by policy (the RNN over H steps costs
+# ~25 ms per update on one CPU core; uncapped, its late iterations dominate the run)
+_MAX_STEPS = {("quick", "mpc-rnn"): 5000}
+# quick: optimizer overrides by policy, measured on cart-pole (seed 0, 128 trials):
+# 300 epochs, Adam lr 3e-3 annealed by a cosine to 1e-5 within every iteration
+# (restarting at 3e-3 on the grown dataset) gave cost 1.0 +- 1.2 against 1.9 +- 2.3 for
+# 100 epochs at a constant 1e-3
+_QUICK_TRAIN = {"mpc-fnn": {"epochs": 300, "lr": 3e-3, "lr_min": 1e-5}}
 
 
 def resolve(
@@ -68,6 +91,7 @@ def resolve(
     else:
         batch = _BATCH[pinet]
     n_iter = iterations or _ITERATIONS[preset]
+    tuned = _QUICK_TRAIN.get(policy, {}) if preset == "quick" else {}
     return RunConfig(
         plant=plant,
         task=task,
@@ -77,7 +101,9 @@ def resolve(
         policy=pconf,
         expert=ExpertConfig(name=expert or EXPERT_FOR_TASK.get(task, "lqr"), horizon=20),
         dagger=DaggerConfig(algo=algo, iterations=n_iter, episodes=episodes or 64),
-        train=TrainConfig(epochs=epochs or _EPOCHS[(preset, pinet)], batch_size=batch),
+        train=TrainConfig(epochs=epochs or tuned.get("epochs", _EPOCHS[(preset, pinet)]),
+                          batch_size=batch, lr=tuned.get("lr", 1e-3),
+                          lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS.get((preset, policy))),
     )
 
 

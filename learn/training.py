@@ -8,6 +8,7 @@ applied to all of them, so there is no Python loop over samples.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -28,12 +29,25 @@ class TrainConfig:
     batch_size : int
         Minibatch size (examples; episodes for the ``rnn`` policy).
     lr : float
-        Adam learning rate.
+        Adam learning rate (the peak one when ``lr_min`` is set).
+    lr_min : float, optional
+        If set, the learning rate follows a cosine from ``lr`` down to
+        ``lr_min`` over the epochs of each DAgger iteration, restarting at
+        ``lr`` every iteration (warm restarts on the grown dataset). ``None``:
+        constant ``lr``.
+    max_steps : int, optional
+        Cap on the minibatch updates per DAgger iteration: the epochs of an
+        iteration are reduced to ``max(1, max_steps // batches_per_epoch)``
+        once the aggregated dataset is large enough (keeps the cost of late
+        iterations constant instead of growing with the dataset). ``None``:
+        always ``epochs``.
     """
 
     epochs: int = 500
     batch_size: int = 512
     lr: float = 1e-3
+    lr_min: float | None = None
+    max_steps: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
@@ -42,6 +56,34 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be a positive integer; got {v!r}")
         if not (np.isfinite(self.lr) and self.lr > 0):
             raise ValueError(f"TrainConfig.lr must be a finite number > 0; got {self.lr!r}")
+        if self.max_steps is not None and (
+            not isinstance(self.max_steps, (int, np.integer)) or self.max_steps < 1
+        ):
+            raise ValueError(
+                f"TrainConfig.max_steps must be None or a positive integer; "
+                f"got {self.max_steps!r}"
+            )
+        lr_min = self.lr_min
+        if lr_min is not None and not (np.isfinite(lr_min) and 0 < lr_min <= self.lr):
+            raise ValueError(
+                f"TrainConfig.lr_min must be None or a number in (0, lr={self.lr}]; "
+                f"got {self.lr_min!r}"
+            )
+
+    def epochs_for(self, examples: int) -> int:
+        """Epochs of an iteration over ``examples`` examples (``max_steps`` applied)."""
+        if self.max_steps is None:
+            return self.epochs
+        batches = -(-int(examples) // self.batch_size)
+        return max(1, min(self.epochs, self.max_steps // batches))
+
+    def learning_rate(self, epoch: int, epochs: int | None = None) -> float:
+        """The learning rate of epoch ``epoch`` (0-based) of an iteration of ``epochs``."""
+        epochs = self.epochs if epochs is None else epochs
+        if self.lr_min is None or epochs == 1:
+            return self.lr
+        frac = epoch / (epochs - 1)
+        return self.lr_min + 0.5 * (self.lr - self.lr_min) * (1.0 + math.cos(math.pi * frac))
 
 
 def make_optimizer(policy: Policy, config: TrainConfig) -> torch.optim.Optimizer:
@@ -57,7 +99,7 @@ def train(
     generator: torch.Generator,
     progress: Callable[[int], None] | None = None,
 ) -> list[float]:
-    """Train for ``config.epochs`` epochs; returns the mean minibatch loss of each epoch.
+    """Train for ``config.epochs_for(N)`` epochs; returns the mean minibatch loss of each epoch.
 
     Parameters
     ----------
@@ -77,7 +119,10 @@ def train(
     device = next(iter(examples.values())).device
     policy.train()
     losses = []
-    for _ in range(config.epochs):
+    epochs = config.epochs_for(N)
+    for epoch in range(epochs):
+        for group in optimizer.param_groups:
+            group["lr"] = config.learning_rate(epoch, epochs)
         order = torch.randperm(N, generator=generator).to(device)
         total = torch.zeros((), device=device)
         batches = 0

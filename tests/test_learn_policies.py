@@ -41,8 +41,30 @@ def test_parameter_counts(name):
 def test_bad_config_names_the_value():
     with pytest.raises(ValueError, match="unknown policy 'cnn'"):
         PolicyConfig("cnn")
-    with pytest.raises(ValueError, match="hidden=2 must be >= nx=4"):
+    with pytest.raises(ValueError, match="hidden=2 must be >= 4 state features"):
         build_policy(SPEC, PolicyConfig("pinet", hidden=2))
+    with pytest.raises(ValueError, match="periodic_states must be distinct indices"):
+        PolicySpec(nx=4, nu=1, horizon=2, u_min=(0.0,), u_max=(1.0,), periodic_states=(4,))
+
+
+@pytest.mark.parametrize("name", POLICY_NAMES)
+def test_periodic_states_enter_as_sin_cos(name, tmp_path):
+    """An angle and the angle + 2 pi give the same controls; checkpoints keep the spec."""
+    spec = PolicySpec(nx=4, nu=1, horizon=20, u_min=(-20.0,), u_max=(20.0,),
+                      periodic_states=(1,))
+    assert spec.n_features == 5
+    policy = build_policy(spec, PolicyConfig(name, samples=16), seed=0)
+    rng = np.random.default_rng(0)
+    policy.normalizer.fit(rng.normal(size=(50, 4)) * 3, rng.normal(size=(50, 1)))
+    assert policy.normalizer.x_mean.shape == (5,)
+    X = rng.normal(size=(6, 4))
+    X2 = X + np.array([0.0, 2 * np.pi, 0.0, 0.0])
+    torch.save(policy.checkpoint(), tmp_path / "p.pt")
+    again = load_policy(tmp_path / "p.pt")
+    assert again.spec.periodic_states == (1,)
+    a, b = PolicyController(policy, seed=5), PolicyController(again, seed=5)
+    for _ in range(2):
+        np.testing.assert_allclose(a(X, np.zeros(6)), b(X2, np.zeros(6)), rtol=1e-4, atol=1e-4)
 
 
 def _hand_set_pinet() -> PINet:
@@ -72,6 +94,7 @@ def test_fused_path_costs_equal_toolbox_rollout():
 
 
 def test_pinet_update_is_the_toolbox_mppi_update():
+    torch.manual_seed(0)  # fixed draws: the tolerance below is for float32 round-off
     net = _hand_set_pinet()
     xn, Un = torch.randn(2, 4), torch.randn(2, 20, 1)
     eps = [torch.randn(2, 16, 20, 1) * 0.5, torch.randn(2, 16, 20, 1) * 0.5]

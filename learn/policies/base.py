@@ -2,8 +2,14 @@
 
 A policy is a ``torch.nn.Module`` in physical units (states and controls as
 the plant defines them); inputs and outputs are scaled internally by a
-:class:`Normalizer` whose statistics are fitted once, on the first DAgger
-dataset, and stored as buffers (so they travel in the state dict).
+:class:`Normalizer` whose statistics are fitted once, in the first DAgger
+iteration, and stored as buffers (so they travel in the state dict).
+
+The networks do not see the raw state: :meth:`Normalizer.state` maps it to
+``spec.n_features`` normalized *features*, the non-periodic states followed by
+``sin`` and ``cos`` of each periodic one (the plant's ``periodic_states``,
+e.g. the cart-pole's angle), so that ``theta`` and ``theta + 2 pi`` are the
+same input.
 
 Three kinds of policy exist (``Policy.kind``):
 
@@ -40,6 +46,9 @@ class PolicySpec:
         Length ``H`` of the control sequences (experts' and MPC-type policies').
     u_min, u_max : tuple of float, length nu
         Input bounds; the policy controllers clamp to them.
+    periodic_states : tuple of int
+        Indices of angle-like states (period ``2 pi``), fed to the networks as
+        ``(sin, cos)`` pairs (the plant's ``periodic_states``).
     """
 
     nx: int
@@ -47,6 +56,7 @@ class PolicySpec:
     horizon: int
     u_min: tuple[float, ...]
     u_max: tuple[float, ...]
+    periodic_states: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("nx", "nu", "horizon"):
@@ -58,6 +68,18 @@ class PolicySpec:
             if len(value) != self.nu:
                 raise ValueError(f"PolicySpec.{name} must have {self.nu} entries; got {value}")
             object.__setattr__(self, name, value)
+        periodic = tuple(int(i) for i in self.periodic_states)
+        if len(set(periodic)) != len(periodic) or any(i < 0 or i >= self.nx for i in periodic):
+            raise ValueError(
+                f"PolicySpec.periodic_states must be distinct indices in [0, {self.nx}); "
+                f"got {self.periodic_states!r}"
+            )
+        object.__setattr__(self, "periodic_states", tuple(sorted(periodic)))
+
+    @property
+    def n_features(self) -> int:
+        """Width of the networks' state input: ``nx`` plus one per periodic state."""
+        return self.nx + len(self.periodic_states)
 
     @classmethod
     def from_task(cls, task: Any, horizon: int) -> PolicySpec:
@@ -69,6 +91,7 @@ class PolicySpec:
             horizon=int(horizon),
             u_min=tuple(np.asarray(plant.u_min, float).reshape(-1)),
             u_max=tuple(np.asarray(plant.u_max, float).reshape(-1)),
+            periodic_states=tuple(int(i) for i in getattr(plant, "periodic_states", ())),
         )
 
 
@@ -119,46 +142,61 @@ class PolicyConfig:
 
 
 class Normalizer(nn.Module):
-    """Affine scaling of states and controls, ``z = (v - mean) / scale``.
+    """State features and affine scaling of states and controls.
 
-    Buffers ``x_mean, x_scale (nx,)``, ``u_mean, u_scale (nu,)`` start as the
+    States become features (:meth:`features`: the non-periodic states, then
+    ``sin`` and ``cos`` of the periodic ones), scaled as
+    ``z = (f - mean) / scale``; controls as ``(u - mean) / scale``. Buffers
+    ``x_mean, x_scale (n_features,)``, ``u_mean, u_scale (nu,)`` start as the
     identity and are set by :meth:`fit`; ``fitted`` records whether it was.
     """
 
-    def __init__(self, nx: int, nu: int) -> None:
+    def __init__(self, nx: int, nu: int, periodic_states: tuple[int, ...] = ()) -> None:
         super().__init__()
-        self.register_buffer("x_mean", torch.zeros(nx))
-        self.register_buffer("x_scale", torch.ones(nx))
+        self.nx = int(nx)
+        self.periodic = tuple(int(i) for i in periodic_states)
+        self.plain = tuple(i for i in range(self.nx) if i not in self.periodic)
+        n_features = self.nx + len(self.periodic)
+        self.register_buffer("x_mean", torch.zeros(n_features))
+        self.register_buffer("x_scale", torch.ones(n_features))
         self.register_buffer("u_mean", torch.zeros(nu))
         self.register_buffer("u_scale", torch.ones(nu))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
 
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """Unscaled features ``(..., n_features)`` of states ``(..., nx)``."""
+        if not self.periodic:
+            return x
+        angles = x[..., list(self.periodic)]
+        return torch.cat([x[..., list(self.plain)], torch.sin(angles), torch.cos(angles)], -1)
+
     @torch.no_grad()
     def fit(self, states: np.ndarray, controls: np.ndarray, floor: float = 1e-3) -> None:
-        """Fit means and standard deviations (floored at ``floor``).
+        """Fit feature / control means and standard deviations (floored at ``floor``).
 
         Parameters
         ----------
         states : ndarray, shape (N, nx)
         controls : ndarray, shape (M, nu)
         """
-        for prefix, data in (("x", states), ("u", controls)):
+        for prefix, data, width in (("x", states, self.nx), ("u", controls, self.u_mean.numel())):
             data = np.asarray(data, np.float64)
-            mean = getattr(self, f"{prefix}_mean")
-            if data.ndim != 2 or data.shape[1] != mean.numel() or data.shape[0] == 0:
+            if data.ndim != 2 or data.shape[1] != width or data.shape[0] == 0:
                 raise ValueError(
-                    f"Normalizer.fit: {prefix} data must have shape (N, {mean.numel()}) with "
+                    f"Normalizer.fit: {prefix} data must have shape (N, {width}) with "
                     f"N >= 1; got {data.shape}"
                 )
-            mean.copy_(torch.as_tensor(data.mean(0)))
+            if prefix == "x":
+                data = self.features(torch.as_tensor(data)).numpy()
+            getattr(self, f"{prefix}_mean").copy_(torch.as_tensor(data.mean(0)))
             getattr(self, f"{prefix}_scale").copy_(
                 torch.as_tensor(np.maximum(data.std(0), floor))
             )
         self.fitted.fill_(True)
 
     def state(self, x: torch.Tensor) -> torch.Tensor:
-        """Normalized states, any shape ``(..., nx)``."""
-        return (x - self.x_mean) / self.x_scale
+        """Normalized features ``(..., n_features)`` of states ``(..., nx)``."""
+        return (self.features(x) - self.x_mean) / self.x_scale
 
     def control(self, u: torch.Tensor) -> torch.Tensor:
         """Normalized controls, any shape ``(..., nu)``."""
@@ -181,7 +219,7 @@ class Policy(nn.Module):
         super().__init__()
         self.spec = spec
         self.config = config
-        self.normalizer = Normalizer(spec.nx, spec.nu)
+        self.normalizer = Normalizer(spec.nx, spec.nu, spec.periodic_states)
 
     @property
     def parameter_count(self) -> int:

@@ -15,7 +15,7 @@ class FNNPolicy(Policy):
 
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__(spec, config)
-        self.net = mlp(spec.nx, config.hidden, spec.nu)
+        self.net = mlp(spec.n_features, config.hidden, spec.nu)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Controls ``(B, nu)`` [input units] of states ``x (B, nx)``."""
@@ -37,7 +37,7 @@ class MPCFNNPolicy(Policy):
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__(spec, config)
         width = spec.horizon * spec.nu
-        self.net = mlp(spec.nx + width, config.hidden, width)
+        self.net = mlp(spec.n_features + width, config.hidden, width)
 
     def forward(self, x: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
         """Sequences ``(B, H, nu)`` from states ``(B, nx)`` and input sequences ``(B, H, nu)``."""

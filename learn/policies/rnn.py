@@ -21,7 +21,9 @@ class MPCRNNPolicy(Policy):
 
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__(spec, config)
-        self.rnn = nn.RNN(spec.nx + spec.nu, config.hidden, nonlinearity="tanh", batch_first=True)
+        self.rnn = nn.RNN(
+            spec.n_features + spec.nu, config.hidden, nonlinearity="tanh", batch_first=True
+        )
         self.out = nn.Linear(config.hidden, spec.nu)
 
     def forward(self, x: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
@@ -50,7 +52,7 @@ class RNNPolicy(Policy):
 
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__(spec, config)
-        self.rnn = nn.RNN(spec.nx, config.hidden, nonlinearity="tanh", batch_first=True)
+        self.rnn = nn.RNN(spec.n_features, config.hidden, nonlinearity="tanh", batch_first=True)
         self.out = nn.Linear(config.hidden, spec.nu)
 
     def forward(

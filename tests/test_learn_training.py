@@ -1,0 +1,68 @@
+"""Training schedule (cosine warm restarts, update cap), normalizer fitting, periodic features."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from learn.dagger import run, spec_for
+from learn.experts import FeedbackExpert
+from learn.policies import PolicyConfig, PolicySpec, build_policy, load_policy
+from learn.presets import resolve
+from learn.training import TrainConfig, make_optimizer, train
+from octoolbox.tasks import make_task
+
+TASK = make_task("cartpole")
+
+
+def test_cosine_schedule_restarts_each_iteration():
+    cfg = TrainConfig(epochs=11, lr=3e-3, lr_min=1e-5)
+    assert cfg.learning_rate(0) == pytest.approx(3e-3)
+    assert cfg.learning_rate(10) == pytest.approx(1e-5)
+    assert cfg.learning_rate(5) == pytest.approx((3e-3 + 1e-5) / 2)
+    assert TrainConfig(epochs=5, lr=2e-3).learning_rate(4) == 2e-3  # constant without lr_min
+    with pytest.raises(ValueError, match="lr_min must be None or a number in"):
+        TrainConfig(lr=1e-3, lr_min=1e-2)
+
+
+def test_max_steps_caps_the_epochs_of_large_datasets():
+    cfg = TrainConfig(epochs=100, batch_size=10, max_steps=50)
+    assert cfg.epochs_for(5) == 50  # one batch per epoch
+    assert cfg.epochs_for(100) == 5  # ten batches per epoch
+    assert cfg.epochs_for(10**6) == 1
+    assert TrainConfig(epochs=7).epochs_for(10**6) == 7
+    with pytest.raises(ValueError, match="max_steps must be None or a positive integer"):
+        TrainConfig(max_steps=0)
+    spec = PolicySpec(nx=4, nu=1, horizon=1, u_min=(-1.0,), u_max=(1.0,))
+    policy = build_policy(spec, PolicyConfig("fnn"), seed=0)
+    examples = {"x": torch.randn(100, 4), "target": torch.randn(100, 1)}
+    losses = train(policy, examples, make_optimizer(policy, cfg), cfg, torch.Generator())
+    assert len(losses) == 5
+
+
+def test_spec_takes_the_plants_periodic_states():
+    cfg = resolve("cartpole", "swingup", "mpc-fnn")
+    spec = spec_for(cfg, TASK)
+    assert spec.periodic_states == (1,) and spec.n_features == 5
+    assert spec_for(resolve("quad", "circle", "mpc-rnn"), make_task("quad", "circle")
+                    ).periodic_states == ()
+
+
+def test_normalizer_fit_on_initial_states_too_then_fixed(tmp_path):
+    def go(n_init, out):
+        cfg = resolve("cartpole", "swingup", "mpc-fnn", iterations=2, epochs=1, episodes=4,
+                      expert="lqr")
+        cfg = dataclasses.replace(cfg, dagger=dataclasses.replace(
+            cfg.dagger, val_episodes=2, normalizer_initial_states=n_init))
+        run(cfg, out, task=TASK, expert=FeedbackExpert(TASK, 20), progress=False,
+            log=lambda s: None)
+        return [load_policy(out / "policies" / f"iter_{i:03d}.pt").normalizer for i in (0, 1)]
+
+    plain, broad = go(0, tmp_path / "a"), go(500, tmp_path / "b")
+    for a, b in (plain, broad):  # fitted once, in the first iteration
+        torch.testing.assert_close(a.x_scale, b.x_scale)
+    # the initial states change the state statistics only
+    assert not torch.allclose(broad[0].x_scale, plain[0].x_scale)
+    torch.testing.assert_close(broad[0].u_scale, plain[0].u_scale)
