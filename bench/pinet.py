@@ -10,8 +10,8 @@ backward, Adam) at ``torch.set_num_threads(1)``. The naive eager reference
 (``--naive``: an ``nn.RNNCell`` and an ``nn.Sequential`` called per horizon
 step, autograd through everything) is timed the same way.
 
-Memory: the peak resident set size of the subprocess (``ru_maxrss``) during
-the timed steps minus the resident size just before them, i.e. the extra
+Memory: the peak resident set size of the subprocess (``ru_maxrss``) minus
+the resident size just before the first (warm-up) step, i.e. the extra
 memory a training step needs (activations kept for backward, gradients,
 temporaries), as the operating system sees it. ``tracemalloc`` cannot see
 torch's allocations; on CUDA, ``torch.cuda.max_memory_allocated`` is used.
@@ -78,15 +78,17 @@ def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
         loss_fn().backward()
         opt.step()
 
-    step()
-    step()
     cuda = device.startswith("cuda")
+    # The baseline is taken before the first step: ru_maxrss is a lifetime high-water mark,
+    # so a baseline after warm-up would hide the step's own memory.
     if cuda:
         torch.cuda.synchronize()
         torch.cuda.reset_peak_memory_stats()
         base = torch.cuda.memory_allocated()
     else:
         base = _rss_mb()
+    step()
+    step()
     t0 = time.perf_counter()
     for _ in range(steps):
         step()
