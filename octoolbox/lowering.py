@@ -209,18 +209,24 @@ def _np_erfinv() -> Callable[[np.ndarray], np.ndarray]:
     return erfinv
 
 
-def _np_remainder(x: Any, y: Any) -> Any:
-    # C99 remainder: x - n*y with n = x/y rounded to nearest, ties to even.
-    # Uses fmod for accuracy: r = fmod(x, y) is exact, then shift by |y|.
-    r = np.fmod(x, y)
-    ay = np.abs(y)
+def _c99_remainder(x: Any, y: Any, xp: Any) -> Any:
+    """C99 ``remainder``: ``x - n y`` with ``n = x / y`` rounded to nearest, ties to even.
+
+    ``xp`` is ``numpy`` or ``torch`` (both have fmod, abs, where, round, sign).
+    ``fmod`` is exact, so the result is shifted from it by ``|y|`` where needed.
+    """
+    r = xp.fmod(x, y)
+    ay = xp.abs(y)
     half = 0.5 * ay
-    r = np.where(r > half, r - ay, r)
-    r = np.where(r < -half, r + ay, r)
-    # ties: |r| == |y|/2 -> choose n even
-    q = np.where(np.abs(r) == half, np.round((x - r) / y), 0.0)
-    r = np.where((np.abs(r) == half) & (np.fmod(q, 2.0) != 0.0), r - np.sign(r) * ay, r)
-    return r
+    r = xp.where(r > half, r - ay, r)
+    r = xp.where(r < -half, r + ay, r)
+    tie = xp.abs(r) == half
+    q = xp.where(tie, xp.round((x - r) / y), 0.0 * r)
+    return xp.where(tie & (xp.fmod(q, 2.0) != 0.0), r - xp.sign(r) * ay, r)
+
+
+def _np_remainder(x: Any, y: Any) -> Any:
+    return _c99_remainder(x, y, np)
 
 
 _NUMPY_NS: dict[str, Any] | None = None
@@ -292,14 +298,7 @@ def _torch_namespace() -> dict[str, Any]:
             return torch.where(torch.isnan(x), x, torch.sign(x))
 
         def remainder(x: Any, y: Any) -> Any:
-            r = torch.fmod(x, y)
-            ay = torch.abs(y)
-            half = 0.5 * ay
-            r = torch.where(r > half, r - ay, r)
-            r = torch.where(r < -half, r + ay, r)
-            tie = torch.abs(r) == half
-            q = torch.where(tie, torch.round((x - r) / y), torch.zeros_like(r))
-            return torch.where(tie & (torch.fmod(q, 2.0) != 0.0), r - torch.sign(r) * ay, r)
+            return _c99_remainder(x, y, torch)
 
         class _ErfInv(torch.autograd.Function):
             # value: CasADi's algorithm; derivative: CasADi's sqrt(pi)/2*exp(y^2)
