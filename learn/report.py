@@ -6,7 +6,9 @@ them by ``(task, perturbation, policy)``; :func:`table_markdown` lays them out
 like Table 1 (rows task x perturbation, columns PI-Net .. Expert), each cell
 "ours (paper)", and marks cells without an evaluation as *not run* rather
 than inventing a number; :func:`plot_sweep` draws success rate against the
-swept parameter, ours solid and the paper's dashed.
+swept parameter, ours solid and the paper's dashed; :func:`plot_offset_paths`
+flies trained figure-of-8 policies from offset initial positions (the paper's
+Figure 6).
 """
 
 from __future__ import annotations
@@ -17,6 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from learn.paper import PERTURBATIONS, POLICIES, POLICY_TITLES, SWEEPS, TABLE1, TASK_TITLES
+
+# The paper's Figure 6: figure-of-8 paths from offset initial positions, reactive vs MPC-type.
+OFFSET_FIGURE_POLICIES = ("fnn", "mpc-rnn")
+OFFSET_FIGURE_TRIALS = 8
 
 
 def load_evaluation(directory: str | os.PathLike) -> dict[str, Any]:
@@ -32,7 +38,16 @@ def load_evaluation(directory: str | os.PathLike) -> dict[str, Any]:
     for key in ("task", "source", "cells"):
         if key not in data:
             raise ValueError(f"{str(path)!r} is not an evaluation file: missing {key!r}")
+    data["loaded_from"] = str(path.parent)  # where the run (config.json, policy.pt) lives now
     return data
+
+
+def run_directory(evaluation: dict[str, Any]) -> Path | None:
+    """The trained run an evaluation belongs to, if its ``policy.pt`` is at hand."""
+    for candidate in (evaluation.get("loaded_from"), evaluation["source"].get("run_dir")):
+        if candidate and (Path(candidate) / "policy.pt").exists():
+            return Path(candidate)
+    return None
 
 
 def collect(evaluations: list[dict[str, Any]]) -> tuple[dict, dict]:
@@ -116,6 +131,77 @@ def plot_sweep(task: str, name: str, sweeps: dict, path: str | os.PathLike) -> P
     return path
 
 
+def plot_offset_paths(
+    run_dirs: dict[str, Path],
+    path: str | os.PathLike,
+    trials: int = OFFSET_FIGURE_TRIALS,
+    seed: int = 0,
+) -> Path:
+    """Figure 6: top views of figure-of-8 flights from ``x0+0.5`` initial offsets.
+
+    ``run_dirs`` maps policy names to their trained figure-of-8 run directories;
+    one panel per policy, ``trials`` seeded trials each (the same initial states
+    in every panel), the target curve dashed, failed trials (cost above the
+    threshold or diverged) in red.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from learn.reproduce import run_source
+    from octoolbox.evaluation import run_trials, score
+    from octoolbox.perturbations import parse_perturbations
+
+    fig, axes = plt.subplots(1, len(run_dirs), figsize=(4.2 * len(run_dirs), 4), squeeze=False)
+    for ax, (policy, run_dir) in zip(axes[0], run_dirs.items(), strict=True):
+        task, make, _ = run_source(run_dir)
+        offset = parse_perturbations("x0+0.5", task.plant)[0]
+        batch = run_trials(task, make(trials), offset, trials=trials, seed=seed)
+        cell = score(task, batch, offset.label)
+        ref = task.curve.points(512)
+        ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1)
+        for i, cost in enumerate(cell.costs):
+            xy = batch.states[i, :, :2]
+            xy = xy[np.all(np.isfinite(xy), axis=1) & np.all(np.abs(xy) < 5, axis=1)]
+            ok = cost <= task.failure_threshold
+            ax.plot(xy[:, 0], xy[:, 1], lw=0.9, color="C0" if ok else "C3", alpha=0.8)
+            ax.plot(*xy[0], "o", ms=3, color="C0" if ok else "C3")
+        ax.set_title(f"{POLICY_TITLES[policy]}: {cell.success_rate:.0f} % of {trials} succeed")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_xlim(-2, 2)
+        ax.set_ylim(-2, 2)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+    fig.suptitle("Figure-of-8 from initial positions offset by 0.5 m (failures red)")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def wall_times_markdown(evaluations: list[dict[str, Any]]) -> str:
+    """Training and evaluation wall times per source (``metrics.jsonl``, ``evaluation.json``)."""
+    lines = ["| task | policy | iterations | training [min] | evaluation [min] |",
+             "|---|---|---|---|---|"]
+    for ev in sorted(evaluations, key=lambda e: (e["task"], e["source"].get("policy", ""))):
+        policy = ev["source"].get("policy", "expert")
+        run_dir = run_directory(ev)
+        iterations, training = "-", "-"
+        if run_dir is not None and (run_dir / "metrics.jsonl").exists():
+            text = (run_dir / "metrics.jsonl").read_text()
+            rows = [json.loads(line) for line in text.splitlines() if line.strip()]
+            iterations = str(len(rows))
+            training = f"{sum(r['seconds'] for r in rows) / 60:.1f}"
+        evaluation = f"{ev['seconds'] / 60:.1f}" if "seconds" in ev else "-"
+        lines.append(f"| {TASK_TITLES.get(ev['task'], ev['task'])} | {POLICY_TITLES[policy]} | "
+                     f"{iterations} | {training} | {evaluation} |")
+    return "\n".join(lines)
+
+
 def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> Path:
     """Write ``OUT/report.md`` and the sweep figures; returns the report path."""
     out = Path(out)
@@ -134,8 +220,16 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
         if any((task, name, p) in sweeps for p in POLICIES):
             figure = plot_sweep(task, name, sweeps, out / f"sweep_{task}_{name}.png")
             parts += [f"![{task} {name} sweep]({figure.name})", ""]
+    offset_runs = {ev["source"]["policy"]: run_directory(ev) for ev in evaluations
+                   if ev["task"] == "fig8" and ev["source"].get("policy") in OFFSET_FIGURE_POLICIES}
+    offset_runs = {p: offset_runs[p] for p in OFFSET_FIGURE_POLICIES if offset_runs.get(p)}
+    if offset_runs:
+        figure = plot_offset_paths(offset_runs, out / "paths_fig8_x0.png")
+        parts += [f"![figure-of-8 from offset initial positions]({figure.name})", ""]
     sources = sorted({(ev["task"], ev["source"].get("policy", "expert"),
-                       ev["source"].get("run_dir", "")) for ev in evaluations})
+                       ev.get("loaded_from") or ev["source"].get("run_dir", ""))
+                      for ev in evaluations})
+    parts += ["## Wall times", "", wall_times_markdown(evaluations), ""]
     parts += ["## Sources", ""] + [f"- {t} / {p}: {d or 'expert'}" for t, p, d in sources]
     path = out / "report.md"
     path.write_text("\n".join(parts) + "\n")

@@ -169,7 +169,7 @@ def reproduce(
     """
     from learn.dagger import run
     from learn.presets import resolve
-    from learn.report import write_report
+    from learn.report import load_evaluation, write_report
 
     out = Path(out)
     evaluations = []
@@ -182,7 +182,7 @@ def reproduce(
             log(f"evaluating the {task_name} expert")
             task, make, source = expert_source(plant, task_name, seed=seed)
             write_json(expert_file, _protocol_evaluation(task, make, source, trials, seed, log))
-        evaluations.append(json.loads(expert_file.read_text()))
+        evaluations.append(load_evaluation(expert_file))
         for policy in policies:
             run_dir = out / "runs" / f"{task_name}-{policy}"
             config = resolve(plant, task_name, policy, None, preset, seed=seed, device=device,
@@ -194,5 +194,5 @@ def reproduce(
                 log(f"evaluating {task_name} / {policy}")
                 task, make, source = run_source(run_dir)
                 write_json(eval_file, _protocol_evaluation(task, make, source, trials, seed, log))
-            evaluations.append(json.loads(eval_file.read_text()))
+            evaluations.append(load_evaluation(eval_file))
     return write_report(evaluations, out / "report")
