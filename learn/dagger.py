@@ -135,6 +135,20 @@ class DaggerConfig:
         Draws from the task's initial-state distribution added to the first
         dataset's states when the normalizer is fitted (0: the first dataset
         only). The normalizer stays fixed after the first iteration.
+    normalizer_relative_floor : float
+        Each normalizer scale is at least this fraction of the largest one
+        (:meth:`learn.policies.base.Normalizer.fit`; 0: only the absolute floor).
+    state_bound : float or None
+        Episodes collected after the normalizer is fitted end (the rest of the
+        episode is dropped from the data) at the first state with a normalized
+        feature beyond this many scales: a learner that has flown off has left
+        the region where the expert's labels teach anything, and such states
+        dominate the loss. None keeps every finite state.
+    collect_noise_std : float
+        Standard deviation of Gaussian noise added to every applied control
+        while collecting (noise injection as in DART, Laskey et al. 2017), in
+        the plant's input units; the expert labels the visited states as
+        usual. 0 is the paper's protocol.
     """
 
     algo: str
@@ -142,6 +156,9 @@ class DaggerConfig:
     episodes: int = 64
     val_episodes: int = 32
     normalizer_initial_states: int = 0
+    normalizer_relative_floor: float = 0.0
+    state_bound: float | None = None
+    collect_noise_std: float = 0.0
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -156,6 +173,15 @@ class DaggerConfig:
             raise ValueError(
                 f"DaggerConfig.normalizer_initial_states must be an integer >= 0; got {v!r}"
             )
+        v = self.normalizer_relative_floor
+        if not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
+            raise ValueError(f"DaggerConfig.normalizer_relative_floor must be in [0, 1]; got {v!r}")
+        v = self.collect_noise_std
+        if not isinstance(v, (int, float)) or not 0.0 <= v < np.inf:
+            raise ValueError(f"DaggerConfig.collect_noise_std must be a number >= 0; got {v!r}")
+        v = self.state_bound
+        if v is not None and (not isinstance(v, (int, float)) or not v > 0 or not np.isfinite(v)):
+            raise ValueError(f"DaggerConfig.state_bound must be None or a number > 0; got {v!r}")
 
     @property
     def betas(self) -> tuple[float, ...]:
@@ -254,18 +280,22 @@ def collect(
     iteration: int,
     seed: int,
     progress: Callable[[int], None] | None = None,
+    noise_std: float = 0.0,
 ) -> tuple[Dataset, CellResult]:
     """Roll out ``episodes`` training episodes of iteration ``iteration`` as one batch.
 
     Returns the new episodes (tagged ``iteration``) and their protocol score
     (:func:`octoolbox.evaluation.score`; ``success_rate`` in percent).
+    ``noise_std`` is added to every applied control (input units).
     """
-    s_x0, s_mix, s_expert, s_learner = _iteration_seeds(seed, iteration).spawn(4)
+    s_x0, s_mix, s_expert, s_learner, s_noise = _iteration_seeds(seed, iteration).spawn(5)
     X0, t0 = task.sample_initial_states(episodes, np.random.default_rng(s_x0))
     expert.reset(int(s_expert.generate_state(1)[0] % 2**31))
     mixer = MixingController(expert, learner, beta, np.random.default_rng(s_mix), progress)
     mixer.reset([int(s) for s in s_learner.generate_state(episodes)])
-    batch = simulate_batch(task.plant, mixer, X0, task.train_steps, task.dt, t0=t0)
+    batch = simulate_batch(task.plant, mixer, X0, task.train_steps, task.dt, t0=t0,
+                           noise_std=noise_std,
+                           seeds=[int(s) for s in s_noise.generate_state(episodes)])
     states = np.stack([r[0] for r in mixer.records], 1)
     plans = np.stack([r[1] for r in mixer.records], 1)
     if mixer.records[0][2] is None:
@@ -282,6 +312,17 @@ def collect(
         np.full(episodes, iteration, np.int32),
     )
     return data, score(task, batch, "collect")
+
+
+def in_bounds(normalizer: Any, states: np.ndarray, bound: float) -> np.ndarray:
+    """``(E, T)``: whether every normalized feature of ``states (E, T, nx)`` is within ``bound``.
+
+    Non-finite states are out of bounds.
+    """
+    with torch.no_grad():
+        z = normalizer.state(torch.as_tensor(np.nan_to_num(states, nan=np.inf), dtype=torch.float64)
+                             .to(normalizer.x_mean))
+    return (np.isfinite(states).all(-1) & (z.abs() <= bound).all(-1).cpu().numpy())
 
 
 def _iteration_seeds(seed: int, iteration: int) -> np.random.SeedSequence:
@@ -388,6 +429,10 @@ def run(
                 f"it or choose another --out"
             )
         saved = json.loads(config_path.read_text())
+        try:  # options added since the run was started take their defaults, as the run did
+            saved = RunConfig.from_dict(saved).to_dict()
+        except (KeyError, TypeError, ValueError):
+            pass  # a foreign or damaged config: the raw difference says what is wrong
         diff = [d for d in _config_diff(saved, wanted) if not d.startswith("device:")]
         if diff:
             raise RunDirError(
@@ -428,8 +473,10 @@ def run(
                   disable=not progress, leave=False) as bar:
             new, expert_score = collect(
                 task, expert, learner, betas[i], config.dagger.episodes, i, config.seed,
-                bar.update,
+                bar.update, config.dagger.collect_noise_std,
             )
+        if config.dagger.state_bound is not None and bool(policy.normalizer.fitted):
+            new = new.truncated(in_bounds(policy.normalizer, new.states, config.dagger.state_bound))
         data = data.concat(new)
         _hook("collected", i)
         t_collect = time.perf_counter() - t_start
@@ -443,7 +490,8 @@ def run(
                     np.random.SeedSequence([config.seed, _NORMALIZER_STREAM]))
                 X0, _ = task.sample_initial_states(n_init, rng)
                 states = np.concatenate([states, np.asarray(X0, states.dtype)])
-            policy.normalizer.fit(states, steps["expert"].reshape(-1, spec.nu).numpy())
+            policy.normalizer.fit(states, steps["expert"].reshape(-1, spec.nu).numpy(),
+                                  relative_floor=config.dagger.normalizer_relative_floor)
         examples = {k: v.to(device) for k, v in policy.examples(data).items()}
         shuffle = torch.Generator().manual_seed(_int_seed(_iteration_seeds(config.seed, i)))
         n_epochs = config.train.epochs_for(len(next(iter(examples.values()))))

@@ -81,6 +81,19 @@ class Dataset:
         """Episodes of ``self`` followed by those of ``other`` (aggregation)."""
         return Dataset(*(np.concatenate([getattr(self, f), getattr(other, f)]) for f in FIELDS))
 
+    def truncated(self, keep: np.ndarray) -> Dataset:
+        """Each episode cut at its first step where ``keep (E, T)`` is false.
+
+        That step and every later one become invalid (states NaN), so an episode
+        that left the region of interest contributes only its prefix.
+        """
+        keep = np.asarray(keep, bool)
+        if keep.shape != self.valid.shape:
+            raise ValueError(f"keep must have shape {self.valid.shape}; got {keep.shape}")
+        valid = self.valid & np.logical_and.accumulate(keep, axis=1)
+        states = np.where(valid[..., None], self.states, np.nan).astype(self.states.dtype)
+        return dataclasses.replace(self, states=states, valid=valid)
+
     def upto(self, iteration: int) -> Dataset:
         """The episodes collected at iterations ``<= iteration``."""
         keep = self.iteration <= iteration

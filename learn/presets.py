@@ -21,6 +21,22 @@ schedule resampled to 10 values (``1.0 0.7 0.45 0.35 0.2 0.16 0.1 0.06 0.0 0.0``
   100 % / cost 32.6 +- 10.9 (paper 9 +- 1) in 23 min on a 2-core CPU.
 - ``pinet``: 3 epochs; the others (``fnn``, ``rnn``): 100 epochs at ``1e-3``.
 
+Quadcopter tasks (``circle``, ``fig8``), data collection, all policies: the
+expert tracks its curve so exactly that the protocol's data hardly vary in
+altitude, yaw or attitude; the normalizer then scaled those features by its
+1e-3 floor, and every learned policy flipped over within a second under any
+perturbation (circle FNN, 128 trials: baseline 100 %, sigma+0.9 / x0+0.5 /
+m+0.3 0 %). So for these tasks ``quick`` (1) injects Gaussian noise of
+0.5 N per rotor into the applied controls while collecting (DART, Laskey et
+al. 2017; the expert labels the visited states as usual), (2) floors every
+normalizer scale at 0.1 times the largest, and (3) ends a collected episode
+at the first state more than 20 scales out (a learner that has flown off;
+those labels made the loss explode at beta = 0). Circle FNN with all three:
+100 % in every cell (cost 3.4 baseline, 36 at x0+0.5, 53 at m+0.3); with (2)
+and (3) only: baseline 100 % / 0.9, the perturbations still 0 %. The
+cart-pole data (random initial states over the whole state space, a
+stochastic expert) need none of it, and ``quick`` leaves them as in the paper.
+
 Everything else (policy sizes, horizon, experts, validation) is unchanged.
 Every policy sees periodic states (the cart-pole's angle) as ``(sin, cos)``
 (:mod:`learn.policies.base`), in both presets.
@@ -53,6 +69,10 @@ _MAX_STEPS = {("quick", "mpc-rnn"): 5000}
 # (restarting at 3e-3 on the grown dataset) gave cost 1.0 +- 1.2 against 1.9 +- 2.3 for
 # 100 epochs at a constant 1e-3
 _QUICK_TRAIN = {"mpc-fnn": {"epochs": 300, "lr": 3e-3, "lr_min": 1e-5}}
+# quick: data-collection settings by task (see the module docstring for the measurements)
+_QUAD_COLLECTION = {"collect_noise_std": 0.5, "normalizer_relative_floor": 0.1,
+                    "state_bound": 20.0}
+_QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
 
 
 def resolve(
@@ -100,7 +120,8 @@ def resolve(
         device=device,
         policy=pconf,
         expert=ExpertConfig(name=expert or EXPERT_FOR_TASK.get(task, "lqr"), horizon=20),
-        dagger=DaggerConfig(algo=algo, iterations=n_iter, episodes=episodes or 64),
+        dagger=DaggerConfig(algo=algo, iterations=n_iter, episodes=episodes or 64,
+                            **(_QUICK_DAGGER.get(task, {}) if preset == "quick" else {})),
         train=TrainConfig(epochs=epochs or tuned.get("epochs", _EPOCHS[(preset, pinet)]),
                           batch_size=batch, lr=tuned.get("lr", 1e-3),
                           lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS.get((preset, policy))),

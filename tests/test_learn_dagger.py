@@ -150,3 +150,49 @@ def test_end_to_end_with_the_mppi_expert(tmp_path):
                               expert=dataclasses.replace(cfg.expert, samples=100))
     res = run(cfg, tmp_path / "r", progress=False, log=lambda s: None)
     assert len(res.metrics) == 2 and (tmp_path / "r" / "policy.pt").exists()
+
+
+def _implied_noise(data: Dataset) -> np.ndarray:
+    """The control noise that explains each recorded step: x_{t+1} = F(x_t, plan_0 + eps)."""
+    model = TASK.plant.discretize(TASK.dt)
+    x, u = data.states[:, :-1].reshape(-1, 4), data.expert[:, :-1, 0].reshape(-1, 1)
+    x_next = data.states[:, 1:].reshape(-1, 4)
+    eps = []
+    for xi, ui, xn in zip(x.astype(float), u.astype(float), x_next.astype(float), strict=True):
+        if abs(ui[0]) > TASK.plant.u_max[0] - 3.0:  # keep clear of the force bound (clipping)
+            continue
+        r = xn - np.asarray(model.F(xi, ui, TASK.plant.p)).ravel()
+        J = np.asarray(model.F.jacobian()(xi, ui, TASK.plant.p, 0)[1]).reshape(4, 1)
+        eps.append(float(J[:, 0] @ r / (J[:, 0] @ J[:, 0])))
+    return np.array(eps)
+
+
+def test_collect_noise_is_added_to_the_applied_controls():
+    from learn.dagger import collect, spec_for
+    from learn.policies import build_policy
+
+    cfg = tiny(iterations=1, epochs=1)
+    learner = PolicyController(build_policy(spec_for(cfg, TASK), cfg.policy, seed=0))
+    expert = FeedbackExpert(TASK, 20)
+    clean, _ = collect(TASK, expert, learner, 1.0, 8, 0, 0)
+    noisy, _ = collect(TASK, expert, learner, 1.0, 8, 0, 0, noise_std=0.5)
+    again, _ = collect(TASK, expert, learner, 1.0, 8, 0, 0, noise_std=0.5)
+    np.testing.assert_array_equal(noisy.states, again.states)  # seeded
+    np.testing.assert_array_equal(clean.states[:, 0], noisy.states[:, 0])  # same initial states
+    assert np.abs(_implied_noise(clean)).max() < 1e-3
+    eps = _implied_noise(noisy)
+    assert eps.size > 150 and abs(eps.mean()) < 0.1 and abs(eps.std() - 0.5) < 0.075
+
+
+def test_resume_accepts_a_run_started_before_an_option_existed(tmp_path):
+    go(tiny(iterations=1), tmp_path / "r")
+    path = tmp_path / "r" / "config.json"
+    saved = json.loads(path.read_text())
+    for key in ("collect_noise_std", "state_bound", "normalizer_relative_floor"):
+        del saved["dagger"][key]  # as written before these options were added
+    path.write_text(json.dumps(saved))
+    go(tiny(iterations=1), tmp_path / "r", resume=True)  # same config: accepted, nothing redone
+    saved["dagger"]["collect_noise_std"] = 0.5  # a recorded non-default value is a difference
+    path.write_text(json.dumps(saved))
+    with pytest.raises(RunDirError, match="collect_noise_std: run dir has 0.5, requested 0.0"):
+        go(tiny(iterations=1), tmp_path / "r", resume=True)

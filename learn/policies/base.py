@@ -171,8 +171,19 @@ class Normalizer(nn.Module):
         return torch.cat([x[..., list(self.plain)], torch.sin(angles), torch.cos(angles)], -1)
 
     @torch.no_grad()
-    def fit(self, states: np.ndarray, controls: np.ndarray, floor: float = 1e-3) -> None:
-        """Fit feature / control means and standard deviations (floored at ``floor``).
+    def fit(
+        self,
+        states: np.ndarray,
+        controls: np.ndarray,
+        floor: float = 1e-3,
+        relative_floor: float = 0.0,
+    ) -> None:
+        """Fit feature / control means and standard deviations.
+
+        Each scale is at least ``floor`` and at least ``relative_floor`` times the
+        largest scale of its group (state features, controls): a coordinate the
+        data hardly varies in (the quadcopter's altitude on a flat circle) is
+        then not blown up into huge network inputs when a trial leaves it.
 
         Parameters
         ----------
@@ -189,8 +200,9 @@ class Normalizer(nn.Module):
             if prefix == "x":
                 data = self.features(torch.as_tensor(data)).numpy()
             getattr(self, f"{prefix}_mean").copy_(torch.as_tensor(data.mean(0)))
+            std = data.std(0)
             getattr(self, f"{prefix}_scale").copy_(
-                torch.as_tensor(np.maximum(data.std(0), floor))
+                torch.as_tensor(np.maximum(std, max(floor, relative_floor * std.max())))
             )
         self.fitted.fill_(True)
 
