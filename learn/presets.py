@@ -19,7 +19,8 @@ schedule resampled to 10 values (``1.0 0.7 0.45 0.35 0.2 0.16 0.1 0.06 0.0 0.0``
   per iteration (the RNN over ``H`` steps costs ~25 ms an update on one CPU
   core; uncapped, the late iterations alone exceed 30 min). Quadcopter circle:
   100 % / cost 32.6 +- 10.9 (paper 9 +- 1) in 23 min on a 2-core CPU.
-- ``pinet``: 3 epochs; the others (``fnn``, ``rnn``): 100 epochs at ``1e-3``.
+- ``pinet``: 3 epochs; on the quadcopter at most 400 minibatch updates per
+  iteration (uncapped, ~1.7 h per task on one core); the others (``fnn``, ``rnn``): 100 epochs at ``1e-3``.
 
 Quadcopter tasks (``circle``, ``fig8``), data collection, all policies: the
 expert tracks its curve so exactly that the protocol's data hardly vary in
@@ -64,6 +65,9 @@ _BATCH = {False: 512, True: 64}  # minibatch size: others, PI-Net (its rollouts 
 # quick: cap on minibatch updates per iteration, by policy (the RNN over H steps costs
 # ~25 ms per update on one CPU core; uncapped, its late iterations dominate the run)
 _MAX_STEPS = {("quick", "mpc-rnn"): 5000}
+# quick, PI-Net on the quadcopter: 3 epochs over its 9,600 new samples per iteration would be
+# 24,750 updates (~0.25 s each on one core: ~1.7 h a task); capped at 400 per iteration
+_MAX_STEPS_BY_PLANT = {("quick", "pinet", "quad"): 400}
 # quick: optimizer overrides by policy, measured on cart-pole (seed 0, 128 trials):
 # 300 epochs, Adam lr 3e-3 annealed by a cosine to 1e-5 within every iteration
 # (restarting at 3e-3 on the grown dataset) gave cost 1.0 +- 1.2 against 1.9 +- 2.3 for
@@ -124,7 +128,8 @@ def resolve(
                             **(_QUICK_DAGGER.get(task, {}) if preset == "quick" else {})),
         train=TrainConfig(epochs=epochs or tuned.get("epochs", _EPOCHS[(preset, pinet)]),
                           batch_size=batch, lr=tuned.get("lr", 1e-3),
-                          lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS.get((preset, policy))),
+                          lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS_BY_PLANT.get(
+                              (preset, policy, plant), _MAX_STEPS.get((preset, policy)))),
     )
 
 
