@@ -139,9 +139,10 @@ def plot_offset_paths(
 ) -> Path:
     """Figure 6: top views of figure-of-8 flights from ``x0+0.5`` initial offsets.
 
-    ``run_dirs`` maps policy names to their trained figure-of-8 run directories;
-    one panel per policy, ``trials`` seeded trials each (the same initial states
-    in every panel), the target curve dashed, failed trials (cost above the
+    ``run_dirs`` maps panel names (policy names, or any label) to trained
+    quadcopter run directories, usually figure-of-8; one panel each with
+    ``trials`` seeded trials (the same initial states in every panel), the
+    target curve dashed, failed trials (cost above the
     threshold or diverged) in red.
     """
     import matplotlib
@@ -154,12 +155,14 @@ def plot_offset_paths(
     from octoolbox.evaluation import run_trials, score
     from octoolbox.perturbations import parse_perturbations
 
-    fig, axes = plt.subplots(1, len(run_dirs), figsize=(4.2 * len(run_dirs), 4), squeeze=False)
+    fig, axes = plt.subplots(1, len(run_dirs), figsize=(4.4 * len(run_dirs), 4), squeeze=False)
+    task_titles = set()
     for ax, (policy, run_dir) in zip(axes[0], run_dirs.items(), strict=True):
         task, make, _ = run_source(run_dir)
         offset = parse_perturbations("x0+0.5", task.plant)[0]
         batch = run_trials(task, make(trials), offset, trials=trials, seed=seed)
         cell = score(task, batch, offset.label)
+        task_titles.add(TASK_TITLES.get(task.name, task.name))
         ref = task.curve.points(512)
         ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1)
         for i, cost in enumerate(cell.costs):
@@ -168,14 +171,16 @@ def plot_offset_paths(
             ok = cost <= task.failure_threshold
             ax.plot(xy[:, 0], xy[:, 1], lw=0.9, color="C0" if ok else "C3", alpha=0.8)
             ax.plot(*xy[0], "o", ms=3, color="C0" if ok else "C3")
-        ax.set_title(f"{POLICY_TITLES[policy]}: {cell.success_rate:.0f} % of {trials} succeed")
+        ax.set_title(f"{POLICY_TITLES.get(policy, policy)}: {cell.success_rate:.0f} % of "
+                     f"{trials} succeed", fontsize="medium")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_xlim(-2, 2)
         ax.set_ylim(-2, 2)
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
-    fig.suptitle("Figure-of-8 from initial positions offset by 0.5 m (failures red)")
+    fig.suptitle(f"{', '.join(sorted(task_titles))}: starts offset by 0.5 m (failures red)")
+    fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
