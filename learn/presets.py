@@ -20,7 +20,8 @@ schedule resampled to 10 values (``1.0 0.7 0.45 0.35 0.2 0.16 0.1 0.06 0.0 0.0``
   core; uncapped, the late iterations alone exceed 30 min). Quadcopter circle:
   100 % / cost 32.6 +- 10.9 (paper 9 +- 1) in 23 min on a 2-core CPU.
 - ``pinet``: 3 epochs; on the quadcopter at most 400 minibatch updates per
-  iteration (uncapped, ~1.7 h per task on one core); the others (``fnn``, ``rnn``): 100 epochs at ``1e-3``.
+  iteration (uncapped, ~1.7 h per task on one core); the others (``fnn``,
+  ``rnn``): 100 epochs at ``1e-3``.
 
 Quadcopter tasks (``circle``, ``fig8``), data collection, all policies: the
 expert tracks its curve so exactly that the protocol's data hardly vary in

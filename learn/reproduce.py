@@ -11,8 +11,10 @@ called again, so the fifteen trainings can span several sittings.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import platform
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -38,6 +40,35 @@ def write_json(path: Path, data: Any) -> None:
         json.dump(data, fh, indent=2)
         fh.write("\n")
     os.replace(tmp, path)
+
+
+def machine_description() -> dict[str, str]:
+    """What an evaluation's numbers depend on beyond its inputs: CPU, library versions.
+
+    Float32 kernels round differently on different CPU types (vector width), and a
+    swing-up amplifies the difference, so numbers reproduce exactly only on the same
+    kind of machine; ``cpu_flags`` is a short hash of the CPU's feature flags.
+    """
+    import casadi
+    import numpy
+    import torch
+
+    model, flags = platform.processor() or platform.machine(), ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name":
+                    model = value.strip()
+                elif key.strip() in ("flags", "Features"):
+                    flags = value.strip()
+                elif not line.strip():
+                    break
+    except OSError:
+        pass
+    return {"cpu": model, "cpu_flags": hashlib.sha256(flags.encode()).hexdigest()[:12],
+            "python": platform.python_version(), "torch": torch.__version__,
+            "numpy": numpy.__version__, "casadi": casadi.__version__}
 
 
 def run_source(
@@ -127,7 +158,7 @@ def evaluate_source(
     cells = evaluate_cells(task, make, perturbations, trials, seed, log)
     result: dict[str, Any] = {
         "plant": task.plant.name, "task": task.name, "source": source, "trials": trials,
-        "seed": seed, "cells": [c.as_dict() for c in cells],
+        "seed": seed, "cells": [c.as_dict() for c in cells], "machine": machine_description(),
     }
     if sweep is not None:
         name, values = sweep

@@ -1,4 +1,11 @@
-"""The committed reproduction: re-evaluating a committed run gives its recorded numbers."""
+"""The committed reproduction: re-evaluating a committed run gives its recorded numbers.
+
+Exactly (success rates equal, every trial's cost to 1e-6) on the kind of machine
+that produced it (``evaluation.json``'s ``machine``: CPU model, feature flags and
+library versions). Float32 kernels round differently on other CPUs and a
+swing-up amplifies that, so elsewhere the check is statistical: success rates
+within two trials and mean costs within 15 %.
+"""
 
 import json
 from pathlib import Path
@@ -6,31 +13,51 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from learn.reproduce import evaluate_source, run_source
+from learn.reproduce import evaluate_source, machine_description, run_source
 from octoolbox.perturbations import parse_perturbations
 
-RUNS = Path(__file__).parent.parent / "docs" / "reproduction" / "runs"
+DOCS = Path(__file__).parent.parent / "docs"
+RUNS = DOCS / "reproduction" / "runs"
 COMMITTED = sorted(p for p in RUNS.glob("swingup-*") if (p / "evaluation.json").exists())
+CHECKED = [p for p in COMMITTED if p.name in ("swingup-fnn", "swingup-mpc-fnn")]
+
+
+def _costs(cell):
+    return np.array([np.inf if c is None else c for c in cell["costs"]])
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("run_dir", COMMITTED[:2], ids=lambda p: p.name)
+@pytest.mark.skipif(not CHECKED, reason="no committed cart-pole runs")
+@pytest.mark.parametrize("run_dir", CHECKED, ids=lambda p: p.name)
 def test_reevaluating_a_committed_run_reproduces_its_numbers(run_dir):
     saved = json.loads((run_dir / "evaluation.json").read_text())
     task, make, source = run_source(run_dir)
     labels = ",".join(c["label"] for c in saved["cells"])
     again = evaluate_source(task, make, source, parse_perturbations(labels, task.plant),
                             saved["trials"], saved["seed"])
+    same_machine = saved.get("machine") == machine_description()
     for old, new in zip(saved["cells"], again["cells"], strict=True):
-        assert new["success_rate"] == old["success_rate"], old["label"]
-        old_costs = np.array([np.inf if c is None else c for c in old["costs"]])
-        new_costs = np.array([np.inf if c is None else c for c in new["costs"]])
-        np.testing.assert_allclose(new_costs, old_costs, rtol=1e-6)
+        if same_machine:
+            assert new["success_rate"] == old["success_rate"], old["label"]
+            np.testing.assert_allclose(_costs(new), _costs(old), rtol=1e-6)
+        else:
+            assert abs(new["success_rate"] - old["success_rate"]) <= 200 / saved["trials"]
+            if old["cost_mean"] is not None and new["cost_mean"] is not None:
+                assert new["cost_mean"] == pytest.approx(old["cost_mean"], rel=0.15, abs=0.3)
 
 
-def test_committed_reproduction_is_present_or_marked_not_run():
-    report = Path(__file__).parent.parent / "docs" / "reproduction.md"
+def test_committed_reproduction_fills_the_table_or_says_not_run():
+    report = DOCS / "reproduction.md"
     if not report.exists():
         pytest.skip("no committed reproduction yet")
     text = report.read_text()
     assert "| Cart-pole | baseline |" in text
+    for name in ("sweep_fig8_mass.png", "sweep_swingup_pole_length.png"):
+        assert f"reproduction/{name}" in text and (DOCS / "reproduction" / name).exists()
+    # a cell is either a number of ours or marked: never empty
+    rows = [line for line in text.splitlines() if line.startswith("| Quad") or
+            line.startswith("| Cart-pole") or line.startswith("|  |")]
+    assert len(rows) == 14
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")][2:]
+        assert len(cells) == 6 and all(c for c in cells)
