@@ -37,6 +37,9 @@ ALGOS = ("mpc-dagger", "dagger", "supervised")
               help="Training episodes per iteration (one batch).")
 @click.option("--samples", type=click.IntRange(min=1), default=None,
               help="PI-Net's training rollouts K (pinet only).")
+@click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
+              help="Std of the control noise injected while collecting [input units] "
+                   "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Run directory.")
@@ -45,7 +48,7 @@ ALGOS = ("mpc-dagger", "dagger", "supervised")
 def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
-    device: str, seed: int, out: str, resume: bool, quiet: bool,
+    collect_noise: float | None, device: str, seed: int, out: str, resume: bool, quiet: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
     from learn.dagger import RunDirError, check_combination, default_algorithm, run
@@ -74,7 +77,8 @@ def imitate(
         if not torch.cuda.is_available():
             raise click.UsageError("--device cuda: no CUDA device is available to torch")
     config = resolve(plant, task, policy, algo, preset, iterations=iterations, epochs=epochs,
-                     episodes=episodes, samples=samples, seed=seed, device=device)
+                     episodes=episodes, samples=samples, collect_noise_std=collect_noise,
+                     seed=seed, device=device)
     start = time.perf_counter()
     try:
         result = run(config, out, resume=resume, progress=not quiet)

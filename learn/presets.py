@@ -91,13 +91,16 @@ def resolve(
     epochs: int | None = None,
     episodes: int | None = None,
     samples: int | None = None,
+    collect_noise_std: float | None = None,
     seed: int = 0,
     device: str = "cpu",
     expert: str | None = None,
 ) -> RunConfig:
     """The full configuration of one imitation run (validated).
 
-    ``samples`` is PI-Net's training ``K`` (protocol: 100).
+    ``samples`` is PI-Net's training ``K`` (protocol: 100); ``collect_noise_std``
+    overrides the preset's control noise while collecting (input units; 0 is the
+    protocol's noise-free collection).
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
@@ -117,6 +120,9 @@ def resolve(
         batch = _BATCH[pinet]
     n_iter = iterations or _ITERATIONS[preset]
     tuned = _QUICK_TRAIN.get(policy, {}) if preset == "quick" else {}
+    collection = dict(_QUICK_DAGGER.get(task, {})) if preset == "quick" else {}
+    if collect_noise_std is not None:
+        collection["collect_noise_std"] = float(collect_noise_std)
     return RunConfig(
         plant=plant,
         task=task,
@@ -125,8 +131,7 @@ def resolve(
         device=device,
         policy=pconf,
         expert=ExpertConfig(name=expert or EXPERT_FOR_TASK.get(task, "lqr"), horizon=20),
-        dagger=DaggerConfig(algo=algo, iterations=n_iter, episodes=episodes or 64,
-                            **(_QUICK_DAGGER.get(task, {}) if preset == "quick" else {})),
+        dagger=DaggerConfig(algo=algo, iterations=n_iter, episodes=episodes or 64, **collection),
         train=TrainConfig(epochs=epochs or tuned.get("epochs", _EPOCHS[(preset, pinet)]),
                           batch_size=batch, lr=tuned.get("lr", 1e-3),
                           lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS_BY_PLANT.get(

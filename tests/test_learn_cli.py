@@ -16,6 +16,7 @@ from cli.imitate import imitate
     (["--policy", "fnn", "--samples", "10"], "applies to --policy pinet only"),
     (["--policy", "fnn", "--plant", "quad", "--task", "swingup"], "not a task of 'quad'"),
     (["--policy", "cnn"], "Invalid value for '--policy'"),
+    (["--policy", "fnn", "--collect-noise", "-1"], "-1.0 is not in the range x>=0"),
 ])
 def test_usage_errors(tmp_path, args, message):
     result = CliRunner().invoke(imitate, [*args, "--out", str(tmp_path / "r")])
@@ -37,3 +38,13 @@ def test_resume_with_a_different_config_is_refused(tmp_path):
     assert "train.epochs: run dir has 100, requested 7" in result.output
     result = CliRunner().invoke(imitate, ["--policy", "fnn", "--out", str(out), "--quiet"])
     assert result.exit_code == 2 and "pass --resume" in result.output
+
+
+def test_collect_noise_option_reaches_the_run_config(tmp_path):
+    out = tmp_path / "r"
+    result = CliRunner().invoke(imitate, [
+        "--plant", "quad", "--task", "circle", "--policy", "fnn", "--collect-noise", "0",
+        "--iterations", "1", "--epochs", "1", "--episodes", "2", "--out", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    dagger = json.loads((out / "config.json").read_text())["dagger"]
+    assert dagger["collect_noise_std"] == 0.0 and dagger["state_bound"] == 20.0
