@@ -22,9 +22,11 @@ def test_table_marks_missing_cells_not_run():
     cell = {"label": "baseline", "success_rate": 96.875, "cost_mean": 2.4, "cost_std": 1.1}
     cells, _ = collect([{"task": "swingup", "source": {"policy": "mpc-fnn"}, "cells": [cell]}])
     text = table_markdown(cells)
-    assert "96.9 / 2±1 (99 / 1±2)" in text
+    assert "96.9 / 2.4±1.1 (99 / 1±2)" in text
     assert text.count("*not run*") == 14 * 6 - 1
     assert format_ours({"success_rate": 0.0, "cost_mean": None, "cost_std": None}) == "0.0 / -"
+    assert format_ours({"success_rate": 100.0, "cost_mean": 32.6, "cost_std": 10.9}) == \
+        "100.0 / 33±11"
 
 
 def test_expert_evaluation_is_reproducible_and_reported(tmp_path):
