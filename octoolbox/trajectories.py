@@ -122,10 +122,12 @@ def _polyline_distance(P: np.ndarray, V: np.ndarray, chunk: int = 2048) -> np.nd
     """Distance of points ``P (N, 3)`` to the closed polyline through ``V (M, 3)``."""
     n_v = V.shape[0]
     out = np.empty(P.shape[0])
+    v2 = (V * V).sum(1)
     for start in range(0, P.shape[0], chunk):
         pts = P[start : start + chunk]
-        d2 = ((pts[:, None, :] - V[None, :, :]) ** 2).sum(-1)
-        nearest = np.argmin(d2, axis=1)
+        # |p - v|^2 up to the per-point constant |p|^2, as one matrix product (only the
+        # argmin is used; the distance itself is computed exactly on the two segments)
+        nearest = np.argmin(v2[None, :] - 2.0 * (pts @ V.T), axis=1)
         best = np.full(pts.shape[0], np.inf)
         for shift in (-1, 0):  # the two segments that meet at the nearest vertex
             i0 = (nearest + shift) % n_v
