@@ -74,12 +74,9 @@ def format_ours(cell: dict[str, Any] | None) -> str:
     rate = f"{cell['success_rate']:.1f}"
     if cell.get("cost_mean") is None:
         return f"{rate} / -"
-    return f"{rate} / {_cost(cell['cost_mean'])}±{_cost(cell['cost_std'])}"
-
-
-def _cost(value: float) -> str:
-    """A cost with one decimal below 10 (the expert's are often below 1), whole above."""
-    return f"{value:.1f}" if abs(value) < 10 else f"{value:.0f}"
+    mean, std = cell["cost_mean"], cell["cost_std"]
+    digits = 1 if abs(mean) < 10 else 0  # the expert's costs are often below 1
+    return f"{rate} / {mean:.{digits}f}±{std:.{digits}f}"
 
 
 def format_paper(value: tuple[float, float | None, float | None]) -> str:
