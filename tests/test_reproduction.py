@@ -55,8 +55,8 @@ def test_committed_reproduction_fills_the_table_or_says_not_run():
     for name in ("sweep_fig8_mass.png", "sweep_swingup_pole_length.png"):
         assert f"reproduction/{name}" in text and (DOCS / "reproduction" / name).exists()
     # a cell is either a number of ours or marked: never empty
-    rows = [line for line in text.splitlines() if line.startswith("| Quad") or
-            line.startswith("| Cart-pole") or line.startswith("|  |")]
+    table = text[text.index("| task | params |"):]
+    rows = table[:table.index("\n\n")].splitlines()[2:]
     assert len(rows) == 14
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")][2:]
