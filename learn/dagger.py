@@ -319,10 +319,11 @@ def in_bounds(normalizer: Any, states: np.ndarray, bound: float) -> np.ndarray:
 
     Non-finite states are out of bounds.
     """
+    finite = np.isfinite(states).all(-1)
     with torch.no_grad():
-        z = normalizer.state(torch.as_tensor(np.nan_to_num(states, nan=np.inf), dtype=torch.float64)
+        z = normalizer.state(torch.as_tensor(np.where(finite[..., None], states, 0.0))
                              .to(normalizer.x_mean))
-    return (np.isfinite(states).all(-1) & (z.abs() <= bound).all(-1).cpu().numpy())
+    return finite & (z.abs() <= bound).all(-1).cpu().numpy()
 
 
 def _iteration_seeds(seed: int, iteration: int) -> np.random.SeedSequence:

@@ -65,10 +65,10 @@ _ITERATIONS = {"paper": 23, "quick": 10}
 _BATCH = {False: 512, True: 64}  # minibatch size: others, PI-Net (its rollouts are B x K)
 # quick: cap on minibatch updates per iteration, by policy (the RNN over H steps costs
 # ~25 ms per update on one CPU core; uncapped, its late iterations dominate the run)
-_MAX_STEPS = {("quick", "mpc-rnn"): 5000}
-# quick, PI-Net on the quadcopter: 3 epochs over its 9,600 new samples per iteration would be
-# 24,750 updates (~0.25 s each on one core: ~1.7 h a task); capped at 400 per iteration
-_MAX_STEPS_BY_PLANT = {("quick", "pinet", "quad"): 400}
+# (preset, policy, plant or None for every plant) -> cap. PI-Net on the quadcopter: 3 epochs
+# over its 9,600 new samples per iteration would be 24,750 updates (~0.25 s each on one core:
+# ~1.7 h a task); capped at 400 per iteration
+_MAX_STEPS = {("quick", "mpc-rnn", None): 5000, ("quick", "pinet", "quad"): 400}
 # quick: optimizer overrides by policy, measured on cart-pole (seed 0, 128 trials):
 # 300 epochs, Adam lr 3e-3 annealed by a cosine to 1e-5 within every iteration
 # (restarting at 3e-3 on the grown dataset) gave cost 1.0 +- 1.2 against 1.9 +- 2.3 for
@@ -134,8 +134,8 @@ def resolve(
         dagger=DaggerConfig(algo=algo, iterations=n_iter, episodes=episodes or 64, **collection),
         train=TrainConfig(epochs=epochs or tuned.get("epochs", _EPOCHS[(preset, pinet)]),
                           batch_size=batch, lr=tuned.get("lr", 1e-3),
-                          lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS_BY_PLANT.get(
-                              (preset, policy, plant), _MAX_STEPS.get((preset, policy)))),
+                          lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS.get(
+                              (preset, policy, plant), _MAX_STEPS.get((preset, policy, None)))),
     )
 
 

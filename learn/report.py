@@ -227,9 +227,9 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
         if any((task, name, p) in sweeps for p in POLICIES):
             figure = plot_sweep(task, name, sweeps, out / f"sweep_{task}_{name}.png")
             parts += [f"![{task} {name} sweep]({figure.name})", ""]
-    offset_runs = {ev["source"]["policy"]: run_directory(ev) for ev in evaluations
-                   if ev["task"] == "fig8" and ev["source"].get("policy") in OFFSET_FIGURE_POLICIES}
-    offset_runs = {p: offset_runs[p] for p in OFFSET_FIGURE_POLICIES if offset_runs.get(p)}
+    fig8_runs = {ev["source"].get("policy"): run_directory(ev) for ev in evaluations
+                 if ev["task"] == "fig8"}
+    offset_runs = {p: fig8_runs[p] for p in OFFSET_FIGURE_POLICIES if fig8_runs.get(p)}
     if offset_runs:
         figure = plot_offset_paths(offset_runs, out / "paths_fig8_x0.png")
         parts += [f"![figure-of-8 from offset initial positions]({figure.name})", ""]

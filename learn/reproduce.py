@@ -53,19 +53,11 @@ def machine_description() -> dict[str, str]:
     import numpy
     import torch
 
-    model, flags = platform.processor() or platform.machine(), ""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
-            for line in fh:
-                key, _, value = line.partition(":")
-                if key.strip() == "model name":
-                    model = value.strip()
-                elif key.strip() in ("flags", "Features"):
-                    flags = value.strip()
-                elif not line.strip():
-                    break
-    except OSError:
-        pass
+    from octoolbox.compile import cpu_info
+
+    info = cpu_info()
+    model = info.get("model name") or platform.processor() or platform.machine()
+    flags = info.get("flags") or info.get("Features", "")
     return {"cpu": model, "cpu_flags": hashlib.sha256(flags.encode()).hexdigest()[:12],
             "python": platform.python_version(), "torch": torch.__version__,
             "numpy": numpy.__version__, "casadi": casadi.__version__}

@@ -112,20 +112,30 @@ def find_compiler() -> str | None:
     return None
 
 
-def _cpu_fingerprint() -> str:
-    """Architecture, CPU model and feature flags (Linux ``/proc/cpuinfo`` when readable)."""
-    parts = [platform.machine(), platform.processor()]
+def cpu_info() -> dict[str, str]:
+    """The first processor's ``model name``, ``flags``/``Features`` and ``CPU part``.
+
+    Read from Linux ``/proc/cpuinfo``; keys absent there (or the whole file on
+    other systems) are left out.
+    """
+    info: dict[str, str] = {}
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
             for line in fh:
-                key = line.split(":", 1)[0].strip()
-                if key in ("model name", "flags", "Features", "CPU part"):
-                    parts.append(line.strip())
+                key, _, value = line.partition(":")
+                if key.strip() in ("model name", "flags", "Features", "CPU part"):
+                    info[key.strip()] = value.strip()
                 if line.strip() == "":  # the first processor block is enough
                     break
     except OSError:
         pass
-    return "\n".join(parts)
+    return info
+
+
+def _cpu_fingerprint() -> str:
+    """Architecture, CPU model and feature flags (:func:`cpu_info`)."""
+    parts = [platform.machine(), platform.processor()]
+    return "\n".join(parts + [f"{key}: {value}" for key, value in cpu_info().items()])
 
 
 def function_key(fn: ca.Function, compiler: str, flags: tuple[str, ...]) -> str:
