@@ -3,12 +3,15 @@
 Usage::
 
     python bench/pinet.py [--batch 64] [--samples 100] [--horizon 20] [--iterations 1 10 50]
+                          [--dtypes float32 bfloat16] [--naive] [--steps 15]
 
 For each ``U`` a fresh subprocess builds the cart-pole PI-Net (64 + 64
-units), runs warm-up steps, then times ``--steps`` training steps (forward,
-backward, Adam) at ``torch.set_num_threads(1)``. The naive eager reference
-(``--naive``: an ``nn.RNNCell`` and an ``nn.Sequential`` called per horizon
-step, autograd through everything) is timed the same way.
+units) with the given ``rollout_dtype``, runs two warm-up steps, then times
+``--steps`` training steps (forward, backward, Adam) one by one at
+``torch.set_num_threads(1)`` and reports the median (and the fastest). The
+naive eager reference (``--naive``: an ``nn.RNNCell`` and an ``nn.Sequential``
+called per horizon step, autograd through everything, float32) is timed the
+same way.
 
 Memory: the peak resident set size of the subprocess (``ru_maxrss``) minus
 the resident size just before the first (warm-up) step, i.e. the extra
@@ -22,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -33,15 +37,15 @@ def _rss_mb() -> float:
 
 
 def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
-            naive: bool, device: str) -> dict:
+            naive: bool, device: str, dtype: str = "float32") -> dict:
     import torch
 
     from learn.policies import PolicyConfig, PolicySpec, build_policy
 
     torch.set_num_threads(1)
     spec = PolicySpec(4, 1, horizon, (-20.0,), (20.0,))
-    net = build_policy(spec, PolicyConfig("pinet", samples=samples, iterations=iterations),
-                       seed=0).to(device)
+    net = build_policy(spec, PolicyConfig("pinet", samples=samples, iterations=iterations,
+                                           rollout_dtype=dtype), seed=0).to(device)
     x = torch.randn(batch, 4, device=device)
     U = torch.randn(batch, horizon, 1, device=device)
     T = torch.randn(batch, horizon, 1, device=device)
@@ -89,18 +93,22 @@ def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
         base = _rss_mb()
     step()
     step()
-    t0 = time.perf_counter()
+    times = []
     for _ in range(steps):
+        t0 = time.perf_counter()
         step()
-    if cuda:
-        torch.cuda.synchronize()
-    ms = (time.perf_counter() - t0) / steps * 1e3
+        if cuda:
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - t0)
+    ms = statistics.median(times) * 1e3
     if cuda:
         peak = (torch.cuda.max_memory_allocated() - base) / 2**20
     else:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - base
-    return {"U": iterations, "naive": naive, "batch": batch, "K": samples, "H": horizon,
-            "ms_per_step": round(ms, 1), "peak_extra_MB": round(peak, 1), "device": device}
+    return {"U": iterations, "naive": naive, "rollout_dtype": None if naive else dtype,
+            "batch": batch, "K": samples, "H": horizon,
+            "ms_per_step": round(ms, 1), "ms_min": round(min(times) * 1e3, 1),
+            "peak_extra_MB": round(peak, 1), "device": device}
 
 
 def main() -> None:
@@ -109,7 +117,9 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=100)
     ap.add_argument("--horizon", type=int, default=20)
     ap.add_argument("--iterations", type=int, nargs="+", default=[1, 10, 50])
-    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=15, help="timed steps (median reported)")
+    ap.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"],
+                    choices=["float32", "bfloat16"], help="PI-Net rollout_dtype values")
     ap.add_argument("--naive", action="store_true", help="also time the naive reference (U=1)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
@@ -117,14 +127,22 @@ def main() -> None:
     if args.child:
         print(json.dumps(measure(**json.loads(args.child))))
         return
-    runs = [(u, False) for u in args.iterations] + ([(1, True)] if args.naive else [])
-    for u, naive in runs:
+    runs = [(u, False, dt) for dt in args.dtypes for u in args.iterations]
+    runs += [(1, True, "float32")] if args.naive else []
+    results = []
+    for u, naive, dtype in runs:
         spec = dict(batch=args.batch, samples=args.samples, horizon=args.horizon, iterations=u,
-                    steps=max(1, args.steps if u < 10 else 2), naive=naive, device=args.device)
+                    steps=max(1, args.steps if u < 10 else 2), naive=naive, device=args.device,
+                    dtype=dtype)
         out = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)],
                              capture_output=True, text=True, check=True)
-        print(out.stdout.strip().splitlines()[-1], flush=True)
-
+        results.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        print(json.dumps(results[-1]), flush=True)
+    naive_ms = [r["ms_per_step"] for r in results if r["naive"]]
+    for r in results:
+        if naive_ms and not r["naive"] and r["U"] == 1:
+            print(f"U=1 {r['rollout_dtype']}: {r['ms_per_step']} ms per step, "
+                  f"{naive_ms[0] / r['ms_per_step']:.2f}x the naive reference's speed")
 
 if __name__ == "__main__":
     main()

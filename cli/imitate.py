@@ -37,6 +37,10 @@ ALGOS = ("mpc-dagger", "dagger", "supervised")
               help="Training episodes per iteration (one batch).")
 @click.option("--samples", type=click.IntRange(min=1), default=None,
               help="PI-Net's training rollouts K (pinet only).")
+@click.option("--rollout-dtype", "rollout_dtype", type=click.Choice(["float32", "bfloat16"]),
+              default=None, help="PI-Net's planner precision (pinet only; default float32). "
+                                 "bfloat16: mixed precision, ~2x faster training on CPUs with "
+                                 "AMX or AVX512-BF16, slower elsewhere.")
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
@@ -48,7 +52,8 @@ ALGOS = ("mpc-dagger", "dagger", "supervised")
 def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
-    collect_noise: float | None, device: str, seed: int, out: str, resume: bool, quiet: bool,
+    rollout_dtype: str | None, collect_noise: float | None, device: str, seed: int, out: str,
+    resume: bool, quiet: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
     from learn.dagger import RunDirError, check_combination, default_algorithm, run
@@ -67,10 +72,9 @@ def imitate(
         check_combination(policy, algo)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
-    if samples is not None and policy != "pinet":
-        raise click.UsageError(
-            f"--samples (PI-Net's K) applies to --policy pinet only; got {policy!r}"
-        )
+    for flag, value in (("--samples (PI-Net's K)", samples), ("--rollout-dtype", rollout_dtype)):
+        if value is not None and policy != "pinet":
+            raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
     if device == "cuda":
         import torch
 
@@ -78,6 +82,7 @@ def imitate(
             raise click.UsageError("--device cuda: no CUDA device is available to torch")
     config = resolve(plant, task, policy, algo, preset, iterations=iterations, epochs=epochs,
                      episodes=episodes, samples=samples, collect_noise_std=collect_noise,
+                     rollout_dtype=rollout_dtype,
                      seed=seed, device=device)
     start = time.perf_counter()
     try:

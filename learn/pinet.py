@@ -18,15 +18,27 @@ and applies the toolbox's MPPI update ``U <- U + sum_k softmax(-S / lambda)_k ep
 Implementation
 --------------
 The rollout is the hot path (``H`` steps over ``B K`` rows). It uses the
-identity ``tanh(a) = 2 sigmoid(2 a) - 1`` (``sigmoid`` runs several times
-faster than ``tanh`` on CPU): with ``s_j = sigmoid(2 a_j)`` the affine
-``2 s - 1`` is folded into the next layer's weights and bias, so a step is one
-matrix product ``s_j [4 W | 4 C]`` (next recurrent and current cost
-pre-activation at once), two in-place sigmoids, into preallocated buffers.
-:class:`_Rollout` is a ``torch.autograd.Function`` with a hand-written
-backward pass (one matrix product per step, one large product for the weight
-gradient), checked against autograd by ``torch.autograd.gradcheck`` in the
-tests. The function is mathematically the tanh network above, exactly.
+identity ``tanh(a) = 2 sigmoid(2 a) - 1``: with ``s_j = sigmoid(2 a_j)`` the
+affine ``2 s - 1`` is folded into the next layer's weights and bias. Each row
+of the step's input ``X_j = [s_{j+1}, v_j, v_{j+1}, 1]`` carries the inputs and
+a constant, so one matrix product ``X_j Waug`` gives the next recurrent
+pre-activation and the current cost pre-activation at once (biases and input
+terms included), followed by two sigmoids written straight into the next
+step's buffers. :class:`_Rollout` is a ``torch.autograd.Function`` with a
+hand-written backward pass (one product per step for the recurrent gradient,
+one small product per step for the weight gradient), checked against autograd
+by ``torch.autograd.gradcheck`` in the tests. Buffers are per step (a few MB)
+rather than one ``(H, N, .)`` block: blocks above glibc's 32 MB mmap threshold
+are returned to the system when freed and page-faulted in again on every
+training step, which cost ~20 ms a step here. The function is mathematically
+the tanh network above, exactly.
+
+``PolicyConfig.rollout_dtype = "bfloat16"`` runs the rollout's matrix products
+and stored activations in bfloat16 (mixed precision: parameters, the summed
+costs, the weight gradient's sum over steps and everything outside the
+rollout stay float32). On CPUs with AMX or AVX512-BF16 the products run ~3x
+faster; elsewhere bfloat16 is emulated and slower than float32. The summed
+costs then differ from float32 by ~0.3 % of their size (measured in the tests).
 """
 
 from __future__ import annotations
@@ -51,46 +63,71 @@ def _mppi_update():
 class _Rollout(torch.autograd.Function):
     """Sum over the horizon of the cost layer's sigmoid activations.
 
-    Inputs: ``a1 (N, n)`` first recurrent pre-activation (already doubled),
-    ``P (H-1, N, n)`` input terms of steps 2..H, ``Q (H, N, m)`` input terms
-    of the cost layer, ``Wcat (n, n+m)`` the folded weights ``[4 W' | 4 C']``.
-    Output: ``sum_j sigmoid(s_j C4 + Q_j)`` of shape ``(N, m)``.
+    Inputs: ``a1 (N, n)`` the first recurrent pre-activation (already doubled),
+    ``Vc (H, N, c)`` the constant columns ``[v_j, v_{j+1}, 1]`` of each step's
+    input ``X_j = [s_{j+1}, Vc_j]``, ``Waug (n + c, n + m)`` the folded weights
+    (recurrent columns first, then cost columns), ``dtype`` the compute dtype.
+    Step ``j``: ``[r, q] = X_j Waug``, ``s_{j+2} = sigmoid(r)``,
+    ``c_j = sigmoid(q)``. Output: ``sum_j c_j``, shape ``(N, m)``, in ``a1``'s dtype.
     """
 
     @staticmethod
-    def forward(ctx, a1, P, Q, Wcat):  # noqa: D102
-        H, N, m = Q.shape
+    def forward(ctx, a1, Vc, Waug, dtype):  # noqa: D102
+        H, N, c = Vc.shape
         n = a1.shape[1]
-        states = torch.empty(H, N, n, dtype=a1.dtype, device=a1.device)
-        costs = torch.empty(H, N, m, dtype=a1.dtype, device=a1.device)
-        tmp = torch.empty(N, n + m, dtype=a1.dtype, device=a1.device)
-        torch.sigmoid(a1, out=states[0])
+        m = Waug.shape[1] - n
+        W = Waug.to(dtype)
+        Vd = Vc.to(dtype)
+        X = torch.empty(N, n + c, dtype=dtype, device=a1.device)
+        torch.sigmoid(a1, out=X[:, :n])
+        pre = torch.empty(N, n + m, dtype=dtype, device=a1.device)
+        acc = torch.zeros(N, m, dtype=a1.dtype, device=a1.device)
+        inputs, costs = [], []
         for j in range(H):
-            torch.mm(states[j], Wcat, out=tmp)
-            torch.add(tmp[:, n:], Q[j], out=costs[j]).sigmoid_()
+            X[:, n:] = Vd[j]
+            inputs.append(X)
+            cost = torch.empty(N, m, dtype=dtype, device=a1.device)
             if j + 1 < H:
-                torch.add(tmp[:, :n], P[j], out=states[j + 1]).sigmoid_()
+                torch.mm(X, W, out=pre)
+                X = torch.empty(N, n + c, dtype=dtype, device=a1.device)
+                torch.sigmoid(pre[:, :n], out=X[:, :n])
+                torch.sigmoid(pre[:, n:], out=cost)
+            else:  # the last step needs no next state
+                torch.mm(X, W[:, n:], out=cost).sigmoid_()
+            acc.add_(cost)
+            costs.append(cost)
         if torch.is_grad_enabled() or any(ctx.needs_input_grad):
-            ctx.save_for_backward(states, costs, Wcat)
-        return costs.sum(0)
+            ctx.save_for_backward(W, *inputs, *costs)
+            ctx.sizes = (H, n)
+        return acc
 
     @staticmethod
     def backward(ctx, grad):  # noqa: D102
-        states, costs, Wcat = ctx.saved_tensors
-        H, N, m = costs.shape
-        n = states.shape[2]
-        G = torch.empty(H, N, n + m, dtype=grad.dtype, device=grad.device)
-        _sigmoid_backward.grad_input(grad.expand(H, N, m), costs, grad_input=G[:, :, n:])
-        G[H - 1, :, :n].zero_()
-        WT = Wcat.t()
-        gs = torch.empty(N, n, dtype=grad.dtype, device=grad.device)
-        for j in range(H - 1, 0, -1):
-            torch.mm(G[j], WT, out=gs)
-            _sigmoid_backward.grad_input(gs, states[j], grad_input=G[j - 1, :, :n])
-        torch.mm(G[0], WT, out=gs)
-        ga1 = _sigmoid_backward(gs, states[0])
-        gW = states.view(H * N, n).t() @ G.view(H * N, n + m)
-        return ga1, G[:-1, :, :n], G[:, :, n:], gW
+        W, *saved = ctx.saved_tensors
+        H, n = ctx.sizes
+        inputs, costs = saved[:H], saved[H:]
+        N, m = costs[0].shape
+        dtype = W.dtype
+        g = grad.to(dtype)
+        W_state_t = W[:n].t()
+        gW = torch.zeros(W.shape, dtype=grad.dtype, device=grad.device)
+        gV = [] if ctx.needs_input_grad[1] else None
+        ds = torch.empty(N, n, dtype=dtype, device=grad.device)
+        G = torch.empty(N, n + m, dtype=dtype, device=grad.device)
+        G[:, :n].zero_()  # the last step's recurrent output is not used
+        for j in range(H - 1, -1, -1):
+            _sigmoid_backward.grad_input(g, costs[j], grad_input=G[:, n:])
+            torch.mm(G, W_state_t, out=ds)  # gradient with respect to s_{j+1}
+            gW.add_(inputs[j].t() @ G)
+            if gV is not None:
+                gV.append(G @ W[n:].t())
+            if j > 0:
+                G = torch.empty(N, n + m, dtype=dtype, device=grad.device)
+                _sigmoid_backward.grad_input(ds, inputs[j][:, :n], grad_input=G[:, :n])
+        ga1 = _sigmoid_backward(ds, inputs[0][:, :n]).to(grad.dtype)
+        if gV is not None:
+            gV = torch.stack(gV[::-1]).to(grad.dtype)
+        return ga1, gV, gW, None
 
 
 class PINet(Policy):
@@ -153,17 +190,21 @@ class PINet(Policy):
         B, K, H, nu = V.shape
         n = self.config.hidden
         N = B * K
-        Vt = V.permute(2, 0, 1, 3).reshape(H, N, nu)
         Wd, Wc = self.dyn_W.t(), self.cost_W
-        # a_j doubled (sigmoid(2a) form); tanh outputs h = 2 s - 1 folded into the next layer
+        Vt = V.permute(2, 0, 1, 3).reshape(H, N, nu)
+        Vc = torch.cat([Vt, nn.functional.pad(Vt[1:], (0, 0, 0, 0, 0, 1)),
+                        torch.ones_like(Vt[..., :1])], 2)
+        zeros = torch.zeros_like(self.dyn_U)
+        # rows [s, v_j, v_{j+1}, 1] of X_j; sigmoid form: tanh outputs h = 2 s - 1 are folded
+        Waug = torch.cat([
+            torch.cat([4 * Wd, 4 * Wc], 1),
+            torch.cat([zeros, 2 * self.cost_U], 1),
+            torch.cat([2 * self.dyn_U, zeros], 1),
+            torch.cat([2 * (self.dyn_b - Wd.sum(0)), 2 * (self.cost_b - Wc.sum(0))])[None],
+        ])
         a1 = (2 * (h0 @ Wd + self.dyn_b)).unsqueeze(1) + (2 * V[:, :, 0]) @ self.dyn_U
-        P = torch.addmm(
-            2 * (self.dyn_b - Wd.sum(0)), Vt[1:].reshape(-1, nu), 2 * self.dyn_U
-        ).view(H - 1, N, n)
-        Q = torch.addmm(
-            2 * (self.cost_b - Wc.sum(0)), Vt.reshape(-1, nu), 2 * self.cost_U
-        ).view(H, N, -1)
-        acc = _Rollout.apply(a1.reshape(N, n), P, Q, torch.cat([4 * Wd, 4 * Wc], 1))
+        bf16 = self.config.rollout_dtype == "bfloat16"
+        acc = _Rollout.apply(a1.reshape(N, n), Vc, Waug, torch.bfloat16 if bf16 else a1.dtype)
         S = 2 * (acc @ self.cost_w) + H * (self.cost_c - self.cost_w.sum())
         return S.view(B, K)
 

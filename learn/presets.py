@@ -92,6 +92,7 @@ def resolve(
     episodes: int | None = None,
     samples: int | None = None,
     collect_noise_std: float | None = None,
+    rollout_dtype: str | None = None,
     seed: int = 0,
     device: str = "cpu",
     expert: str | None = None,
@@ -100,7 +101,9 @@ def resolve(
 
     ``samples`` is PI-Net's training ``K`` (protocol: 100); ``collect_noise_std``
     overrides the preset's control noise while collecting (input units; 0 is the
-    protocol's noise-free collection).
+    protocol's noise-free collection); ``rollout_dtype`` is PI-Net's planner
+    precision (``"float32"``, the default, or ``"bfloat16"``, see
+    :class:`learn.policies.PolicyConfig`).
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
@@ -113,7 +116,12 @@ def resolve(
     pinet = policy == "pinet"
     if samples is not None and not pinet:
         raise ValueError(f"samples (PI-Net's K) applies to policy 'pinet' only; got {policy!r}")
-    pconf = PolicyConfig(name=policy, samples=samples or 100) if pinet else PolicyConfig(policy)
+    if rollout_dtype is not None and not pinet:
+        raise ValueError(f"rollout_dtype applies to policy 'pinet' only; got {policy!r}")
+    pconf = PolicyConfig(policy)
+    if pinet:
+        pconf = PolicyConfig(name=policy, samples=samples or 100,
+                             rollout_dtype=rollout_dtype or "float32")
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:

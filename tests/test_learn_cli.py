@@ -14,6 +14,8 @@ from cli.imitate import imitate
     (["--policy", "fnn", "--algo", "mpc-dagger"], "'mpc-dagger' trains sequence policies"),
     (["--policy", "mpc-fnn", "--algo", "dagger"], "'dagger' trains reactive"),
     (["--policy", "fnn", "--samples", "10"], "applies to --policy pinet only"),
+    (["--policy", "mpc-rnn", "--rollout-dtype", "bfloat16"], "--rollout-dtype applies to"),
+    (["--policy", "pinet", "--rollout-dtype", "float16"], "Invalid value for '--rollout-dtype'"),
     (["--policy", "fnn", "--plant", "quad", "--task", "swingup"], "not a task of 'quad'"),
     (["--policy", "cnn"], "Invalid value for '--policy'"),
     (["--policy", "fnn", "--collect-noise", "-1"], "-1.0 is not in the range x>=0"),

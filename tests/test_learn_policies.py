@@ -114,11 +114,52 @@ def test_pinet_update_is_the_toolbox_mppi_update():
 
 def test_rollout_backward_matches_autograd():
     torch.manual_seed(0)
-    H, N, n, m = 5, 6, 4, 3
-    args = (torch.randn(N, n), torch.randn(H - 1, N, n), torch.randn(H, N, m),
-            torch.randn(n, n + m) * 0.5)
+    H, N, n, m, c = 5, 6, 4, 4, 3
+    args = (torch.randn(N, n), torch.randn(H, N, c), torch.randn(n + c, n + m) * 0.5)
     args = tuple(a.double().requires_grad_() for a in args)
-    assert torch.autograd.gradcheck(_Rollout.apply, args)
+    assert torch.autograd.gradcheck(lambda *a: _Rollout.apply(*a, torch.float64), args)
+
+
+def _path_cost_gradients(net: PINet, h0: torch.Tensor, V: torch.Tensor, fused: bool):
+    S = net.path_costs(h0, V) if fused else net.reference_path_costs(h0, V)
+    weights = torch.linspace(-1.0, 1.0, S.numel()).view_as(S)
+    grads = torch.autograd.grad((S * weights).sum(), [V, *net.parameters()])
+    return S.detach(), grads
+
+
+@pytest.mark.parametrize("spec", [SPEC, QUAD_SPEC], ids=["cartpole", "quad"])
+def test_fused_path_cost_gradients_equal_autograd_of_the_tanh_network(spec):
+    net = build_policy(spec, PolicyConfig("pinet", hidden=16, samples=5), seed=3)
+    net = net.double()
+    h0 = net.abstract_state(torch.randn(2, spec.n_features, dtype=torch.float64))
+    V = torch.randn(2, 5, spec.horizon, spec.nu, dtype=torch.float64, requires_grad=True)
+    S, fused = _path_cost_gradients(net, h0, V, fused=True)
+    S_ref, ref = _path_cost_gradients(net, h0, V, fused=False)
+    torch.testing.assert_close(S, S_ref, rtol=1e-10, atol=1e-10)
+    for g, g_ref in zip(fused, ref, strict=True):
+        torch.testing.assert_close(g, g_ref, rtol=1e-9, atol=1e-10)
+
+
+def test_bfloat16_rollout_stays_close_to_float32():
+    torch.manual_seed(1)
+    config = dict(name="pinet", samples=50)
+    net32 = build_policy(SPEC, PolicyConfig(**config), seed=0)
+    net16 = build_policy(SPEC, PolicyConfig(**config, rollout_dtype="bfloat16"), seed=0)
+    h0 = net32.abstract_state(torch.randn(4, SPEC.n_features))
+    V = torch.randn(4, 50, 20, 1, requires_grad=True)
+    S32, g32 = _path_cost_gradients(net32, h0, V, fused=True)
+    S16, g16 = _path_cost_gradients(net16, h0, V, fused=True)
+    # what the planner uses: the softmin weights (lambda = 1), where a common offset cancels
+    w32, w16 = torch.softmax(-S32, 1), torch.softmax(-S16, 1)
+    assert ((w16 - w32).abs() / w32).max() < 0.05
+    for a, b in zip(g16, g32, strict=True):
+        cosine = (a * b).sum() / (a.norm() * b.norm())
+        assert cosine > 0.99, cosine
+
+
+def test_rollout_dtype_is_validated():
+    with pytest.raises(ValueError, match="rollout_dtype must be one of 'float32', 'bfloat16'"):
+        PolicyConfig("pinet", rollout_dtype="float16")
 
 
 def test_gradients_reach_every_pinet_parameter():

@@ -95,6 +95,9 @@ class PolicySpec:
         )
 
 
+ROLLOUT_DTYPES = ("float32", "bfloat16")
+
+
 @dataclasses.dataclass(frozen=True)
 class PolicyConfig:
     """Architecture of a learned policy (one hidden layer of ``hidden`` tanh units).
@@ -115,6 +118,11 @@ class PolicyConfig:
     noise_std : float
         PI-Net: standard deviation of the control perturbations, in
         normalized control units (multiples of the fitted control scale).
+    rollout_dtype : str
+        PI-Net: ``"float32"`` or ``"bfloat16"``, the dtype of the planner
+        rollout's matrix products and stored activations (bfloat16 is mixed
+        precision: parameters, cost sums and weight gradients stay float32;
+        fast only on CPUs with AMX or AVX512-BF16, see :mod:`learn.pinet`).
     """
 
     name: str
@@ -123,6 +131,7 @@ class PolicyConfig:
     iterations: int = 1
     temperature: float = 1.0
     noise_std: float = 0.5
+    rollout_dtype: str = "float32"
 
     def __post_init__(self) -> None:
         from learn.policies import POLICY_NAMES
@@ -139,6 +148,11 @@ class PolicyConfig:
             value = getattr(self, field)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"PolicyConfig.{field} must be a finite number > 0; got {value!r}")
+        if self.rollout_dtype not in ROLLOUT_DTYPES:
+            raise ValueError(
+                f"PolicyConfig.rollout_dtype must be one of "
+                f"{', '.join(map(repr, ROLLOUT_DTYPES))}; got {self.rollout_dtype!r}"
+            )
 
 
 class Normalizer(nn.Module):
