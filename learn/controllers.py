@@ -82,11 +82,33 @@ class PolicyController:
         self.last_input: np.ndarray | None = None
         self.last_output: np.ndarray | None = None
 
+    def warm_start(self, U: Any) -> None:
+        """Use ``U (B, H, nu)`` [input units] as the next call's input sequences.
+
+        Sequence policies only; otherwise each episode starts from
+        :meth:`Policy.initial_sequence` (the fitted mean control).
+        """
+        if self.kind != "sequence":
+            raise ValueError(f"warm_start applies to sequence policies; this one is {self.kind!r}")
+        U = np.asarray(U, float)
+        shape = (self.policy.spec.horizon, self.policy.spec.nu)
+        if U.ndim != 3 or U.shape[1:] != shape:
+            raise ValueError(
+                f"warm start must have shape (B, {shape[0]}, {shape[1]}); got {U.shape}"
+            )
+        self._U = torch.as_tensor(U, dtype=torch.float32, device=self.device)
+
     @torch.no_grad()
     def __call__(self, X: Any, t: Any = None) -> np.ndarray:
         """Controls ``(B, nu)`` for states ``X (B, nx)`` (or ``(nu,)`` for ``x (nx,)``)."""
         X = np.asarray(X, float)
         single = X.ndim == 1
+        nx = self.policy.spec.nx
+        if X.ndim not in (1, 2) or X.shape[-1] != nx:
+            raise ValueError(
+                f"this {self.policy.config.name} policy was built for a plant with {nx} states: "
+                f"states must have shape (B, {nx}) or ({nx},); got {X.shape}"
+            )
         x = torch.as_tensor(np.atleast_2d(X), dtype=torch.float32, device=self.device)
         if self.kind == "sequence":
             if self._U is None or self._U.shape[0] != x.shape[0]:

@@ -261,6 +261,13 @@ class MixingController:
     def __call__(self, X: np.ndarray, t: np.ndarray) -> np.ndarray:
         if self._U is None:
             self._U = self.expert.initial_sequence(X.shape[0])
+            if self.learner.kind == "sequence":
+                # Alg. 2: learner and expert start from the same initial guess. (The
+                # learner's own default, the fitted mean control, is 0 before the
+                # normalizer is fitted: 0 N of thrust on the quadcopter, 23 control scales
+                # from hover, which a PI-Net update, a reweighting of small perturbations
+                # of its input, cannot leave.)
+                self.learner.warm_start(self._U)
         plan = self.expert.plan_batch(X, self._U, t)
         self._U = shift_and_pad(plan)
         u_learner = self.learner(X, t)
@@ -423,6 +430,18 @@ def run(
     state_path, config_path = out / "state.pt", out / "config.json"
     device = torch.device(config.device)
 
+    if not config_path.exists():
+        if resume:
+            raise RunDirError(
+                f"nothing to resume: {str(out)!r} holds no run (no config.json); "
+                f"drop --resume to start one there"
+            )
+        foreign = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+        if foreign:
+            raise RunDirError(
+                f"{str(out)!r} is not empty and holds no run ({', '.join(foreign[:5])}"
+                f"{', ...' if len(foreign) > 5 else ''}); choose a new or empty --out"
+            )
     if state_path.exists() or config_path.exists():
         if not resume:
             raise RunDirError(

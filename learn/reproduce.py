@@ -211,7 +211,8 @@ def reproduce(
             config = resolve(plant, task_name, policy, None, preset, seed=seed, device=device,
                              **(overrides or {}))
             log(f"training {task_name} / {policy} ({preset}) in {run_dir}")
-            run(config, run_dir, resume=run_dir.exists(), progress=progress, log=log)
+            resume = (run_dir / "config.json").exists()
+            run(config, run_dir, resume=resume, progress=progress, log=log)
             eval_file = run_dir / "evaluation.json"
             if not eval_file.exists():
                 log(f"evaluating {task_name} / {policy}")
