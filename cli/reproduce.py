@@ -38,9 +38,12 @@ def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]
               help="Override the preset's DAgger iterations (smoke runs).")
 @click.option("--epochs", type=click.IntRange(min=1), default=None)
 @click.option("--episodes", type=click.IntRange(min=1), default=None)
+@click.option("--pinet-rollout-dtype", type=click.Choice(["float32", "bfloat16"]), default=None,
+              help="PI-Net's planner precision (default float32; bfloat16 is ~2x faster on "
+                   "CPUs with AMX or AVX512-BF16).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, epochs, episodes,
-              quiet) -> None:
+              pinet_rollout_dtype, quiet) -> None:
     """Train, evaluate and report all policies on all tasks (resumable)."""
     from learn.reproduce import reproduce as run_reproduction
 
@@ -49,5 +52,6 @@ def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, ep
     path = run_reproduction(
         out, preset, _names(tasks, TASKS, "'--tasks'"), _names(policies, POLICIES, "'--policies'"),
         trials, seed, device, overrides, progress=not quiet, log=click.echo,
+        pinet_rollout_dtype=pinet_rollout_dtype,
     )
     click.echo(f"wrote {path}")

@@ -37,8 +37,9 @@ the tanh network above, exactly.
 and stored activations in bfloat16 (mixed precision: parameters, the summed
 costs, the weight gradient's sum over steps and everything outside the
 rollout stay float32). On CPUs with AMX or AVX512-BF16 the products run ~3x
-faster; elsewhere bfloat16 is emulated and slower than float32. The summed
-costs then differ from float32 by ~0.3 % of their size (measured in the tests).
+faster; elsewhere bfloat16 is emulated and slower than float32. The tests
+bound the difference where it matters: the softmin weights stay within 5 % of
+float32's and the parameter gradients keep a cosine similarity above 0.99.
 """
 
 from __future__ import annotations

@@ -182,8 +182,11 @@ def reproduce(
     overrides: dict[str, int] | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    pinet_rollout_dtype: str | None = None,
 ) -> Path:
     """Train, evaluate and report every (task, policy) pair; resumable piece by piece.
+
+    ``pinet_rollout_dtype`` sets PI-Net's ``rollout_dtype`` (default float32).
 
     Layout: ``OUT/runs/TASK-POLICY/`` (an ``octool imitate`` run directory with its
     ``evaluation.json``), ``OUT/experts/TASK/evaluation.json``, ``OUT/report/report.md``.
@@ -208,8 +211,9 @@ def reproduce(
         evaluations.append(load_evaluation(expert_file))
         for policy in policies:
             run_dir = out / "runs" / f"{task_name}-{policy}"
+            dtype = pinet_rollout_dtype if policy == "pinet" else None
             config = resolve(plant, task_name, policy, None, preset, seed=seed, device=device,
-                             **(overrides or {}))
+                             rollout_dtype=dtype, **(overrides or {}))
             log(f"training {task_name} / {policy} ({preset}) in {run_dir}")
             resume = (run_dir / "config.json").exists()
             run(config, run_dir, resume=resume, progress=progress, log=log)

@@ -50,3 +50,15 @@ def test_collect_noise_option_reaches_the_run_config(tmp_path):
     assert result.exit_code == 0, result.output
     dagger = json.loads((out / "config.json").read_text())["dagger"]
     assert dagger["collect_noise_std"] == 0.0 and dagger["state_bound"] == 20.0
+
+
+def test_rollout_dtype_option_reaches_the_policy(tmp_path):
+    out = tmp_path / "r"
+    result = CliRunner().invoke(imitate, [
+        "--policy", "pinet", "--rollout-dtype", "bfloat16", "--samples", "8", "--iterations", "1",
+        "--epochs", "1", "--episodes", "2", "--out", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "config.json").read_text())["policy"]["rollout_dtype"] == "bfloat16"
+    from learn.policies import load_policy
+
+    assert load_policy(out / "policy.pt").config.rollout_dtype == "bfloat16"
