@@ -5,13 +5,34 @@ Commands only parse options and call library functions.
 
 from __future__ import annotations
 
+import os
+import sys
+
 import click
+
+# numpy's BLAS serves small matrices here; its worker threads only compete with the
+# work. Set before any command module imports numpy.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def set_threads(threads: int) -> None:
+    """Use ``threads`` intra-op threads in torch (and OpenMP/MKL) from now on."""
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[name] = str(threads)
+    if "torch" in sys.modules:  # already imported: the variables above came too late
+        sys.modules["torch"].set_num_threads(threads)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="octoolbox")
-def main() -> None:
+@click.option("--threads", type=click.IntRange(min=1), default=None, envvar="OCTOOL_THREADS",
+              help="torch intra-op threads per process (default 1, or $OMP_NUM_THREADS when "
+                   "set): on these 2-core machines a PI-Net training step took 2-6x longer "
+                   "with 2 threads once another process ran (docs/benchmarks.md).")
+def main(threads: int | None) -> None:
     """octoolbox: optimal control on symbolic CasADi plants."""
+    if threads is not None or "OMP_NUM_THREADS" not in os.environ:
+        set_threads(threads or 1)
 
 
 def _register() -> None:

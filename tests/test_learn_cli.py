@@ -62,3 +62,19 @@ def test_rollout_dtype_option_reaches_the_policy(tmp_path):
     from learn.policies import load_policy
 
     assert load_policy(out / "policy.pt").config.rollout_dtype == "bfloat16"
+
+
+def test_threads_option_sets_torch_threads():
+    import torch
+
+    from cli.main import main
+
+    old = torch.get_num_threads()
+    try:
+        result = CliRunner().invoke(main, ["--threads", "2", "report", "--help"])
+        assert result.exit_code == 0, result.output
+        assert torch.get_num_threads() == 2
+        result = CliRunner().invoke(main, ["--threads", "0", "report", "--help"])
+        assert result.exit_code == 2 and "0 is not in the range x>=1" in result.output
+    finally:
+        torch.set_num_threads(old)
