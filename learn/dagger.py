@@ -9,9 +9,13 @@ mixing probability ``beta_i``:
    previous output, Alg. 2; or its carried hidden state), and apply the
    expert's first control with probability ``beta_i`` (a seeded draw per
    episode and step), else the learner's. Every visited state is labelled
-   with the expert's sequence.
-2. Aggregate the episodes into the dataset (fit the normalization on the
-   first dataset).
+   with the expert's sequence. Learner and expert start every episode from
+   the expert's initial guess.
+2. Aggregate the episodes into the dataset. The first collection also fits
+   the policy's normalization; a sequence learner's records of that
+   collection are then taken again with the fitted normalization (at
+   ``beta = 1`` the learner never acts, so the same seeds replay the same
+   episodes).
 3. Train the policy on the whole aggregated dataset (minibatch Adam,
    continuing from the previous iteration's weights and optimizer state).
 4. Score the policy alone on fixed held-out validation episodes; the
@@ -386,6 +390,19 @@ class RunResult:
     out: Path
 
 
+def _fit_normalizer(policy: Policy, data: Dataset, config: RunConfig, task: Any) -> None:
+    """Fit the policy's normalizer on the first collected data (and initial states)."""
+    steps = data.steps()
+    states = steps["states"].numpy()
+    n_init = config.dagger.normalizer_initial_states
+    if n_init:
+        rng = np.random.default_rng(np.random.SeedSequence([config.seed, _NORMALIZER_STREAM]))
+        X0, _ = task.sample_initial_states(n_init, rng)
+        states = np.concatenate([states, np.asarray(X0, states.dtype)])
+    policy.normalizer.fit(states, steps["expert"].reshape(-1, policy.spec.nu).numpy(),
+                          relative_floor=config.dagger.normalizer_relative_floor)
+
+
 def spec_for(config: RunConfig, task: Any) -> PolicySpec:
     return PolicySpec.from_task(task, config.expert.horizon)
 
@@ -486,32 +503,31 @@ def run(
     val_seed = _int_seed(np.random.SeedSequence([config.seed, _VALIDATION_STREAM]))
     _hook = hook or (lambda stage, i: None)
 
-    for i in range(start_iteration, config.dagger.iterations):
-        t_start = time.perf_counter()
-        learner = PolicyController(policy, device=device)
+    def collect_iteration(i: int) -> tuple[Dataset, Any]:
         with tqdm(total=task.train_steps, desc=f"iter {i} collect (beta={betas[i]:.2f})",
                   disable=not progress, leave=False) as bar:
-            new, expert_score = collect(
-                task, expert, learner, betas[i], config.dagger.episodes, i, config.seed,
-                bar.update, config.dagger.collect_noise_std,
-            )
-        if config.dagger.state_bound is not None and bool(policy.normalizer.fitted):
+            return collect(task, expert, PolicyController(policy, device=device), betas[i],
+                           config.dagger.episodes, i, config.seed, bar.update,
+                           config.dagger.collect_noise_std)
+
+    for i in range(start_iteration, config.dagger.iterations):
+        t_start = time.perf_counter()
+        fitted = bool(policy.normalizer.fitted)
+        new, expert_score = collect_iteration(i)
+        if not fitted:
+            _fit_normalizer(policy, new, config, task)
+            if policy.kind == "sequence" and betas[i] == 1.0:
+                # The learner's sequences were recorded with an unfitted normalizer (PI-Net:
+                # perturbations of 0.5 input units instead of 0.5 control scales, 0.5 N
+                # against the quadcopter expert's 0.1 N). At beta = 1 the learner never
+                # acts, so the same seeds give the same episodes: record them again.
+                new, expert_score = collect_iteration(i)
+        if config.dagger.state_bound is not None and fitted:
             new = new.truncated(in_bounds(policy.normalizer, new.states, config.dagger.state_bound))
         data = data.concat(new)
         _hook("collected", i)
         t_collect = time.perf_counter() - t_start
 
-        if not bool(policy.normalizer.fitted):
-            steps = data.steps()
-            states = steps["states"].numpy()
-            n_init = config.dagger.normalizer_initial_states
-            if n_init:
-                rng = np.random.default_rng(
-                    np.random.SeedSequence([config.seed, _NORMALIZER_STREAM]))
-                X0, _ = task.sample_initial_states(n_init, rng)
-                states = np.concatenate([states, np.asarray(X0, states.dtype)])
-            policy.normalizer.fit(states, steps["expert"].reshape(-1, spec.nu).numpy(),
-                                  relative_floor=config.dagger.normalizer_relative_floor)
         examples = {k: v.to(device) for k, v in policy.examples(data).items()}
         shuffle = torch.Generator().manual_seed(_int_seed(_iteration_seeds(config.seed, i)))
         n_epochs = config.train.epochs_for(len(next(iter(examples.values()))))

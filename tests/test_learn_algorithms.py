@@ -131,3 +131,23 @@ def test_a_policy_for_another_plant_names_the_dimensions():
     learner = _mpc_fnn_learner()
     with pytest.raises(ValueError, match=r"built for a plant with 4 states: .* got \(3, 12\)"):
         learner(np.zeros((3, 12)))
+
+
+def test_first_iteration_records_the_learner_with_its_fitted_normalizer(tmp_path):
+    cfg = resolve("cartpole", "swingup", "mpc-fnn", iterations=1, epochs=1, episodes=4,
+                  expert="lqr")
+    torch.set_num_threads(1)
+    expert = FeedbackExpert(CARTPOLE, 20)
+    result = run(cfg, tmp_path / "r", task=CARTPOLE, expert=expert, progress=False,
+                 log=lambda s: None)
+    from learn.datasets import Dataset
+
+    data = Dataset.load(tmp_path / "r" / "dataset.npz")
+    # the initial network (same seed) with the normalizer the run fitted (buffers, not trained)
+    initial = build_policy(spec_for(cfg, CARTPOLE), cfg.policy, seed=cfg.seed)
+    initial.normalizer.load_state_dict(result.policy.normalizer.state_dict())
+    controller = PolicyController(initial)
+    controller.warm_start(data.learner[:, 0])
+    controller(data.states[:, 0].astype(float))
+    np.testing.assert_allclose(data.learner[:, 1], shift_and_pad(controller.last_output),
+                               rtol=1e-5, atol=1e-5)
