@@ -38,6 +38,7 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/lowering.py
 	$(PY) bench/expert.py
 	$(PY) bench/mppi.py
+	$(PY) bench/pinet.py --iterations 1 10 50 --naive --threads 1 2
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

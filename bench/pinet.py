@@ -4,6 +4,7 @@ Usage::
 
     python bench/pinet.py [--batch 64] [--samples 100] [--horizon 20] [--iterations 1 10 50]
                           [--dtypes float32 bfloat16] [--naive] [--steps 15]
+                          [--threads 1 2] [--busy]
 
 For each ``U`` a fresh subprocess builds the cart-pole PI-Net (64 + 64
 units) with the given ``rollout_dtype``, runs two warm-up steps, then times
@@ -11,7 +12,9 @@ units) with the given ``rollout_dtype``, runs two warm-up steps, then times
 ``torch.set_num_threads(1)`` and reports the median (and the fastest). The
 naive eager reference (``--naive``: an ``nn.RNNCell`` and an ``nn.Sequential``
 called per horizon step, autograd through everything, float32) is timed the
-same way.
+same way. ``--threads 1 2`` also times U = 1 with two intra-op threads;
+``--busy`` runs a one-thread matrix-product loop in another process meanwhile
+(what a second training job on a 2-core machine does).
 
 Memory: the peak resident set size of the subprocess (``ru_maxrss``) minus
 the resident size just before the first (warm-up) step, i.e. the extra
@@ -37,12 +40,12 @@ def _rss_mb() -> float:
 
 
 def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
-            naive: bool, device: str, dtype: str = "float32") -> dict:
+            naive: bool, device: str, dtype: str = "float32", threads: int = 1) -> dict:
     import torch
 
     from learn.policies import PolicyConfig, PolicySpec, build_policy
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     spec = PolicySpec(4, 1, horizon, (-20.0,), (20.0,))
     net = build_policy(spec, PolicyConfig("pinet", samples=samples, iterations=iterations,
                                            rollout_dtype=dtype), seed=0).to(device)
@@ -106,9 +109,13 @@ def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
     else:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - base
     return {"U": iterations, "naive": naive, "rollout_dtype": None if naive else dtype,
-            "batch": batch, "K": samples, "H": horizon,
+            "threads": threads, "batch": batch, "K": samples, "H": horizon,
             "ms_per_step": round(ms, 1), "ms_min": round(min(times) * 1e3, 1),
             "peak_extra_MB": round(peak, 1), "device": device}
+
+
+_BUSY = ("import torch\ntorch.set_num_threads(1)\na = torch.randn(512, 512)\n"
+         "while True:\n    a @ a\n")
 
 
 def main() -> None:
@@ -121,28 +128,39 @@ def main() -> None:
     ap.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"],
                     choices=["float32", "bfloat16"], help="PI-Net rollout_dtype values")
     ap.add_argument("--naive", action="store_true", help="also time the naive reference (U=1)")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1],
+                    help="torch intra-op thread counts to time (U=1 only for counts > 1)")
+    ap.add_argument("--busy", action="store_true",
+                    help="run a competing one-thread matrix-product loop in another process")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         print(json.dumps(measure(**json.loads(args.child))))
         return
-    runs = [(u, False, dt) for dt in args.dtypes for u in args.iterations]
-    runs += [(1, True, "float32")] if args.naive else []
+    runs = [(u, False, dt, 1) for dt in args.dtypes for u in args.iterations]
+    runs += [(1, False, dt, t) for dt in args.dtypes for t in args.threads if t != 1]
+    runs += [(1, True, "float32", 1)] if args.naive else []
+    busy = subprocess.Popen([sys.executable, "-c", _BUSY]) if args.busy else None
     results = []
-    for u, naive, dtype in runs:
-        spec = dict(batch=args.batch, samples=args.samples, horizon=args.horizon, iterations=u,
-                    steps=max(1, args.steps if u < 10 else 2), naive=naive, device=args.device,
-                    dtype=dtype)
-        out = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)],
-                             capture_output=True, text=True, check=True)
-        results.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        print(json.dumps(results[-1]), flush=True)
+    try:
+        for u, naive, dtype, threads in runs:
+            spec = dict(batch=args.batch, samples=args.samples, horizon=args.horizon,
+                        iterations=u, steps=max(1, args.steps if u < 10 else 2), naive=naive,
+                        device=args.device, dtype=dtype, threads=threads)
+            out = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)],
+                                 capture_output=True, text=True, check=True)
+            results.append(json.loads(out.stdout.strip().splitlines()[-1]))
+            print(json.dumps(results[-1]), flush=True)
+    finally:
+        if busy is not None:
+            busy.terminate()
     naive_ms = [r["ms_per_step"] for r in results if r["naive"]]
     for r in results:
-        if naive_ms and not r["naive"] and r["U"] == 1:
+        if naive_ms and not r["naive"] and r["U"] == 1 and r["threads"] == 1:
             print(f"U=1 {r['rollout_dtype']}: {r['ms_per_step']} ms per step, "
                   f"{naive_ms[0] / r['ms_per_step']:.2f}x the naive reference's speed")
+
 
 if __name__ == "__main__":
     main()
