@@ -27,7 +27,7 @@ def set_threads(threads: int) -> None:
 @click.version_option(package_name="octoolbox")
 @click.option("--threads", type=click.IntRange(min=1), default=None, envvar="OCTOOL_THREADS",
               help="torch intra-op threads per process (default 1, or $OMP_NUM_THREADS when "
-                   "set): on these 2-core machines a PI-Net training step took 2-6x longer "
+                   "set): on these 2-core machines a PI-Net training step took 4-6x longer "
                    "with 2 threads once another process ran (docs/benchmarks.md).")
 def main(threads: int | None) -> None:
     """octoolbox: optimal control on symbolic CasADi plants."""

@@ -195,12 +195,11 @@ class PINet(Policy):
         Vt = V.permute(2, 0, 1, 3).reshape(H, N, nu)
         Vc = torch.cat([Vt, nn.functional.pad(Vt[1:], (0, 0, 0, 0, 0, 1)),
                         torch.ones_like(Vt[..., :1])], 2)
-        zeros = torch.zeros_like(self.dyn_U)
         # rows [s, v_j, v_{j+1}, 1] of X_j; sigmoid form: tanh outputs h = 2 s - 1 are folded
         Waug = torch.cat([
             torch.cat([4 * Wd, 4 * Wc], 1),
-            torch.cat([zeros, 2 * self.cost_U], 1),
-            torch.cat([2 * self.dyn_U, zeros], 1),
+            torch.cat([torch.zeros_like(self.dyn_U), 2 * self.cost_U], 1),
+            torch.cat([2 * self.dyn_U, torch.zeros_like(self.cost_U)], 1),
             torch.cat([2 * (self.dyn_b - Wd.sum(0)), 2 * (self.cost_b - Wc.sum(0))])[None],
         ])
         a1 = (2 * (h0 @ Wd + self.dyn_b)).unsqueeze(1) + (2 * V[:, :, 0]) @ self.dyn_U

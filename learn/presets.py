@@ -118,10 +118,8 @@ def resolve(
         raise ValueError(f"samples (PI-Net's K) applies to policy 'pinet' only; got {policy!r}")
     if rollout_dtype is not None and not pinet:
         raise ValueError(f"rollout_dtype applies to policy 'pinet' only; got {policy!r}")
-    pconf = PolicyConfig(policy)
-    if pinet:
-        pconf = PolicyConfig(name=policy, samples=samples or 100,
-                             rollout_dtype=rollout_dtype or "float32")
+    pconf = PolicyConfig(policy, samples=samples or 100,
+                         rollout_dtype=rollout_dtype or "float32")
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:
