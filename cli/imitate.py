@@ -41,6 +41,9 @@ ALGOS = ("mpc-dagger", "dagger", "supervised")
               default=None, help="PI-Net's planner precision (pinet only; default float32). "
                                  "bfloat16: mixed precision, ~2x faster training on CPUs with "
                                  "AMX or AVX512-BF16, slower elsewhere.")
+@click.option("--planner-noise", "planner_noise", type=click.FloatRange(min=0.0, min_open=True),
+              default=None, help="PI-Net's planner sampling noise std [input units] (pinet "
+                                 "only; default: the task's, 1.25 cart-pole, 0.25 quadcopter).")
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
@@ -52,8 +55,8 @@ ALGOS = ("mpc-dagger", "dagger", "supervised")
 def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
-    rollout_dtype: str | None, collect_noise: float | None, device: str, seed: int, out: str,
-    resume: bool, quiet: bool,
+    rollout_dtype: str | None, planner_noise: float | None, collect_noise: float | None,
+    device: str, seed: int, out: str, resume: bool, quiet: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
     from learn.dagger import RunDirError, check_combination, default_algorithm, run
@@ -72,7 +75,8 @@ def imitate(
         check_combination(policy, algo)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
-    for flag, value in (("--samples (PI-Net's K)", samples), ("--rollout-dtype", rollout_dtype)):
+    for flag, value in (("--samples (PI-Net's K)", samples), ("--rollout-dtype", rollout_dtype),
+                        ("--planner-noise", planner_noise)):
         if value is not None and policy != "pinet":
             raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
     if device == "cuda":
@@ -82,7 +86,7 @@ def imitate(
             raise click.UsageError("--device cuda: no CUDA device is available to torch")
     config = resolve(plant, task, policy, algo, preset, iterations=iterations, epochs=epochs,
                      episodes=episodes, samples=samples, collect_noise_std=collect_noise,
-                     rollout_dtype=rollout_dtype,
+                     rollout_dtype=rollout_dtype, planner_noise_std=planner_noise,
                      seed=seed, device=device)
     start = time.perf_counter()
     try:

@@ -3,8 +3,8 @@
 Architecture (paper, section 4; protocol "PI-Net")
 --------------------------------------------------
 From the normalized state ``x`` and input sequence ``U (H, nu)``, one planning
-iteration draws ``K`` perturbations ``eps_k ~ N(0, sigma^2)`` (normalized
-control units) and rolls ``v_kj = u_j + eps_kj`` out in an abstract state::
+iteration draws ``K`` perturbations ``eps_k ~ N(0, sigma^2)`` and rolls
+``v_kj = u_j + eps_kj`` out in an abstract state::
 
     h_0 = [x, 0]                                   (the state padded with zeros)
     h_{j+1} = tanh(W h_j + W_u v_j + b)            dynamics RNN, j = 0 .. H-1
@@ -14,6 +14,12 @@ control units) and rolls ``v_kj = u_j + eps_kj`` out in an abstract state::
 and applies the toolbox's MPPI update ``U <- U + sum_k softmax(-S / lambda)_k eps_k``
 (:func:`octoolbox.controllers.mppi.mppi_update`, the paper's eq. ``finalcontrol``),
 ``U`` times. The result is denormalized to input units.
+
+``sigma`` is ``PolicyConfig.noise_std``, in the plant's input units, as in the
+paper's update ``u + sum_k w_k eps_k / sqrt(dt)`` (a step in physical units);
+in normalized units it is ``sigma / u_scale`` per input. (It was once 0.5
+*control scales*: on the quadcopter, whose fitted scale is ~0.1 N per rotor,
+0.05 N, far below the corrections the data ask for; docs/reproduction.md.)
 
 Implementation
 --------------
@@ -53,6 +59,7 @@ from learn.policies.base import Policy, PolicyConfig, PolicySpec
 from learn.policies.fnn import sequence_examples, sequence_loss
 
 _sigmoid_backward = torch.ops.aten.sigmoid_backward
+DEFAULT_NOISE_FRACTION = 0.05  # noise_std=None: this fraction of each input's range
 
 
 def _mppi_update():
@@ -148,6 +155,14 @@ class PINet(Policy):
                 f"PI-Net hidden={n} must be >= {spec.n_features} state features: the abstract "
                 f"state starts as [features(x), 0]"
             )
+        if config.noise_std is None and not all(
+            math.isfinite(hi - lo) for lo, hi in zip(spec.u_min, spec.u_max, strict=True)
+        ):
+            raise ValueError(
+                "PI-Net with noise_std=None takes 5 % of each input's range, but the input "
+                f"bounds are not finite (u_min={spec.u_min}, u_max={spec.u_max}); set "
+                "PolicyConfig.noise_std [input units]"
+            )
         self.dyn_W = nn.Parameter(torch.empty(n, n))
         self.dyn_U = nn.Parameter(torch.empty(nu, n))
         self.dyn_b = nn.Parameter(torch.empty(n))
@@ -220,6 +235,18 @@ class PINet(Policy):
         )
 
     # -- the policy ---------------------------------------------------------------------
+    def noise_std(self) -> torch.Tensor:
+        """``(nu,)``: the planner's perturbation std per input [input units]."""
+        if self.config.noise_std is not None:
+            return torch.full((self.spec.nu,), float(self.config.noise_std))
+        span = torch.as_tensor(self.spec.u_max) - torch.as_tensor(self.spec.u_min)
+        return (DEFAULT_NOISE_FRACTION * span).float()
+
+    def noise_scale(self) -> torch.Tensor:
+        """``(nu,)``: :meth:`noise_std` in normalized control units (``/ u_scale``)."""
+        scale = self.normalizer.u_scale
+        return self.noise_std().to(scale.device, scale.dtype) / scale
+
     def plan_normalized(
         self,
         xn: torch.Tensor,
@@ -242,11 +269,12 @@ class PINet(Policy):
         update = _mppi_update()
         h0 = self.abstract_state(xn)
         B, H, nu = Un.shape
+        sigma = self.noise_scale().to(Un.dtype)
         for i in range(iters):
             if noise is None:
                 eps = torch.randn(
                     (B, K, H, nu), generator=generator, dtype=Un.dtype, device=Un.device
-                ).mul_(self.config.noise_std)
+                ).mul_(sigma)
             else:
                 eps = noise[i]
             S = self.path_costs(h0, Un.unsqueeze(1) + eps)

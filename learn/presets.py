@@ -19,9 +19,16 @@ schedule resampled to 10 values (``1.0 0.7 0.45 0.35 0.2 0.16 0.1 0.06 0.0 0.0``
   per iteration (the RNN over ``H`` steps costs ~25 ms an update on one CPU
   core; uncapped, the late iterations alone exceed 30 min). Quadcopter circle:
   100 % / cost 32.6 +- 10.9 (paper 9 +- 1) in 23 min on a 2-core CPU.
-- ``pinet``: 3 epochs; on the quadcopter at most 400 minibatch updates per
+- ``pinet``: 3 epochs; on the quadcopter at most 1500 minibatch updates per
   iteration (uncapped, ~1.7 h per task on one core); the others (``fnn``,
   ``rnn``): 100 epochs at ``1e-3``.
+
+PI-Net's planner noise (``PolicyConfig.noise_std``, input units, both presets,
+``_PINET_NOISE``): 1.25 N on the cart-pole (what its committed run used, 0.5
+of its fitted control scale of 2.47 N), 0.25 N per rotor on the quadcopter
+(5 % of the rotor's range; the former 0.5 control scales were 0.05 N there, and
+the reach diagnostic, ``bench/pinet_reach.py``, showed the planner then moving
+its input by 0.02-0.05 N where the expert's plans asked for 0.13-2 N).
 
 Quadcopter tasks (``circle``, ``fig8``), data collection, all policies: the
 expert tracks its curve so exactly that the protocol's data hardly vary in
@@ -68,7 +75,9 @@ _BATCH = {False: 512, True: 64}  # minibatch size: others, PI-Net (its rollouts 
 # (preset, policy, plant or None for every plant) -> cap. PI-Net on the quadcopter: 3 epochs
 # over its 9,600 new samples per iteration would be 24,750 updates (~0.25 s each on one core:
 # ~1.7 h a task); capped at 400 per iteration
-_MAX_STEPS = {("quick", "mpc-rnn", None): 5000, ("quick", "pinet", "quad"): 400}
+_MAX_STEPS = {("quick", "mpc-rnn", None): 5000, ("quick", "pinet", "quad"): 1500}
+# PI-Net's planner noise [input units] by task (see the module docstring)
+_PINET_NOISE = {"swingup": 1.25, "circle": 0.25, "fig8": 0.25}
 # quick: optimizer overrides by policy, measured on cart-pole (seed 0, 128 trials):
 # 300 epochs, Adam lr 3e-3 annealed by a cosine to 1e-5 within every iteration
 # (restarting at 3e-3 on the grown dataset) gave cost 1.0 +- 1.2 against 1.9 +- 2.3 for
@@ -93,6 +102,7 @@ def resolve(
     samples: int | None = None,
     collect_noise_std: float | None = None,
     rollout_dtype: str | None = None,
+    planner_noise_std: float | None = None,
     seed: int = 0,
     device: str = "cpu",
     expert: str | None = None,
@@ -103,7 +113,8 @@ def resolve(
     overrides the preset's control noise while collecting (input units; 0 is the
     protocol's noise-free collection); ``rollout_dtype`` is PI-Net's planner
     precision (``"float32"``, the default, or ``"bfloat16"``, see
-    :class:`learn.policies.PolicyConfig`).
+    :class:`learn.policies.PolicyConfig`); ``planner_noise_std`` PI-Net's
+    sampling noise [input units] (default: the task's, ``_PINET_NOISE``).
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
@@ -116,9 +127,12 @@ def resolve(
     pinet = policy == "pinet"
     if samples is not None and not pinet:
         raise ValueError(f"samples (PI-Net's K) applies to policy 'pinet' only; got {policy!r}")
-    if rollout_dtype is not None and not pinet:
-        raise ValueError(f"rollout_dtype applies to policy 'pinet' only; got {policy!r}")
-    pconf = PolicyConfig(policy, samples=samples or 100,
+    for name, value in (("rollout_dtype", rollout_dtype),
+                        ("planner_noise_std", planner_noise_std)):
+        if value is not None and not pinet:
+            raise ValueError(f"{name} applies to policy 'pinet' only; got {policy!r}")
+    noise = planner_noise_std if planner_noise_std is not None else _PINET_NOISE.get(task)
+    pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          rollout_dtype=rollout_dtype or "float32")
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch

@@ -17,7 +17,14 @@ from typing import Any
 
 import torch
 
-from learn.policies.base import POLICY_KINDS, Normalizer, Policy, PolicyConfig, PolicySpec
+from learn.policies.base import (
+    CHECKPOINT_FORMAT,
+    POLICY_KINDS,
+    Normalizer,
+    Policy,
+    PolicyConfig,
+    PolicySpec,
+)
 
 POLICY_NAMES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
 
@@ -52,7 +59,9 @@ def build_policy(spec: PolicySpec, config: PolicyConfig, seed: int | None = None
 def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy:
     """Rebuild a policy from :meth:`Policy.checkpoint` output or a file holding it.
 
-    Files are read with ``torch.load(..., weights_only=True)``.
+    Files are read with ``torch.load(..., weights_only=True)``. Checkpoints of the
+    first format (before :data:`learn.policies.base.CHECKPOINT_FORMAT` 2) held
+    PI-Net's ``noise_std`` in control scales; it is converted to input units.
     """
     ckpt = source
     if not isinstance(source, dict):
@@ -62,12 +71,19 @@ def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy
             raise ValueError(f"not a policy checkpoint: missing {key!r} (has {sorted(ckpt)})")
     spec = PolicySpec(**{k: tuple(v) if isinstance(v, list) else v
                          for k, v in ckpt["spec"].items()})
-    policy = policy_class(ckpt["config"]["name"])(spec, PolicyConfig(**ckpt["config"]))
+    config = dict(ckpt["config"])
+    if ckpt.get("format", 1) < 2 and config.get("noise_std") is not None:
+        # format 1 held PI-Net's noise in control scales: the same noise in input units
+        # (exact for one input; the mean scale for several, where the scales differ little)
+        u_scale = ckpt["state_dict"]["normalizer.u_scale"]
+        config["noise_std"] = float(config["noise_std"] * u_scale.double().mean())
+    policy = policy_class(config["name"])(spec, PolicyConfig(**config))
     policy.load_state_dict(ckpt["state_dict"])
     return policy.to(map_location)
 
 
 __all__ = [
-    "POLICY_KINDS", "POLICY_NAMES", "Normalizer", "Policy", "PolicyConfig", "PolicySpec",
+    "CHECKPOINT_FORMAT", "POLICY_KINDS", "POLICY_NAMES", "Normalizer", "Policy", "PolicyConfig",
+    "PolicySpec",
     "build_policy", "load_policy", "policy_class", "policy_kind",
 ]

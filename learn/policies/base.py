@@ -96,6 +96,8 @@ class PolicySpec:
 
 
 ROLLOUT_DTYPES = ("float32", "bfloat16")
+# 2: PolicyConfig.noise_std in input units (format 1, no "format" key: in control scales)
+CHECKPOINT_FORMAT = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,9 +117,12 @@ class PolicyConfig:
         PI-Net: planning iterations ``U`` per call.
     temperature : float
         PI-Net: MPPI temperature ``lambda`` (> 0).
-    noise_std : float
-        PI-Net: standard deviation of the control perturbations, in
-        normalized control units (multiples of the fitted control scale).
+    noise_std : float or None
+        PI-Net: standard deviation of the planner's control perturbations, in
+        the plant's input units (N for both built-in plants), the same for
+        every input; None takes 5 % of each input's range ``u_max - u_min``.
+        (Checkpoints written before 2026-12-15 held it in multiples of the
+        fitted control scale; :func:`learn.policies.load_policy` converts them.)
     rollout_dtype : str
         PI-Net: ``"float32"`` or ``"bfloat16"``, the dtype of the planner
         rollout's matrix products and stored activations (bfloat16 is mixed
@@ -130,7 +135,7 @@ class PolicyConfig:
     samples: int = 100
     iterations: int = 1
     temperature: float = 1.0
-    noise_std: float = 0.5
+    noise_std: float | None = None
     rollout_dtype: str = "float32"
 
     def __post_init__(self) -> None:
@@ -146,7 +151,10 @@ class PolicyConfig:
                 raise ValueError(f"PolicyConfig.{field} must be a positive integer; got {value!r}")
         for field in ("temperature", "noise_std"):
             value = getattr(self, field)
-            if not (np.isfinite(value) and value > 0):
+            if value is None and field == "noise_std":
+                continue
+            if not (isinstance(value, (int, float, np.floating)) and np.isfinite(value)
+                    and value > 0):
                 raise ValueError(f"PolicyConfig.{field} must be a finite number > 0; got {value!r}")
         if self.rollout_dtype not in ROLLOUT_DTYPES:
             raise ValueError(
@@ -274,6 +282,7 @@ class Policy(nn.Module):
     def checkpoint(self) -> dict[str, Any]:
         """Everything needed to rebuild the policy, as tensors and plain types only."""
         return {
+            "format": CHECKPOINT_FORMAT,
             "spec": dataclasses.asdict(self.spec),
             "config": dataclasses.asdict(self.config),
             "state_dict": {k: v.detach().cpu().clone() for k, v in self.state_dict().items()},

@@ -1,0 +1,123 @@
+"""PI-Net's planner noise is physical (input units), and the reach diagnostic measures truly.
+
+Independent truths: exponential tilting of a Gaussian (a linear path cost ``S = g . eps``
+shifts the softmin-weighted mean of ``eps ~ N(0, s^2)`` to ``-s^2 g / lambda``), uniform
+weights (effective sample size ``K``, mean of ``K`` draws with std ``s / sqrt(K)``), and the
+exact conversion of first-format checkpoints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from learn.datasets import Dataset
+from learn.pinet import PINet
+from learn.policies import PolicyConfig, PolicySpec, build_policy, load_policy
+from learn.reach import reach
+
+SPEC = PolicySpec(nx=3, nu=2, horizon=5, u_min=(0.0, 0.0), u_max=(4.0, 4.0))
+U_SCALE = torch.tensor([0.1, 0.2])  # fitted control scales [input units]
+U_MEAN = torch.tensor([2.0, 2.0])
+
+
+def _pinet(noise_std: float | None, *, linear_cost=None, samples=8, temperature=1.0) -> PINet:
+    """A PI-Net whose normalizer is set by hand; with ``linear_cost = g (nu,)`` its learned cost
+    is ``sum_j g . v_j`` in normalized controls (one tanh unit in its linear range)."""
+    config = PolicyConfig("pinet", hidden=8, samples=samples, temperature=temperature,
+                          noise_std=noise_std)
+    policy = build_policy(SPEC, config, seed=0)
+    nz = policy.normalizer
+    nz.u_scale.copy_(U_SCALE)
+    nz.u_mean.copy_(U_MEAN)
+    nz.fitted.fill_(True)
+    if linear_cost is not None:
+        delta = 1e-3
+        with torch.no_grad():
+            for p in (policy.cost_W, policy.cost_U, policy.cost_b, policy.cost_w, policy.cost_c):
+                p.zero_()
+            policy.cost_U[:, 0] = delta * torch.as_tensor(linear_cost)
+            policy.cost_w[0] = 1.0 / delta
+    return policy
+
+
+def test_linear_cost_moves_the_sequence_by_the_tilted_gaussian_mean_in_input_units():
+    """One MPPI update on S = g . v moves every control by -sigma_n^2 g / lambda (normalized),
+    i.e. by -sigma^2 g / (lambda u_scale) [input units], with sigma = noise_std in input units."""
+    g = torch.tensor([0.2, 0.4])
+    sigma, lam = 0.25, 1.0
+    policy = _pinet(sigma, linear_cost=g, samples=100_000, temperature=lam).double()
+    x = torch.zeros(1, SPEC.nx, dtype=torch.float64)
+    U = torch.full((1, SPEC.horizon, SPEC.nu), 2.5, dtype=torch.float64)
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        move = (policy(x, U, generator=gen) - U)[0]  # (H, nu) [input units]
+    expected = -(sigma**2) * g.double() / (lam * U_SCALE.double())  # [-0.125, -0.125] N
+    assert torch.allclose(move.mean(0), expected, atol=0.01), (move.mean(0), expected)
+    # the former convention (noise in control scales) would have moved by s^2 g u_scale
+    old = -(sigma**2) * g.double() * U_SCALE.double() / lam
+    assert (move.mean(0) - old).abs().min() > 0.05
+
+
+def test_noise_is_drawn_in_input_units_and_default_is_five_percent_of_the_range():
+    for noise, expected in ((0.3, [0.3, 0.3]), (None, [0.2, 0.2])):
+        policy = _pinet(noise)
+        assert torch.allclose(policy.noise_std(), torch.tensor(expected))
+        assert torch.allclose(policy.noise_scale() * U_SCALE, torch.tensor(expected))
+    unbounded = PolicySpec(nx=3, nu=1, horizon=5, u_min=(-np.inf,), u_max=(np.inf,))
+    with pytest.raises(ValueError, match="not finite.*set PolicyConfig.noise_std"):
+        build_policy(unbounded, PolicyConfig("pinet", hidden=8))
+    with pytest.raises(ValueError, match="noise_std must be a finite number > 0"):
+        PolicyConfig("pinet", noise_std=0.0)
+
+
+def test_first_format_checkpoint_noise_in_scales_is_converted_exactly(tmp_path):
+    """A checkpoint without "format" held noise_std in control scales: 0.5 scales of a one-input
+    plant whose scale is 2.47 N is 1.235 N, and the planner draws the same normalized noise."""
+    spec = PolicySpec(nx=4, nu=1, horizon=5, u_min=(-20.0,), u_max=(20.0,))
+    policy = build_policy(spec, PolicyConfig("pinet", samples=4, noise_std=1.0), seed=0)
+    policy.normalizer.u_scale.fill_(2.47)
+    ckpt = policy.checkpoint()
+    del ckpt["format"]
+    ckpt["config"] = {**ckpt["config"], "noise_std": 0.5}
+    torch.save(ckpt, tmp_path / "old.pt")
+    old = load_policy(tmp_path / "old.pt")
+    assert old.config.noise_std == pytest.approx(0.5 * 2.47, rel=1e-7)
+    assert old.noise_scale().item() == 0.5  # exactly the normalized noise it was trained with
+    assert load_policy(policy.checkpoint()).config.noise_std == 1.0  # current format unchanged
+
+
+def _records(n: int, shift: float) -> Dataset:
+    """``n`` one-step episodes: random states, learner input U, expert plan U + shift."""
+    rng = np.random.default_rng(1)
+    U = rng.uniform(1.0, 3.0, size=(n, 1, SPEC.horizon, SPEC.nu)).astype(np.float32)
+    X = rng.normal(size=(n, 1, SPEC.nx)).astype(np.float32)
+    return Dataset(X, U + shift, U, np.ones((n, 1), bool), np.zeros(n, np.int32))
+
+
+def test_reach_with_uniform_weights_has_ess_k_and_moves_by_the_mean_of_k_draws():
+    """A constant learned cost weights every sample 1/K: ESS = K, the move is the mean of K
+    Gaussian draws of std sigma (RMS sigma / sqrt(K)); expert = input + 0.3 gives the gap."""
+    policy = _pinet(0.4, linear_cost=torch.zeros(2), samples=16)
+    r = reach(policy, _records(400, 0.3), seed=0)
+    assert r.records == 400 and r.samples == 16
+    assert r.ess == pytest.approx(16.0, rel=1e-5)
+    assert r.move == pytest.approx(0.4 / np.sqrt(16), rel=0.05)
+    assert r.gap == pytest.approx(0.3, rel=1e-5)
+    expected_do_nothing = float(((0.3 / U_SCALE) ** 2).mean())
+    assert r.do_nothing == pytest.approx(expected_do_nothing, rel=1e-5)
+    # the policy's loss: E[((shift - move) / s)^2] = (shift / s)^2 + (sigma^2 / K) / s^2
+    expected_loss = float((((0.3**2) + 0.4**2 / 16) / U_SCALE**2).mean())
+    assert r.loss == pytest.approx(expected_loss, rel=0.05)
+
+
+def test_reach_refuses_reactive_policies_and_empty_data():
+    fnn = build_policy(SPEC, PolicyConfig("fnn"))
+    with pytest.raises(ValueError, match="sequence policies"):
+        reach(fnn, _records(2, 0.0))
+    empty = dataclasses.replace(_records(2, 0.0), valid=np.zeros((2, 1), bool))
+    with pytest.raises(ValueError, match="no valid record"):
+        reach(_pinet(0.1), empty)
