@@ -63,7 +63,7 @@ from learn.experts import ExpertConfig, SequenceExpert, make_expert
 from learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
 from learn.training import TrainConfig, make_optimizer, train
 from octoolbox.controllers import shift_and_pad
-from octoolbox.evaluation import CellResult, evaluate, score
+from octoolbox.evaluation import CellResult, evaluate, position_offsets, score
 from octoolbox.simulation import simulate_batch
 from octoolbox.tasks import make_task
 
@@ -153,6 +153,11 @@ class DaggerConfig:
         while collecting (noise injection as in DART, Laskey et al. 2017), in
         the plant's input units; the expert labels the visited states as
         usual. 0 is the paper's protocol.
+    collect_x0_offset : float
+        Radius [m] of a random initial-position offset of every collected
+        episode, uniform inside the ball (plants whose first three states are a
+        position; the quadcopter), so that the data show recoveries onto the
+        reference; 0 is the paper's protocol (episodes start on the curve).
     """
 
     algo: str
@@ -163,6 +168,7 @@ class DaggerConfig:
     normalizer_relative_floor: float = 0.0
     state_bound: float | None = None
     collect_noise_std: float = 0.0
+    collect_x0_offset: float = 0.0
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -183,6 +189,9 @@ class DaggerConfig:
         v = self.collect_noise_std
         if not isinstance(v, (int, float)) or not 0.0 <= v < np.inf:
             raise ValueError(f"DaggerConfig.collect_noise_std must be a number >= 0; got {v!r}")
+        v = self.collect_x0_offset
+        if not isinstance(v, (int, float)) or not 0.0 <= v < np.inf:
+            raise ValueError(f"DaggerConfig.collect_x0_offset must be a number >= 0; got {v!r}")
         v = self.state_bound
         if v is not None and (not isinstance(v, (int, float)) or not v > 0 or not np.isfinite(v)):
             raise ValueError(f"DaggerConfig.state_bound must be None or a number > 0; got {v!r}")
@@ -292,15 +301,22 @@ def collect(
     seed: int,
     progress: Callable[[int], None] | None = None,
     noise_std: float = 0.0,
+    x0_offset: float = 0.0,
 ) -> tuple[Dataset, CellResult]:
     """Roll out ``episodes`` training episodes of iteration ``iteration`` as one batch.
 
     Returns the new episodes (tagged ``iteration``) and their protocol score
     (:func:`octoolbox.evaluation.score`; ``success_rate`` in percent).
-    ``noise_std`` is added to every applied control (input units).
+    ``noise_std`` is added to every applied control (input units); ``x0_offset``
+    [m] moves every initial position by a random offset inside that ball.
     """
-    s_x0, s_mix, s_expert, s_learner, s_noise = _iteration_seeds(seed, iteration).spawn(5)
+    s_x0, s_mix, s_expert, s_learner, s_noise, s_offset = _iteration_seeds(
+        seed, iteration).spawn(6)
     X0, t0 = task.sample_initial_states(episodes, np.random.default_rng(s_x0))
+    if x0_offset > 0:
+        X0 = X0.copy()
+        X0[:, :3] += position_offsets(episodes, x0_offset, np.random.default_rng(s_offset),
+                                      inside=True)
     expert.reset(int(s_expert.generate_state(1)[0] % 2**31))
     mixer = MixingController(expert, learner, beta, np.random.default_rng(s_mix), progress)
     mixer.reset([int(s) for s in s_learner.generate_state(episodes)])
@@ -508,7 +524,7 @@ def run(
                   disable=not progress, leave=False) as bar:
             return collect(task, expert, PolicyController(policy, device=device), betas[i],
                            config.dagger.episodes, i, config.seed, bar.update,
-                           config.dagger.collect_noise_std)
+                           config.dagger.collect_noise_std, config.dagger.collect_x0_offset)
 
     for i in range(start_iteration, config.dagger.iterations):
         t_start = time.perf_counter()

@@ -87,6 +87,10 @@ _QUICK_TRAIN = {"mpc-fnn": {"epochs": 300, "lr": 3e-3, "lr_min": 1e-5}}
 _QUAD_COLLECTION = {"collect_noise_std": 0.5, "normalizer_relative_floor": 0.1,
                     "state_bound": 20.0}
 _QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
+# quick, quadcopter tasks, MPC-RNN and MPC-FNN: collected episodes start up to 0.5 m off the
+# curve (uniform in the ball); the protocol's start on it gave no recoveries to imitate
+_QUICK_X0_OFFSET = {("mpc-rnn", "circle"): 0.5, ("mpc-rnn", "fig8"): 0.5,
+                    ("mpc-fnn", "circle"): 0.5, ("mpc-fnn", "fig8"): 0.5}
 
 
 def resolve(
@@ -141,6 +145,8 @@ def resolve(
     n_iter = iterations or _ITERATIONS[preset]
     tuned = _QUICK_TRAIN.get(policy, {}) if preset == "quick" else {}
     collection = dict(_QUICK_DAGGER.get(task, {})) if preset == "quick" else {}
+    if preset == "quick" and (policy, task) in _QUICK_X0_OFFSET:
+        collection["collect_x0_offset"] = _QUICK_X0_OFFSET[(policy, task)]
     if collect_noise_std is not None:
         collection["collect_noise_std"] = float(collect_noise_std)
     return RunConfig(

@@ -56,16 +56,33 @@ def trial_initial_states(
     """Initial states ``(trials, nx)`` and start times ``(trials,)`` for an evaluation.
 
     Under ``x0+R`` each position is moved by a vector drawn uniformly on the
-    sphere of radius ``R`` (the reference is unchanged).
+    sphere of radius ``R`` (the reference is unchanged); ``x0xy+R`` and
+    ``x0z+R`` keep the same draws' horizontal or vertical part, rescaled to ``R``.
     """
     X0, t0 = task.sample_initial_states(trials, rng=np.random.default_rng([int(seed), 0]))
     if perturbation is not None and perturbation.x0_offset > 0:
-        rng = np.random.default_rng([int(seed), 1])
-        direction = rng.standard_normal((trials, 3))
-        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
         X0 = X0.copy()
-        X0[:, :3] += perturbation.x0_offset * direction
+        X0[:, :3] += position_offsets(trials, perturbation.x0_offset,
+                                      np.random.default_rng([int(seed), 1]),
+                                      perturbation.x0_axes)
     return X0, t0
+
+
+def position_offsets(
+    n: int, radius: float, rng: np.random.Generator, axes: tuple = (0, 1, 2),
+    inside: bool = False,
+) -> np.ndarray:
+    """``(n, 3)`` offsets [m] of length ``radius`` along ``axes``, uniform in direction.
+
+    ``inside=True`` draws them uniformly inside the ball (disc, segment) instead.
+    """
+    direction = rng.standard_normal((n, 3))
+    mask = np.zeros(3, bool)
+    mask[list(axes)] = True
+    direction[:, ~mask] = 0.0
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    length = radius * (rng.random((n, 1)) ** (1.0 / mask.sum()) if inside else 1.0)
+    return length * direction
 
 
 def summarize(label: str, costs: Any, threshold: float) -> CellResult:

@@ -9,6 +9,8 @@ spec           plant        meaning
 ``baseline``   both         nothing changed
 ``sigma+S``    both         Gaussian noise of std ``S`` on every applied control
 ``x0+R``       quadcopter   initial position offset uniform on a sphere of radius ``R`` [m]
+``x0xy+R``     quadcopter   diagnostic: the same offset, horizontal only (a circle of radius ``R``)
+``x0z+R``      quadcopter   diagnostic: the same offset, vertical only (``+-R`` along z)
 ``l/2``        quadcopter   arm length halved (``l*F`` scales by ``F``)
 ``m+D``        quadcopter   mass + ``D`` kg
 ``M+D``        cart-pole    cart mass + ``D`` kg
@@ -54,12 +56,16 @@ class Perturbation:
         Std of the additive control noise [input units].
     x0_offset : float
         Radius [m] of the random initial-position offset (0 for none).
+    x0_axes : tuple of int
+        Position axes the offset moves along (``(0, 1, 2)``: the protocol's sphere;
+        ``(0, 1)``: horizontal; ``(2,)``: vertical).
     """
 
     label: str
     params: dict = dataclasses.field(default_factory=dict)
     noise_std: float = 0.0
     x0_offset: float = 0.0
+    x0_axes: tuple = (0, 1, 2)
 
     def apply(self, plant: Plant) -> Plant:
         """The simulated plant: ``plant`` with this perturbation's parameters."""
@@ -102,10 +108,11 @@ def parse_perturbation(spec: str, plant: Plant) -> Perturbation:
         if std < 0:
             raise fail("noise std must be >= 0")
         return Perturbation(spec, noise_std=std)
-    if m := re.fullmatch(rf"x0\+({_NUMBER})", spec):
+    if m := re.fullmatch(rf"x0(|xy|z)\+({_NUMBER})", spec):
         if family != "quadcopter":
             raise fail("x0 offsets are defined for the quadcopter only")
-        return Perturbation(spec, x0_offset=float(m.group(1)))
+        axes = {"": (0, 1, 2), "xy": (0, 1), "z": (2,)}[m.group(1)]
+        return Perturbation(spec, x0_offset=float(m.group(2)), x0_axes=axes)
     if m := re.fullmatch(rf"([A-Za-z])([+\-*/])({_NUMBER})", spec):
         sym, op, value = m.group(1), m.group(2), float(m.group(3))
         if sym not in symbols:
