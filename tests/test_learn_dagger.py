@@ -196,3 +196,25 @@ def test_resume_accepts_a_run_started_before_an_option_existed(tmp_path):
     path.write_text(json.dumps(saved))
     with pytest.raises(RunDirError, match="collect_noise_std: run dir has 0.5, requested 0.0"):
         go(tiny(iterations=1), tmp_path / "r", resume=True)
+
+
+def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
+    from learn.dagger import collect, spec_for
+    from learn.policies import build_policy
+
+    task = make_task("quad", "circle")
+    from learn.experts import make_expert
+
+    cfg = resolve("quad", "circle", "mpc-fnn", iterations=1, epochs=1, episodes=4)
+    learner = PolicyController(build_policy(spec_for(cfg, task), cfg.policy, seed=0))
+    short = dataclasses.replace(task, train_steps=2)
+    expert = make_expert(short, cfg.expert, 16)
+    plain, _ = collect(short, expert, learner, 1.0, 16, 0, 0)
+    moved, _ = collect(short, expert, learner, 1.0, 16, 0, 0, x0_offset=0.5)
+    offsets = moved.states[:, 0, :3] - plain.states[:, 0, :3]
+    r = np.linalg.norm(offsets, axis=1)
+    assert r.max() <= 0.5 + 1e-6 and r.min() > 0
+    np.testing.assert_array_equal(moved.states[:, 0, 3:], plain.states[:, 0, 3:])
+    assert cfg.dagger.collect_x0_offset == 0.5  # the quick preset's for MPC-FNN on the quad
+    with pytest.raises(ValueError, match="collect_x0_offset must be a number >= 0"):
+        dataclasses.replace(cfg.dagger, collect_x0_offset=-1.0)

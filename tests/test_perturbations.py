@@ -118,3 +118,34 @@ def _single(batch):
             return batch(x[None], np.array([t]))[0]
 
     return Single()
+
+
+def test_offset_diagnostics_keep_the_sphere_draws_and_restrict_the_direction():
+    """x0+R: |offset| = R in 3-D; x0xy+R: the same draws' horizontal part at length R (z
+    untouched); x0z+R: +-R along z; the sphere's offsets are those of the former code (normalized
+    standard normal draws of the [seed, 1] stream), so Table 1's x0+0.5 cells are unchanged."""
+    task = make_task("quad", "circle")
+    X0, _ = trial_initial_states(task, 64, 3)
+    sphere, _ = trial_initial_states(task, 64, 3, parse_perturbation("x0+0.5", task.plant))
+    flat, _ = trial_initial_states(task, 64, 3, parse_perturbation("x0xy+0.5", task.plant))
+    vert, _ = trial_initial_states(task, 64, 3, parse_perturbation("x0z+0.5", task.plant))
+    draws = np.random.default_rng([3, 1]).standard_normal((64, 3))
+    np.testing.assert_allclose(sphere[:, :3] - X0[:, :3],
+                               0.5 * draws / np.linalg.norm(draws, axis=1, keepdims=True))
+    for offsets, axes in ((flat[:, :3] - X0[:, :3], [0, 1]), (vert[:, :3] - X0[:, :3], [2])):
+        np.testing.assert_allclose(np.linalg.norm(offsets, axis=1), 0.5)
+        other = [i for i in range(3) if i not in axes]
+        np.testing.assert_array_equal(offsets[:, other], 0.0)
+    assert np.sign(vert[:, 2] - X0[:, 2]).tolist() == np.sign(draws[:, 2]).tolist()
+    np.testing.assert_array_equal(flat[:, 3:], X0[:, 3:])
+
+
+def test_offsets_inside_the_ball_are_uniform_in_volume():
+    """Uniform in the ball of radius R: P(|d| <= r) = (r / R)^3, so the median is R / 2^(1/3)."""
+    from octoolbox.evaluation import position_offsets
+
+    d = position_offsets(20000, 0.5, np.random.default_rng(0), inside=True)
+    r = np.linalg.norm(d, axis=1)
+    assert r.max() <= 0.5
+    assert np.median(r) == pytest.approx(0.5 / 2 ** (1 / 3), rel=0.02)
+    assert np.abs(d.mean(0)).max() < 0.01  # no preferred direction
