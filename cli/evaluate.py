@@ -71,8 +71,11 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="'--perturb' / '--sweep'") from None
     log = None if quiet else (lambda line: click.echo(line, err=True))
-    result = evaluate_source(task, make, source, perturbations, trials, seed, sweep_spec, log)
+    partial = out / "evaluation.partial.json"
+    result = evaluate_source(task, make, source, perturbations, trials, seed, sweep_spec, log,
+                             partial=partial)
     write_json(out / "evaluation.json", result)
+    partial.unlink(missing_ok=True)
     if as_json:
         click.echo(json.dumps(result))
         return

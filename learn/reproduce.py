@@ -117,12 +117,23 @@ def evaluate_cells(
     trials: int,
     seed: int,
     log: Callable[[str], None] | None = None,
+    done: dict[str, dict[str, Any]] | None = None,
+    on_cell: Callable[[CellResult], None] | None = None,
 ) -> list[CellResult]:
-    """One :class:`CellResult` per perturbation, each ``trials`` seeded trials in one batch."""
+    """One :class:`CellResult` per perturbation, each ``trials`` seeded trials in one batch.
+
+    ``done`` maps labels to cells (``CellResult.as_dict``) finished earlier, which are
+    taken as they are; ``on_cell`` is called after every newly evaluated cell.
+    """
     from tqdm import tqdm
 
     cells = []
     for pert in perturbations:
+        if done and pert.label in done:
+            cells.append(CellResult.from_dict(done[pert.label]))
+            if log:
+                log(f"  {pert.label:<18} {cells[-1].success_rate:6.1f} %  (finished earlier)")
+            continue
         start = time.perf_counter()
         with tqdm(total=task.steps, desc=f"{task.name} {pert.label}", disable=log is None,
                   leave=False) as bar:
@@ -132,6 +143,8 @@ def evaluate_cells(
             seconds = time.perf_counter() - start
             log(f"  {pert.label:<18} {cell.success_rate:6.1f} %  ({seconds:.1f} s)")
         cells.append(cell)
+        if on_cell:
+            on_cell(cell)
     return cells
 
 
@@ -144,31 +157,69 @@ def evaluate_source(
     seed: int = 0,
     sweep: tuple[str, Sequence[float]] | None = None,
     log: Callable[[str], None] | None = None,
+    partial: Path | None = None,
 ) -> dict[str, Any]:
-    """The content of ``evaluation.json`` for one source on its task."""
+    """The content of ``evaluation.json`` for one source on its task.
+
+    With ``partial`` (a file path), every finished cell is written there atomically, and
+    cells already in it from an interrupted call with the same source, task, trials and
+    seed are not evaluated again; the caller removes it once the result is saved.
+    """
     start = time.perf_counter()
-    cells = evaluate_cells(task, make, perturbations, trials, seed, log)
+    header = {"plant": task.plant.name, "task": task.name, "source": source,
+              "trials": trials, "seed": seed}
+    saved: dict[str, Any] = {"cells": {}, "sweep": {}}
+    if partial is not None and partial.exists():
+        try:
+            earlier = json.loads(partial.read_text())
+        except (OSError, ValueError):
+            earlier = {}
+        if earlier.get("header") == json.loads(json.dumps(header)):
+            saved = {"cells": earlier.get("cells", {}), "sweep": earlier.get("sweep", {})}
+            if log:
+                log(f"resuming from {partial}: {len(saved['cells']) + len(saved['sweep'])} "
+                    "cells finished earlier")
+
+    def keeper(group: str) -> Callable[[CellResult], None] | None:
+        if partial is None:
+            return None
+
+        def keep(cell: CellResult) -> None:
+            saved[group][cell.label] = cell.as_dict()
+            write_json(partial, {"header": header, **saved})
+
+        return keep
+
+    cells = evaluate_cells(task, make, perturbations, trials, seed, log, saved["cells"],
+                           keeper("cells"))
     result: dict[str, Any] = {
-        "plant": task.plant.name, "task": task.name, "source": source, "trials": trials,
-        "seed": seed, "cells": [c.as_dict() for c in cells], "machine": machine_description(),
+        **header, "cells": [c.as_dict() for c in cells], "machine": machine_description(),
     }
     if sweep is not None:
         name, values = sweep
         perts = [Perturbation(f"{name}={v:g}", params={name: float(v)}) for v in values]
-        sweep_cells = evaluate_cells(task, make, perts, trials, seed, log)
+        sweep_cells = evaluate_cells(task, make, perts, trials, seed, log, saved["sweep"],
+                                     keeper("sweep"))
         result["sweep"] = {"name": name, "values": [float(v) for v in values],
                            "cells": [c.as_dict() for c in sweep_cells]}
     result["seconds"] = time.perf_counter() - start
     return result
 
 
-def _protocol_evaluation(task, make, source, trials, seed, log) -> dict[str, Any]:
+def write_protocol_evaluation(path: Path, task, make, source, trials, seed, log) -> None:
+    """Evaluate over the task's protocol perturbations (and sweep) into ``path``, resumably.
+
+    Finished cells are kept in ``evaluation.partial.json`` beside ``path`` until it is written.
+    """
     from octoolbox.perturbations import parse_sweep
 
     perts = parse_perturbations(",".join(PERTURBATIONS[task.name]), task.plant)
     spec = SWEEP_SPECS.get(task.name)
     sweep = parse_sweep(spec, task.plant) if spec else None
-    return evaluate_source(task, make, source, perts, trials, seed, sweep, log)
+    partial = path.parent / "evaluation.partial.json"
+    write_json(path, evaluate_source(task, make, source, perts, trials, seed, sweep, log,
+                                     partial=partial))
+    partial.unlink(missing_ok=True)
 
 
 def reproduce(
@@ -207,7 +258,7 @@ def reproduce(
         if not expert_file.exists():
             log(f"evaluating the {task_name} expert")
             task, make, source = expert_source(plant, task_name, seed=seed)
-            write_json(expert_file, _protocol_evaluation(task, make, source, trials, seed, log))
+            write_protocol_evaluation(expert_file, task, make, source, trials, seed, log)
         evaluations.append(load_evaluation(expert_file))
         for policy in policies:
             run_dir = out / "runs" / f"{task_name}-{policy}"
@@ -221,6 +272,6 @@ def reproduce(
             if not eval_file.exists():
                 log(f"evaluating {task_name} / {policy}")
                 task, make, source = run_source(run_dir)
-                write_json(eval_file, _protocol_evaluation(task, make, source, trials, seed, log))
+                write_protocol_evaluation(eval_file, task, make, source, trials, seed, log)
             evaluations.append(load_evaluation(eval_file))
     return write_report(evaluations, out / "report")

@@ -37,11 +37,23 @@ class CellResult:
     costs: tuple[float, ...]
 
     def as_dict(self) -> dict[str, Any]:
+        """Plain types (JSON): non-finite numbers as None."""
         d = dataclasses.asdict(self)
         d["costs"] = [c if np.isfinite(c) else None for c in self.costs]
         for k in ("cost_mean", "cost_std"):
             d[k] = None if not np.isfinite(d[k]) else d[k]
         return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> CellResult:
+        """The inverse of :meth:`as_dict` (None: ``inf`` for a cost, NaN for a statistic)."""
+        return cls(
+            label=d["label"], trials=int(d["trials"]), successes=int(d["successes"]),
+            success_rate=float(d["success_rate"]),
+            cost_mean=np.nan if d["cost_mean"] is None else float(d["cost_mean"]),
+            cost_std=np.nan if d["cost_std"] is None else float(d["cost_std"]),
+            costs=tuple(np.inf if c is None else float(c) for c in d["costs"]),
+        )
 
 
 def trial_seeds(seed: int, trials: int) -> np.ndarray:

@@ -61,3 +61,50 @@ def test_committed_reproduction_fills_the_table_or_says_not_run():
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")][2:]
         assert len(cells) == 6 and all(c for c in cells)
+
+
+class _Zero:
+    """A batch controller applying zero input (counts its constructions)."""
+
+    batched = True
+    built = 0
+
+    def __init__(self, nu):
+        self.nu = nu
+        _Zero.built += 1
+
+    def reset(self, seeds=None):
+        pass
+
+    def __call__(self, X, t=None):
+        return np.zeros((np.atleast_2d(X).shape[0], self.nu))
+
+
+def test_an_interrupted_evaluation_keeps_its_finished_cells_and_resumes(tmp_path):
+    """The first cell is written to the partial file; a rerun takes it from there (the factory
+    is not called for it) and gives the same result as an uninterrupted evaluation."""
+    from octoolbox.tasks import make_task
+
+    task = make_task("cartpole")
+    perts = parse_perturbations("baseline,sigma+0.9,M+0.2", task.plant)
+    source = {"kind": "test"}
+    partial = tmp_path / "evaluation.partial.json"
+    whole = evaluate_source(task, lambda n: _Zero(1), source, perts, 3, 5)
+
+    def dies_on_second(n):
+        if _Zero.built >= 1:
+            raise KeyboardInterrupt
+        return _Zero(1)
+
+    _Zero.built = 0
+    with pytest.raises(KeyboardInterrupt):
+        evaluate_source(task, dies_on_second, source, perts, 3, 5, partial=partial)
+    kept = json.loads(partial.read_text())
+    assert list(kept["cells"]) == ["baseline"]
+    _Zero.built = 0
+    again = evaluate_source(task, lambda n: _Zero(1), source, perts, 3, 5, partial=partial)
+    assert _Zero.built == 2  # baseline came from the partial file
+    assert again["cells"] == whole["cells"]
+    other = evaluate_source(task, lambda n: _Zero(1), source, perts, 3, 6, partial=partial)
+    assert _Zero.built == 5  # another seed: nothing reused
+    assert other["seed"] == 6
