@@ -194,15 +194,28 @@ def QuadraticCost(
     Parameters
     ----------
     Q : array_like, shape (nx, nx), or (nx,) for a diagonal
+        Symmetric positive semidefinite.
     R : array_like, shape (nu, nu), or (nu,)
+        Symmetric positive semidefinite. ``R = 0`` (no input cost) is allowed:
+        MPPI's sampling noise adds the control cost ``lambda Sigma^-1`` (``Sigma``
+        is checked positive definite) and iLQG regularizes a singular ``Q_uu``
+        (Levenberg-Marquardt); :class:`~octoolbox.controllers.LQR`, which takes
+        ``R`` itself, requires it positive definite.
     Qf : array_like, optional; defaults to ``Q``
+        Symmetric positive semidefinite.
     x_ref : array_like, shape (nx,), optional (zeros)
     u_ref : array_like, shape (nu,), optional (zeros)
+
+    Raises
+    ------
+    ValueError
+        A weight that is not square, symmetric or (semi)definite as stated; the
+        message names the matrix and its smallest eigenvalue.
     """
-    Q = square_matrix(Q, "Q")
-    R = square_matrix(R, "R")
+    Q = weight_matrix(Q, "Q")
+    R = weight_matrix(R, "R")
     nx, nu = Q.shape[0], R.shape[0]
-    Qf = Q if Qf is None else square_matrix(Qf, "Qf")
+    Qf = Q if Qf is None else weight_matrix(Qf, "Qf")
     if Qf.shape != Q.shape:
         raise ValueError(f"Qf must have shape {Q.shape}; got {Qf.shape}")
     xr = np.zeros(nx) if x_ref is None else as_vector(x_ref, "x_ref", nx)
@@ -220,6 +233,35 @@ def QuadraticCost(
         terminal=0.5 * ca.bilin(ca.DM(Qf), dx, dx),
         default_reference=np.concatenate([xr, ur]),
     )
+
+
+def weight_matrix(M: Any, name: str, definite: bool = False) -> np.ndarray:
+    """``M`` as a symmetric positive semidefinite (``definite``: positive definite) matrix.
+
+    A one-dimensional ``M`` is its diagonal. The test is on the smallest
+    eigenvalue ``e``: ``e > 0`` for definite, ``e >= -1e-12 max|M|`` otherwise.
+
+    Raises
+    ------
+    ValueError
+        Not square, not symmetric, or the smallest eigenvalue is too small; the
+        message names ``name`` and the eigenvalue.
+    """
+    M = square_matrix(M, name)
+    if not np.allclose(M, M.T, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(M).max(initial=0))):
+        raise ValueError(f"{name} must be symmetric; got {name} = {M.tolist()}")
+    smallest = float(np.linalg.eigvalsh(M).min()) if M.size else 0.0
+    if definite and not smallest > 0:
+        raise ValueError(
+            f"{name} must be positive definite; its smallest eigenvalue is {smallest:g} "
+            f"({name} = {M.tolist()})"
+        )
+    if not definite and smallest < -1e-12 * max(1.0, np.abs(M).max(initial=0)):
+        raise ValueError(
+            f"{name} must be positive semidefinite; its smallest eigenvalue is {smallest:g} "
+            f"({name} = {M.tolist()})"
+        )
+    return M
 
 
 def square_matrix(M: Any, name: str) -> np.ndarray:

@@ -9,7 +9,7 @@ so a perturbed plant (``with_params``) is only a new vector, never a rebuild.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar
 
 import numpy as np
@@ -22,11 +22,16 @@ class PlantParams:
     """Base class of plant parameters; subclasses add fields and checks.
 
     Fields are floats or tuples of floats. ``positive`` names the fields that
-    must be strictly positive, ``nonnegative`` those that may also be zero.
+    must be strictly positive, ``nonnegative`` those that may also be zero, and
+    ``bounds`` maps a field to its closed range ``(low, high)`` (``-inf``/``inf``
+    for an open side). Every value (each entry of a tuple field) is checked on
+    construction and so by ``replace`` and ``Plant.with_params``; a violation
+    raises ``ValueError`` naming the parameter, its value and the allowed range.
     """
 
     positive: ClassVar[tuple[str, ...]] = ()
     nonnegative: ClassVar[tuple[str, ...]] = ()
+    bounds: ClassVar[Mapping[str, tuple[float, float]]] = {}
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -50,6 +55,12 @@ class PlantParams:
                     check_positive(v, f"parameter {label!r}", allow_zero=True)
                 elif not np.isfinite(v):
                     raise ValueError(f"parameter {label!r} must be finite; got {v!r}")
+                if f.name in self.bounds:
+                    low, high = self.bounds[f.name]
+                    if not low <= v <= high:
+                        raise ValueError(
+                            f"parameter {label!r} must be in [{low:g}, {high:g}]; got {v!r}"
+                        )
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -91,16 +102,51 @@ class PlantParams:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
-def params_from_mapping(values: Mapping[str, float], class_name: str = "Params") -> PlantParams:
+def params_from_mapping(
+    values: Mapping[str, float],
+    class_name: str = "Params",
+    positive: Iterable[str] = (),
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+) -> PlantParams:
     """Build a frozen ``PlantParams`` subclass with one float field per entry.
 
     Used by ``Plant.from_expressions`` when the user gives parameters as a dict.
+    ``positive`` names parameters that must be > 0 and ``bounds`` gives closed
+    ranges ``{name: (low, high)}``; both are checked now and on every
+    ``replace``.
+
+    Raises
+    ------
+    ValueError
+        A name that is not an identifier; ``positive`` or ``bounds`` naming an
+        unknown parameter; a range with ``low > high``; a value outside its range.
     """
     names = list(values)
     for n in names:
         if not n.isidentifier():
             raise ValueError(f"parameter name {n!r} must be a Python identifier")
+    positive = tuple(positive)
+    checked: dict[str, tuple[float, float]] = {}
+    for n, bound in dict(bounds or {}).items():
+        try:
+            low, high = (float(b) for b in bound)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"bounds[{n!r}] must be a pair (low, high); got {bound!r}") from exc
+        if np.isnan(low) or np.isnan(high) or low > high:
+            raise ValueError(f"bounds[{n!r}] must satisfy low <= high; got {bound!r}")
+        checked[n] = (low, high)
+    for label, given in (("positive", positive), ("bounds", tuple(checked))):
+        unknown = [n for n in given if n not in names]
+        if unknown:
+            raise ValueError(
+                f"{label} names unknown parameter {unknown[0]!r}; parameters: "
+                f"{', '.join(names) or '(none)'}"
+            )
     cls = dataclasses.make_dataclass(
-        class_name, [(n, float) for n in names], bases=(PlantParams,), frozen=True
+        class_name,
+        [(n, float) for n in names],
+        bases=(PlantParams,),
+        frozen=True,
+        namespace={"positive": positive, "bounds": checked},
     )
     return cls(**{n: values[n] for n in names})

@@ -47,6 +47,12 @@ class Plant:
     periodic_states : sequence of int
         Indices of angle states that matter only modulo ``2 pi`` (the cart-pole's
         ``theta``); learned policies encode them as ``(sin, cos)``.
+    state_bound : array_like, shape (nx,), optional
+        The plant's domain: the largest ``|x_i|`` [state units] the model is
+        meant for (``inf`` for no bound; default none). A simulation whose
+        state leaves it, becomes non-finite or exceeds
+        :data:`octoolbox.simulation.DIVERGENCE_LIMIT` is stopped and flagged
+        ``diverged`` with the reason.
     """
 
     def __init__(
@@ -62,6 +68,7 @@ class Plant:
         u_max: Any = None,
         name: str = "plant",
         periodic_states: Sequence[int] = (),
+        state_bound: Any = None,
         _cache: dict | None = None,
     ) -> None:
         if not isinstance(f, ca.Function) or f.n_in() != 3 or f.n_out() != 1:
@@ -96,6 +103,16 @@ class Plant:
         if any(i < 0 or i >= self.nx for i in periodic):
             raise ValueError(f"periodic_states must be indices in [0, {self.nx}); got {periodic}")
         self.periodic_states = periodic
+        bound = np.full(self.nx, np.inf) if state_bound is None else state_bound
+        try:
+            bound = np.broadcast_to(np.asarray(bound, float), (self.nx,)).copy()
+        except ValueError as exc:
+            raise ValueError(
+                f"state_bound must be a scalar or have shape ({self.nx},); got {state_bound!r}"
+            ) from exc
+        if np.any(np.isnan(bound)) or np.any(bound <= 0):
+            raise ValueError(f"state_bound must be > 0 (inf for none); got {state_bound!r}")
+        self.state_bound = bound
         # CasADi functions depend on p only symbolically, so perturbed copies share them.
         self._cache: dict = {} if _cache is None else _cache
 
@@ -104,11 +121,13 @@ class Plant:
     def from_expressions(
         cls,
         *,
-        x: ca.SX,
-        u: ca.SX,
-        xdot: ca.SX,
-        p: ca.SX | None = None,
+        x: ca.SX | Sequence[ca.SX],
+        u: ca.SX | Sequence[ca.SX],
+        xdot: ca.SX | Sequence[Any],
+        p: ca.SX | Sequence[ca.SX] | None = None,
         params: PlantParams | Mapping[str, float] | None = None,
+        positive: Sequence[str] = (),
+        bounds: Mapping[str, tuple[float, float]] | None = None,
         state_names: Sequence[str] | None = None,
         input_names: Sequence[str] | None = None,
         state_units: Sequence[str] | None = None,
@@ -117,27 +136,76 @@ class Plant:
         u_max: Any = None,
         name: str = "custom",
         periodic_states: Sequence[int] = (),
+        state_bound: Any = None,
     ) -> Plant:
         """Build a plant from CasADi symbols ``x, u, p`` and the expression ``xdot``.
 
-        ``params`` is a :class:`PlantParams` or a ``{name: value}`` dict with
-        one scalar per entry of ``p`` (in order). Without ``p`` the plant has
-        no parameters.
+        Parameters
+        ----------
+        x, u, p : casadi.SX or MX column of symbols, or a list of scalar symbols
+            State, input and parameter symbols (a list is stacked with
+            ``vertcat``). Without ``p`` the plant has no parameters.
+        xdot : casadi expression or list of scalar expressions
+            ``nx`` time derivatives in terms of ``x, u, p`` only.
+        params : PlantParams or dict
+            A :class:`PlantParams`, or ``{name: value}`` with one scalar per entry
+            of ``p`` (in order).
+        positive : sequence of str
+            Parameters (of a dict ``params``) that must be > 0, e.g. masses and
+            lengths.
+        bounds : dict, optional
+            ``{name: (low, high)}`` closed ranges of parameters of a dict ``params``.
+        state_bound : array_like, shape (nx,), optional
+            The plant's domain (see :class:`Plant`).
+
+        The remaining arguments are those of :class:`Plant`. ``positive`` and
+        ``bounds`` are checked now and by every :meth:`with_params`.
+
+        Raises
+        ------
+        TypeError
+            ``x``, ``u`` or ``p`` is not a column of CasADi symbols (e.g. an
+            expression such as ``2 * x``, or a numpy array), or ``xdot`` is not an
+            expression.
+        ValueError
+            ``xdot`` has the wrong size or depends on a symbol that is not in
+            ``x, u, p``; a parameter value is outside its declared range;
+            ``positive``/``bounds`` are given with a ``PlantParams`` instance or
+            name unknown parameters.
         """
-        for label, sym in (("x", x), ("u", u)):
-            if not isinstance(sym, (ca.SX, ca.MX)) or not sym.is_column():
-                raise TypeError(f"{label} must be a CasADi column symbol; got {type(sym).__name__}")
-        if p is None:
-            p = type(x).sym("p", 0)
+        x = _symbols(x, "x")
+        u = _symbols(u, "u", type(x))
+        p = type(x).sym("p", 0) if p is None else _symbols(p, "p", type(x))
         if params is None:
             if p.numel() != 0:
                 raise ValueError(f"p has {p.numel()} entries, so params must give their values")
             params = params_from_mapping({})
-        elif not isinstance(params, PlantParams):
-            params = params_from_mapping(dict(params), f"{name.title()}Params")
+        elif isinstance(params, PlantParams):
+            if positive or bounds:
+                raise ValueError(
+                    "positive and bounds apply to a dict of params; a PlantParams subclass "
+                    "declares its checks as the class attributes positive and bounds"
+                )
+        else:
+            params = params_from_mapping(
+                dict(params), f"{name.title()}Params", positive=positive, bounds=bounds
+            )
+        xdot = _expression(xdot, type(x))
         if xdot.shape != (x.numel(), 1) and xdot.shape != (1, x.numel()):
             raise ValueError(f"xdot must have {x.numel()} entries like x; got shape {xdot.shape}")
-        f = ca.Function(name, [x, u, p], [ca.vec(xdot)], ["x", "u", "p"], ["xdot"])
+        free = _free_symbols(xdot, [x, u, p])
+        if free:
+            raise ValueError(
+                f"xdot depends on {', '.join(free)}, which are not in x, u or p; pass every "
+                "symbol of the model as a state, an input or a parameter"
+            )
+        try:
+            f = ca.Function(name, [x, u, p], [ca.vec(xdot)], ["x", "u", "p"], ["xdot"])
+        except RuntimeError as exc:
+            detail = str(exc).strip().splitlines()[-1]
+            raise ValueError(
+                f"cannot build the plant {name!r} from x, u, p, xdot: {detail}"
+            ) from None
         return cls(
             f,
             params,
@@ -149,13 +217,20 @@ class Plant:
             u_max=u_max,
             name=name,
             periodic_states=periodic_states,
+            state_bound=state_bound,
         )
 
     def with_params(self, **changes: Any) -> Plant:
         """A copy with some parameters changed (no CasADi rebuild).
 
-        Unknown names and invalid values (zero or negative masses and lengths)
-        raise ``ValueError``.
+        Raises
+        ------
+        ValueError
+            An unknown name, or a value that the parameter record's checks reject
+            (``positive``, ``nonnegative``, ``bounds``: for the built-in plants zero
+            or negative masses and lengths; for a ``from_expressions`` plant what
+            its ``positive`` and ``bounds`` declare). The message names the
+            parameter, the value and the allowed range.
         """
         new = self.params.replace(**changes)
         return self._with_param_record(new)
@@ -172,6 +247,7 @@ class Plant:
             u_max=self.u_max,
             name=self.name,
             periodic_states=self.periodic_states,
+            state_bound=self.state_bound,
             _cache=self._cache,
         )
 
@@ -384,6 +460,63 @@ def jacobian_of(fn: ca.Function, name_x: str, name_u: str, keep_value: bool = Fa
         outs.insert(0, out)
         names.insert(0, fn.name_out(0))
     return ca.Function(f"{fn.name()}_jac", [x, u, p], outs, ["x", "u", "p"], names)
+
+
+def _symbols(value: Any, label: str, kind: type | None = None) -> Any:
+    """``value`` as a CasADi column of purely symbolic entries (a list is stacked)."""
+    if isinstance(value, (list, tuple)):
+        if not all(isinstance(v, (ca.SX, ca.MX)) for v in value):
+            kinds = sorted({type(v).__name__ for v in value})
+            raise TypeError(
+                f"{label} must be a CasADi symbol column or a list of CasADi symbols; got a "
+                f"list of {', '.join(kinds)}"
+            )
+        value = ca.vertcat(*value) if value else ca.SX(0, 1)
+    if not isinstance(value, (ca.SX, ca.MX)):
+        raise TypeError(
+            f"{label} must be a CasADi symbol column such as ca.SX.sym({label!r}, n); got "
+            f"{type(value).__name__}"
+        )
+    if kind is not None and not isinstance(value, kind):
+        raise TypeError(
+            f"{label} is a casadi.{type(value).__name__} but x is a casadi.{kind.__name__}; "
+            "use one symbol type for x, u and p"
+        )
+    if not value.is_column():
+        raise TypeError(f"{label} must be a column (n, 1) of symbols; got shape {value.shape}")
+    if value.numel() and not value.is_valid_input():
+        raise TypeError(
+            f"{label} must consist of plain symbols (ca.SX.sym), not expressions of them; "
+            f"got {label} = {value}"
+        )
+    return value
+
+
+def _expression(value: Any, kind: type) -> Any:
+    """``xdot`` as a CasADi expression of ``kind`` (a list of scalars is stacked)."""
+    if isinstance(value, (list, tuple)):
+        try:
+            value = ca.vertcat(*(kind(v) if isinstance(v, (int, float)) else v for v in value))
+        except (NotImplementedError, TypeError, RuntimeError) as exc:
+            raise TypeError(
+                "xdot as a list must hold scalar CasADi expressions or numbers; got "
+                f"{', '.join(sorted({type(v).__name__ for v in value}))}"
+            ) from exc
+    elif isinstance(value, np.ndarray) and value.dtype == object:
+        return _expression(list(value.reshape(-1)), kind)
+    if not isinstance(value, (ca.SX, ca.MX, ca.DM)):
+        raise TypeError(
+            f"xdot must be a CasADi expression or a list of them; got {type(value).__name__}"
+        )
+    return kind(value) if isinstance(value, ca.DM) else value
+
+
+def _free_symbols(expr: Any, inputs: Sequence[Any]) -> list[str]:
+    """Names of the symbols of ``expr`` that are in none of ``inputs``."""
+    if not isinstance(expr, ca.SX):
+        return []  # MX: CasADi itself names free variables
+    known = {str(s) for inp in inputs for s in ca.symvar(inp)}
+    return sorted({str(s) for s in ca.symvar(expr)} - known)
 
 
 def _label(name: str, unit: str) -> str:

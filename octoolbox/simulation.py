@@ -3,13 +3,18 @@
 The simulated ("true") plant may differ from the controller's model: pass a
 perturbed plant, or per-trial parameter vectors to :func:`simulate_batch`.
 Applied controls get additive Gaussian noise and are then clamped to the
-plant's bounds. A trial whose state becomes non-finite or exceeds
-``DIVERGENCE_LIMIT`` in magnitude is stopped and flagged ``diverged``; its
-remaining states are NaN, and the rest of the batch goes on.
+plant's bounds. A trial whose state becomes non-finite, exceeds
+``DIVERGENCE_LIMIT`` in magnitude or leaves the plant's domain
+(``|x_i| <= plant.state_bound[i]``) is stopped and flagged ``diverged``, with
+the reason in ``diverged_reason``; its remaining states are NaN, and the rest
+of the batch goes on.
 
 Controllers follow the protocol ``reset(seed=None)`` and ``__call__(x, t) -> u``
 with ``x (nx,)``, absolute time ``t`` [s] and ``u (nu,)``. A batch controller
-has ``batched = True`` and maps ``X (B, nx), t (B,) -> U (B, nu)``.
+has ``batched = True`` and maps ``X (B, nx), t (B,) -> U (B, nu)``. A
+controller built on a sampled model has a ``dt`` attribute [s] (``MPC``,
+``ILQG``, ``MPPI``, a discrete ``LQR``); simulating it at another ``dt``
+raises ``ValueError`` naming both.
 """
 
 from __future__ import annotations
@@ -53,7 +58,12 @@ class Trajectory:
     solve_time : ndarray, shape (T,)
         Wall time of each controller call [s].
     diverged : bool
-        The state became non-finite or exceeded the divergence limit.
+        The state became non-finite, exceeded the divergence limit or left the
+        plant's domain (``plant.state_bound``), or the controller returned a
+        non-finite input.
+    diverged_reason : str
+        Why the run was stopped (which signal, its value, the bound, the time);
+        ``""`` when it was not.
     """
 
     times: np.ndarray
@@ -61,6 +71,7 @@ class Trajectory:
     inputs: np.ndarray
     solve_time: np.ndarray
     diverged: bool = False
+    diverged_reason: str = ""
 
     def __post_init__(self) -> None:
         T = self.inputs.shape[0]
@@ -83,8 +94,11 @@ class Trajectory:
     @classmethod
     def load(cls, path: str | os.PathLike) -> Trajectory:
         """Read a trajectory saved by :meth:`save`."""
-        data = load_npz(path, [f.name for f in dataclasses.fields(cls)])
-        return cls(**{k: (bool(v) if k == "diverged" else v) for k, v in data.items()})
+        data = load_npz(path, _REQUIRED, optional=("diverged_reason",))
+        data["diverged"] = bool(data["diverged"])
+        if "diverged_reason" in data:
+            data["diverged_reason"] = str(data["diverged_reason"])
+        return cls(**data)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,7 +107,8 @@ class TrajectoryBatch:
 
     ``times (B, T+1)``, ``states (B, T+1, nx)``, ``inputs (B, T, nu)``,
     ``solve_time (B, T)`` (a batch controller's step time is shared by its
-    trials), ``diverged (B,)``.
+    trials), ``diverged (B,)``, ``diverged_reason (B,)`` (str, ``""`` when
+    not diverged).
     """
 
     times: np.ndarray
@@ -101,6 +116,11 @@ class TrajectoryBatch:
     inputs: np.ndarray
     solve_time: np.ndarray
     diverged: np.ndarray
+    diverged_reason: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.diverged_reason is None:
+            object.__setattr__(self, "diverged_reason", np.full(len(self), "", dtype=str))
 
     def __len__(self) -> int:
         return int(self.states.shape[0])
@@ -108,7 +128,7 @@ class TrajectoryBatch:
     def __getitem__(self, i: int) -> Trajectory:
         return Trajectory(
             self.times[i], self.states[i], self.inputs[i], self.solve_time[i],
-            bool(self.diverged[i]),
+            bool(self.diverged[i]), str(self.diverged_reason[i]),
         )
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -117,7 +137,10 @@ class TrajectoryBatch:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> TrajectoryBatch:
-        return cls(**load_npz(path, [f.name for f in dataclasses.fields(cls)]))
+        return cls(**load_npz(path, _REQUIRED, optional=("diverged_reason",)))
+
+
+_REQUIRED = ("times", "states", "inputs", "solve_time", "diverged")
 
 
 def save_npz(path: str | os.PathLike, **arrays: Any) -> Path:
@@ -137,8 +160,11 @@ def save_npz(path: str | os.PathLike, **arrays: Any) -> Path:
     return path
 
 
-def load_npz(path: str | os.PathLike, keys: Sequence[str]) -> dict[str, np.ndarray]:
-    """Load ``keys`` from an ``.npz`` file with clear errors for missing files or keys."""
+def load_npz(
+    path: str | os.PathLike, keys: Sequence[str], optional: Sequence[str] = ()
+) -> dict[str, np.ndarray]:
+    """Load ``keys`` (and those of ``optional`` that are present) from an ``.npz`` file,
+    with clear errors for missing files or keys."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"trajectory file {str(path)!r} does not exist")
@@ -146,7 +172,7 @@ def load_npz(path: str | os.PathLike, keys: Sequence[str]) -> dict[str, np.ndarr
         missing = [k for k in keys if k not in data.files]
         if missing:
             raise ValueError(f"{str(path)!r} is not a trajectory file: missing {missing}")
-        return {k: data[k] for k in keys}
+        return {k: data[k] for k in (*keys, *optional) if k in data.files}
 
 
 def _noise_std(noise_std: Any, nu: int) -> np.ndarray:
@@ -162,10 +188,50 @@ def _check_steps(steps: Any) -> int:
     return int(steps)
 
 
-def _diverged(x: np.ndarray) -> np.ndarray:
-    """Rows of ``x (B, nx)`` that are non-finite or beyond the divergence limit."""
+def _diverged(x: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """Rows of ``x (B, nx)`` that are non-finite, beyond the divergence limit or outside
+    the domain ``|x_i| <= bound[i]``."""
     with np.errstate(invalid="ignore"):
-        return ~np.all(np.isfinite(x) & (np.abs(x) < DIVERGENCE_LIMIT), axis=-1)
+        inside = np.isfinite(x) & (np.abs(x) < DIVERGENCE_LIMIT) & (np.abs(x) <= bound)
+        return ~np.all(inside, axis=-1)
+
+
+def divergence_reason(plant: Plant, x: np.ndarray, t: float) -> str:
+    """Why the state ``x (nx,)`` reached at time ``t`` [s] stops a run (``""`` if it does not)."""
+    with np.errstate(invalid="ignore"):
+        for i, v in enumerate(np.asarray(x, float)):
+            name, unit = plant.state_names[i], plant.state_units[i]
+            unit = f" {unit}" if unit else ""
+            if not np.isfinite(v):
+                return f"state {name} became {v} at t = {t:.3f} s"
+            if abs(v) >= DIVERGENCE_LIMIT:
+                return (f"state {name} = {v:.4g}{unit} exceeded the divergence limit "
+                        f"{DIVERGENCE_LIMIT:g} at t = {t:.3f} s")
+            if abs(v) > plant.state_bound[i]:
+                return (f"state {name} = {v:.4g}{unit} left the plant's domain "
+                        f"|{name}| <= {plant.state_bound[i]:g}{unit} at t = {t:.3f} s")
+    return ""
+
+
+def _input_reason(u: np.ndarray, t: float) -> str:
+    return f"the controller returned a non-finite input u = {u} at t = {t:.3f} s"
+
+
+def check_controller_dt(controller: Any, dt: float) -> None:
+    """Raise ``ValueError`` if ``controller`` was built for a sampling interval other than ``dt``.
+
+    A controller states its interval [s] as ``controller.dt`` (``None`` or absent:
+    any interval, e.g. a continuous-time LQR). Relative tolerance 1e-9.
+    """
+    built = getattr(controller, "dt", None)
+    if built is None:
+        return
+    if not np.isclose(float(built), dt, rtol=1e-9, atol=0.0):
+        raise ValueError(
+            f"the controller was built for dt = {float(built):g} s but is simulated at "
+            f"dt = {dt:g} s; build it on plant.discretize({dt:g}) (or simulate at "
+            f"dt = {float(built):g})"
+        )
 
 
 def simulate(
@@ -207,6 +273,7 @@ def simulate(
     x0 = plant.check_state(x0, "x0")
     steps = _check_steps(steps)
     dt = check_positive(dt, "dt")
+    check_controller_dt(controller, dt)
     std = _noise_std(noise_std, plant.nu)
     rng = np.random.default_rng(rng)
     F = plant.discretize(dt, method, substeps).F
@@ -216,7 +283,7 @@ def simulate(
     solve = np.zeros(steps)
     times = t0 + dt * np.arange(steps + 1)
     X[0] = x0
-    diverged = False
+    reason = ""
     for k in range(steps):
         start = time.perf_counter()
         u = np.asarray(controller(X[k].copy(), float(times[k])), float).reshape(-1)
@@ -227,12 +294,15 @@ def simulate(
             u = u + std * rng.standard_normal(plant.nu)
         U[k] = plant.clip_input(u)
         x_next = np.asarray(F(X[k], U[k], p)).reshape(-1)
-        if not np.isfinite(u).all() or _diverged(x_next[None])[0]:
-            diverged = True
+        if not np.isfinite(u).all():
+            reason = _input_reason(u, float(times[k]))
+        elif _diverged(x_next[None], plant.state_bound)[0]:
+            reason = divergence_reason(plant, x_next, float(times[k + 1]))
+        if reason:
             solve[k + 1 :] = np.nan
             break
         X[k + 1] = x_next
-    return Trajectory(times, X, U, solve, diverged)
+    return Trajectory(times, X, U, solve, bool(reason), reason)
 
 
 def simulate_batch(
@@ -292,6 +362,10 @@ def simulate_batch(
         controllers = list(controller)
         if len(controllers) != B:
             raise ValueError(f"need {B} controllers (one per trial); got {len(controllers)}")
+        for c in controllers:
+            check_controller_dt(c, dt)
+    else:
+        check_controller_dt(controller, dt)
     seeds = list(range(B)) if seeds is None else list(seeds)
     if len(seeds) != B:
         raise ValueError(f"seeds must have {B} entries; got {len(seeds)}")
@@ -304,6 +378,7 @@ def simulate_batch(
     times = T0[:, None] + dt * np.arange(steps + 1)[None, :]
     X[:, 0] = X0
     alive = np.ones(B, bool)
+    reasons = np.full(B, "", dtype=object)
     for k in range(steps):
         idx = np.flatnonzero(alive)
         if idx.size == 0:
@@ -330,16 +405,21 @@ def simulate_batch(
         if std.any():
             uk = uk + std * np.stack([rngs[i].standard_normal(plant.nu) for i in idx])
         bad_u = ~np.all(np.isfinite(uk), axis=1)
+        raw_u = uk
         uk = plant.clip_input(np.where(bad_u[:, None], 0.0, uk))
         U[idx, k] = uk
         (x_next,) = step(xk, uk, P[idx])
         x_next = np.asarray(x_next)
-        bad = _diverged(x_next) | bad_u
+        bad = _diverged(x_next, plant.state_bound) | bad_u
         X[idx[~bad], k + 1] = x_next[~bad]
         alive[idx[bad]] = False
+        for j in np.flatnonzero(bad):
+            i = idx[j]
+            reasons[i] = (_input_reason(raw_u[j], float(times[i, k])) if bad_u[j] else
+                          divergence_reason(plant, x_next[j], float(times[i, k + 1])))
         if progress is not None:
             progress(1)
-    return TrajectoryBatch(times, X, U, solve, ~alive)
+    return TrajectoryBatch(times, X, U, solve, ~alive, reasons.astype(str))
 
 
 def _last_finite(X: np.ndarray, k: int) -> np.ndarray:

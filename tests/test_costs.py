@@ -76,3 +76,15 @@ def test_cost_bad_input():
         QuadraticCost([1.0, 1.0], [1.0], x_ref=[1.0])
     with pytest.raises(ValueError, match="reference"):
         QuadraticCost([1.0], [1.0]).total(np.zeros((3, 1)), np.zeros((2, 1)), np.zeros((2, 2)))
+
+
+def test_quadratic_cost_weights_are_checked():
+    with pytest.raises(ValueError, match="R must be positive semidefinite; its smallest "
+                                         "eigenvalue is -2"):
+        QuadraticCost([1.0, 1.0], [-2.0])
+    with pytest.raises(ValueError, match="Qf must be positive semidefinite; its smallest "
+                                         "eigenvalue is -1"):
+        QuadraticCost([1.0, 1.0], [1.0], Qf=[1.0, -1.0])
+    with pytest.raises(ValueError, match="Q must be symmetric"):
+        QuadraticCost([[1.0, 1.0], [0.0, 1.0]], [1.0])
+    QuadraticCost([1.0, 0.0], [0.0])  # semidefinite weights are allowed (MPPI, iLQG)

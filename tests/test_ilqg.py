@@ -335,3 +335,15 @@ def test_compiled_functions_are_cached_on_disk(tmp_path, monkeypatch):
     # flags the compiler rejects fall back to the portable ones
     third = oc.compile_function(fn, "jit", flags=("-fno-such-flag-octoolbox",))
     assert third.native and third.path != first.path
+
+
+def test_ilqg_mpc_at_another_dt_is_refused():
+    from octoolbox.controllers.base import MPC
+    from octoolbox.simulation import simulate
+    from octoolbox.tasks import make_task
+
+    task = make_task("quad")
+    mpc = MPC(ILQG(task.plant.discretize(0.1), task.cost, 5), reference=task.reference)
+    assert mpc.dt == 0.1
+    with pytest.raises(ValueError, match="built for dt = 0.1 s but is simulated at dt = 0.02"):
+        simulate(task.plant, mpc, task.nominal_x0, 3, 0.02)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import control
 import numpy as np
 import pytest
 
+from octoolbox import Plant
 from octoolbox.controllers.lqr import LQR
 from octoolbox.plants import CartPole, Quadcopter
 from octoolbox.plants.quadcopter import hover_state
@@ -70,3 +72,47 @@ def test_control_is_clipped_and_inputs_validated():
         lqr(np.zeros(3))
     with pytest.raises(ValueError, match=r"Q must be \(4, 4\)"):
         LQR(CartPole(), np.eye(3), [1.0], np.zeros(4), [0.0], 0.05)
+
+
+# ------------------------------------------------------------- checked problems (issue 13)
+def test_non_equilibrium_names_xdot_and_the_hover_thrust():
+    plant = Quadcopter(mass=1.2)
+    with pytest.raises(ValueError, match="is not an equilibrium") as info:
+        LQR(plant, np.ones(12), np.ones(4), hover_state(), np.zeros(4), dt=QUAD_DT)
+    message = str(info.value)
+    assert "-9.81" in message and "vzdot" in message
+    hover = 1.2 * 9.81 / 4  # m g / 4, by hand
+    suggested = message.split("; u_eq = [")[1].split("]")[0]
+    np.testing.assert_allclose(np.array(suggested.split(), float), hover, rtol=1e-6)
+    # the suggested input is accepted
+    assert LQR(plant, np.ones(12), np.ones(4), hover_state(), np.full(4, hover), dt=QUAD_DT).stable
+
+
+def test_unstabilizable_pair_is_refused_by_pbh_test():
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u", 1)
+    # x0' = x0 is unstable and no input reaches it; x1' = u is controllable
+    plant = Plant.from_expressions(x=x, u=u, xdot=ca.vertcat(x[0], u[0]),
+                                   state_names=("drift", "speed"))
+    for dt in (None, 0.1):
+        with pytest.raises(ValueError, match="not stabilizable.*'drift'"):
+            LQR(plant, np.ones(2), np.ones(1), np.zeros(2), np.zeros(1), dt=dt)
+    stable = Plant.from_expressions(x=x, u=u, xdot=ca.vertcat(-x[0], u[0]))  # stabilizable
+    assert LQR(stable, np.ones(2), np.ones(1), np.zeros(2), np.zeros(1), dt=0.1).stable
+
+
+@pytest.mark.parametrize(
+    "Q, R, words",
+    [
+        (np.ones(12), np.zeros(4), "R must be positive definite; its smallest eigenvalue is 0"),
+        (np.ones(12), [1, 1, 1, -1], "R must be positive definite; its smallest eigenvalue is -1"),
+        (-np.ones(12), np.ones(4), "Q must be positive semidefinite; its smallest eigenvalue"),
+        (np.ones(12), [[1, 2, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+         "R must be symmetric"),
+    ],
+)
+def test_weights_are_checked(Q, R, words):
+    plant = Quadcopter()
+    u = np.full(4, plant.params.hover_thrust)
+    with pytest.raises(ValueError, match=words):
+        LQR(plant, Q, R, hover_state(), u, dt=QUAD_DT)

@@ -255,3 +255,75 @@ def test_bad_input_names_argument_allowed_and_given(call, words):
         call()
     for w in words:
         assert w in str(info.value), (w, str(info.value))
+
+
+# ------------------------------------------------------------- user-plant checks (issue 13)
+def _pendulum_symbols():
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u", 1)
+    p = ca.SX.sym("p", 2)  # mass [kg], arm [m]
+    xdot = ca.vertcat(x[1], -9.81 / p[1] * ca.sin(x[0]) + u[0] / (p[0] * p[1] ** 2))
+    return x, u, p, xdot
+
+
+def test_declared_parameter_checks_apply_to_construction_and_with_params():
+    x, u, p, xdot = _pendulum_symbols()
+    kwargs = dict(x=x, u=u, p=p, xdot=xdot, positive=["mass"], bounds={"arm": (0.1, 2.0)})
+    with pytest.raises(ValueError, match=r"parameter 'mass' must be a finite number > 0; got -1"):
+        Plant.from_expressions(params={"mass": -1.0, "arm": 0.5}, **kwargs)
+    plant = Plant.from_expressions(params={"mass": 1.0, "arm": 0.5}, **kwargs)
+    with pytest.raises(ValueError, match=r"parameter 'arm' must be in \[0.1, 2\]; got 0.0"):
+        plant.with_params(arm=0.0)
+    with pytest.raises(ValueError, match="'mass'.*> 0; got 0"):
+        plant.with_params(mass=0.0)
+    assert plant.with_params(arm=1.5).params.arm == 1.5
+    with pytest.raises(ValueError, match="positive names unknown parameter 'length'"):
+        Plant.from_expressions(x=x, u=u, p=p, xdot=xdot, params={"mass": 1.0, "arm": 0.5},
+                               positive=["length"])
+    with pytest.raises(ValueError, match=r"bounds\['arm'\] must satisfy low <= high"):
+        Plant.from_expressions(x=x, u=u, p=p, xdot=xdot, params={"mass": 1.0, "arm": 0.5},
+                               bounds={"arm": (2.0, 1.0)})
+
+
+def test_lists_of_symbols_and_expressions_are_stacked():
+    x, u, p, xdot = _pendulum_symbols()
+    ref = Plant.from_expressions(x=x, u=u, p=p, xdot=xdot, params={"mass": 1.0, "arm": 0.5})
+    listed = Plant.from_expressions(
+        x=[x[0], x[1]], u=[u[0]], p=[p[0], p[1]], xdot=[xdot[0], xdot[1]],
+        params={"mass": 1.0, "arm": 0.5},
+    )
+    z, v = np.array([0.3, -0.2]), np.array([0.7])
+    expected = [-0.2, -9.81 / 0.5 * np.sin(0.3) + 0.7 / 0.25]  # by hand
+    np.testing.assert_allclose(listed.dynamics(z, v), expected, rtol=1e-12)
+    np.testing.assert_allclose(ref.dynamics(z, v), expected, rtol=1e-12)
+    constant = Plant.from_expressions(x=x, u=u, xdot=[x[1], 0])  # a number in the list
+    np.testing.assert_allclose(constant.dynamics(z, v), [-0.2, 0.0])
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (dict(x=2 * ca.SX.sym("x", 2)), "x must consist of plain symbols"),
+        (dict(x=np.zeros(2)), "x must be a CasADi symbol column"),
+        (dict(u=[1.0]), "u must be a CasADi symbol column or a list of CasADi symbols"),
+        (dict(x=ca.MX.sym("x", 2)), "u is a casadi.SX but x is a casadi.MX"),
+        (dict(xdot="x'"), "xdot must be a CasADi expression"),
+        (dict(xdot=[ca.SX.sym("y"), 0.0]), "xdot depends on y, which are not in x, u or p"),
+        (dict(xdot=[0.0, 0.0, 0.0]), "xdot must have 2 entries"),
+    ],
+)
+def test_from_expressions_bad_arguments_name_the_argument(change, words):
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    kwargs = dict(x=x, u=u, xdot=ca.vertcat(x[1], u[0]))
+    kwargs.update(change)
+    with pytest.raises((TypeError, ValueError), match=words):
+        Plant.from_expressions(**kwargs)
+
+
+def test_state_bound_is_validated_and_kept_by_with_params():
+    q = Quadcopter()
+    assert q.state_bound[2] == 100.0 and np.isinf(q.state_bound[3])
+    assert q.with_params(mass=1.2).state_bound[2] == 100.0
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    with pytest.raises(ValueError, match="state_bound must be > 0"):
+        Plant.from_expressions(x=x, u=u, xdot=ca.vertcat(x[1], u[0]), state_bound=[1.0, 0.0])

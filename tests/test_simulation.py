@@ -128,3 +128,56 @@ def test_simulate_bad_input(kwargs, words):
                  args.pop("dt"), **args)
     for w in words:
         assert w in str(info.value)
+
+
+# ------------------------------------------------------------- domain and dt (issue 13)
+class _Hold:
+    """Constant input; stateless."""
+
+    def __init__(self, u, dt=None):
+        self.u = np.asarray(u, float)
+        self.dt = dt
+
+    def reset(self, seed=None):
+        pass
+
+    def __call__(self, x, t):
+        return self.u
+
+
+def test_a_fall_out_of_the_domain_is_flagged_with_its_reason():
+    q = Quadcopter()
+    # Free fall with the rotors off: z(t) = 1 - g t^2 / 2 leaves |z| <= 100 m when
+    # t > sqrt(2 * 101 / g) = 4.538 s (by hand); the state bound stops the run there.
+    traj = simulate(q, _Hold(np.zeros(4)), np.r_[0, 0, 1.0, np.zeros(9)], 750, 0.02)
+    assert traj.diverged
+    t_exit = np.sqrt(2 * 101 / 9.81)
+    assert "state z" in traj.diverged_reason and "|z| <= 100 m" in traj.diverged_reason
+    stopped = float(traj.diverged_reason.split("t = ")[1].split(" s")[0])
+    assert abs(stopped - t_exit) <= 0.02 + 1e-9
+    finite = traj.states[np.all(np.isfinite(traj.states), axis=1)]
+    assert np.all(np.abs(finite[:, 2]) <= 100)
+    batch = simulate_batch(q, [_Hold(np.zeros(4)), _Hold(np.full(4, q.params.hover_thrust))],
+                           np.tile(np.r_[0, 0, 1.0, np.zeros(9)], (2, 1)), 750, 0.02)
+    np.testing.assert_array_equal(batch.diverged, [True, False])
+    assert batch.diverged_reason[0] == traj.diverged_reason and batch.diverged_reason[1] == ""
+    assert batch[0].diverged_reason == traj.diverged_reason
+
+
+def test_divergence_reasons_for_nan_input_and_user_bound(tmp_path):
+    traj = simulate(CartPole(), lambda x, t: np.array([np.nan]), np.zeros(4), 10, 0.05)
+    assert "non-finite input" in traj.diverged_reason
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    plant = Plant.from_expressions(x=x, u=u, xdot=u, state_names=["s"], state_bound=[1.0])
+    traj = simulate(plant, _Hold([1.0]), [0.0], 30, 0.1)  # s = t leaves |s| <= 1 after 1 s
+    assert traj.diverged and "s = 1.1 left the plant's domain |s| <= 1" in traj.diverged_reason
+    assert Trajectory.load(traj.save(tmp_path / "t.npz")).diverged_reason == traj.diverged_reason
+
+
+def test_controller_built_for_another_dt_is_refused():
+    plant = CartPole()
+    with pytest.raises(ValueError, match=r"built for dt = 0.1 s but is simulated at dt = 0.02 s"):
+        simulate(plant, _Hold([0.0], dt=0.1), np.zeros(4), 5, 0.02)
+    with pytest.raises(ValueError, match=r"built for dt = 0.1 s"):
+        simulate_batch(plant, [_Hold([0.0], dt=0.1)], np.zeros((1, 4)), 5, 0.02)
+    assert simulate(plant, _Hold([0.0], dt=0.02), np.zeros(4), 5, 0.02).steps == 5

@@ -66,6 +66,14 @@ class SequenceController(Protocol):
         ...
 
 
+def planner_dt(planner: Any) -> float | None:
+    """``planner.dt``, else ``planner.model.dt``, else ``None`` [s]."""
+    dt = getattr(planner, "dt", None)
+    if dt is None:
+        dt = getattr(getattr(planner, "model", None), "dt", None)
+    return None if dt is None else float(dt)
+
+
 def shift_and_pad(U: np.ndarray, steps: int = 1) -> np.ndarray:
     """Shift a sequence ``(..., H, nu)`` ``steps`` ahead along the time axis and pad
     the end with its last control (the warm start of Alg. 2)."""
@@ -93,6 +101,9 @@ class MPC:
 
     Attributes
     ----------
+    dt : float or None
+        The planner's sampling interval [s] (``planner.dt``, or its model's
+        ``dt``); :func:`~octoolbox.simulation.simulate` refuses another one.
     last_plan : Plan or None
     plans : list of Plan
         Every plan of this episode (cleared by ``reset``) when ``keep_plans``.
@@ -113,6 +124,11 @@ class MPC:
         self._U_first = None if U_init is None else np.asarray(U_init, float)
         self.keep_plans = keep_plans
         self.reset()
+
+    @property
+    def dt(self) -> float | None:
+        """Sampling interval [s] the planner was built for (``None``: not stated)."""
+        return planner_dt(self.planner)
 
     def _initial_sequence(self) -> np.ndarray:
         if self._U_first is not None:

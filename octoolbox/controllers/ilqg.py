@@ -593,6 +593,8 @@ class ILQG:
     Attributes
     ----------
     horizon, nu, nx : int
+    dt : float
+        The model's sampling interval [s]; simulating at another one raises ``ValueError``.
     compile_seconds : float
         Time spent compiling native code when this planner was built [s]
         (0 when the library came from the disk cache or no compiler is used).
@@ -670,6 +672,11 @@ class ILQG:
         self._eval()
 
     # ------------------------------------------------------------------ public API
+    @property
+    def dt(self) -> float:
+        """Sampling interval [s] of the model (simulations must use the same)."""
+        return self.model.dt
+
     def default_inputs(self) -> np.ndarray:
         """Initial guess ``(H, nu)``: the cost's reference input when it has one.
 

@@ -546,6 +546,8 @@ class MPPI:
     Attributes
     ----------
     horizon, nu, nx, experts : int
+    dt : float
+        The model's sampling interval [s]; simulating at another one raises ``ValueError``.
     last_status : tuple of str
         Per expert, the status of the last call (``"max_iterations"`` or a trouble note).
     failures : int
@@ -747,6 +749,11 @@ class MPPI:
         self.last_status = tuple(STATUS_ALL_INFINITE if b else STATUS_OK for b in bad)
         return U
 
+    @property
+    def dt(self) -> float:
+        """Sampling interval [s] of the model (simulations must use the same)."""
+        return self.model.dt
+
     def controller(
         self, reference: Callable[[float, int], np.ndarray] | None = None
     ) -> MPPIBatchController:
@@ -848,6 +855,7 @@ class MPPIBatchController:
     ) -> None:
         self.mppi = mppi
         self.reference = reference
+        self.dt = mppi.dt
         self.reset()
 
     def reset(self, seeds: int | Sequence[int] | None = None) -> None:

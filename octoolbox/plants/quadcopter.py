@@ -6,7 +6,9 @@ world frame, body angular rates ``[p, q, r]`` [rad/s]. Inputs: rotor thrusts
 ``f1..f4`` [N], each in ``[0, 4.905]`` (twice the nominal hover thrust; the
 bound stays fixed when the mass is perturbed). Rotor 1 sits at ``+l`` on the
 body x axis, rotor 2 at ``+l`` on y, rotor 3 at ``-l`` on x, rotor 4 at ``-l``
-on y.
+on y. The domain (``Plant.state_bound``) is ``|x|, |y|, |z| <= 100`` m and
+``|vx|, |vy|, |vz| <= 100`` m/s: a simulation that leaves it (a fall, a fly-away)
+is stopped as diverged.
 
 Equations, with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (body to world),
 ``F = f1 + f2 + f3 + f4``, ``J = diag(inertia) (l / 0.25)^2``::
@@ -35,6 +37,8 @@ from octoolbox.plant import Plant
 
 NOMINAL_ARM = 0.25  # m, the arm length at which `inertia` is given
 THRUST_LIMIT = 4.905  # N per rotor, twice the nominal hover thrust
+POSITION_RANGE = 100.0  # m, the domain |x|, |y|, |z| <= 100 m (the curves lie within 3 m)
+SPEED_RANGE = 100.0  # m/s, the domain |vx|, |vy|, |vz| <= 100 m/s
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,6 +125,8 @@ def Quadcopter(params: QuadcopterParams | None = None, **changes) -> Plant:
         u_min=[0.0] * 4,
         u_max=[THRUST_LIMIT] * 4,
         name="quadcopter",
+        state_bound=[POSITION_RANGE] * 3 + [float("inf")] * 3 + [SPEED_RANGE] * 3
+        + [float("inf")] * 3,
     )
 
 
