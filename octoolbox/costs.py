@@ -62,6 +62,23 @@ class Cost:
     def nr(self) -> int:
         return self._sizes[2]
 
+    @property
+    def reference_input(self) -> np.ndarray | None:
+        """The default reference input ``u_ref (nu,)`` of a ``[x_ref, u_ref]`` cost, else None.
+
+        A cost whose reference has ``nr = nx + nu`` entries (:func:`QuadraticCost`,
+        the quadcopter's tracking cost) is read as ``r = [x_ref, u_ref]``; its
+        ``u_ref`` (the hover thrust for the quadcopter) is the input that costs
+        nothing, which iLQG and MPPI use as their default warm start and MPPI as
+        the centre of its control cost.
+        """
+        refs = input_references(self, self.default_reference[None])
+        return None if refs is None else refs[0].copy()
+
+    @property
+    def _has_u_ref(self) -> bool:
+        return self.nr == self.nx + self.nu and self.nu > 0
+
     @classmethod
     def from_expressions(
         cls,
@@ -179,6 +196,14 @@ class Cost:
             )
 
         return self._cached("terminal_derivatives", build)
+
+
+def input_references(cost: Cost, references: Any) -> np.ndarray | None:
+    """The ``u_ref`` parts ``(..., T, nu)`` of references ``(..., T, nr)`` of a
+    ``[x_ref, u_ref]`` cost (``nr = nx + nu``); ``None`` for any other cost."""
+    if not cost._has_u_ref:
+        return None
+    return np.asarray(references, float)[..., cost.nx :]
 
 
 def QuadraticCost(

@@ -286,3 +286,33 @@ def test_swingup_expert_succeeds():
     result = evaluate_mppi(make_task("cartpole"), trials=32, seed=0)
     assert result["success_rate"] >= 0.97
     assert result["cost_mean"] <= 3.0
+
+
+def test_control_cost_and_warm_start_are_centred_on_the_reference_input():
+    # Old behaviour: the warm start was zero thrust and the noise's control cost
+    # lambda Sigma^-1 pulled towards it; with lambda = 10 the quadcopter fell 6.6 m in 2 s.
+    task = make_task("quad")
+    config = MPPIConfig(samples=200, lambda_=10.0, noise_std=1.0)
+    mppi = MPPI(task.model(), task.cost, 20, config, seed=0)
+    hover = task.plant.params.hover_thrust
+    np.testing.assert_allclose(mppi.default_inputs(), np.full((20, 4), hover))
+    traj = simulate(task.plant, MPC(mppi, reference=task.reference), task.nominal_x0, 100, task.dt)
+    height_error = traj.states[:, 2] - task.reference(0.0, 100)[:, 2]
+    assert not traj.diverged and np.max(np.abs(height_error)) < 1.0
+    # a cost without a reference input (the cart-pole) keeps the zero warm start
+    cart = make_task("cartpole")
+    assert cart.cost.reference_input is None
+    np.testing.assert_array_equal(MPPI(cart.model(), cart.cost, 20).default_inputs(), 0.0)
+
+
+def test_centred_adjustment_equals_the_formula():
+    g = torch.Generator().manual_seed(0)
+    U, u_ref = torch.randn(3, 5, 2, generator=g), torch.randn(3, 5, 2, generator=g)
+    eps = torch.randn(3, 7, 5, 2, generator=g)
+    sigma_inv = torch.tensor([[2.0, 0.3], [0.3, 1.0]])
+    got = path_cost_adjustment(U, eps, 0.7, 2.0, sigma_inv, u_ref)
+    d = (U - u_ref).unsqueeze(1)  # (3, 1, 5, 2)
+    expected = 0.7 * (
+        ((d @ sigma_inv) * eps).sum((-1, -2)) + 0.25 * ((eps @ sigma_inv) * eps).sum((-1, -2))
+    )
+    torch.testing.assert_close(got, expected)

@@ -685,10 +685,8 @@ class ILQG:
         midpoint of finite bounds (0 on an open side), clipped to the bounds.
         """
         lo, hi = self.model.u_min, self.model.u_max
-        ref = self.cost.default_reference
-        if ref.size == self.nx + self.nu:
-            u = ref[self.nx :].copy()
-        else:
+        u = self.cost.reference_input
+        if u is None:
             u = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
         return np.tile(np.clip(u, lo, hi), (self.horizon, 1))
 

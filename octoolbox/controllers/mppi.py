@@ -9,7 +9,12 @@ MPPI samples ``K`` perturbed sequences ``V_k = clip(U + du_k)`` with
 cost (paper, eq. ``cost``)::
 
     S_k = sum_{j<H} l(x_j, v_j, r_j) + lf(x_H, r_H)
-          + lambda sum_{j<H} [ u_j' Sigma^-1 du_j + (1 - 1/nu)/2 du_j' Sigma^-1 du_j ]
+          + lambda sum_{j<H} [ (u_j - u_ref_j)' Sigma^-1 du_j
+                               + (1 - 1/nu)/2 du_j' Sigma^-1 du_j ]
+
+where ``u_ref_j`` is the cost's reference input at step ``j`` (the ``u`` part
+of ``r_j`` for a ``[x_ref, u_ref]`` cost, :attr:`Cost.reference_input`: the
+hover thrust for the quadcopter) and 0 for any other cost (the cart-pole).
 
 The update is the cost-weighted average of the perturbations (paper, eq.
 ``finalcontrol``)::
@@ -32,8 +37,12 @@ baseline control is the same for all samples and cancels in the weights.
 The exploration scale ``nu >= 1`` multiplies the sampling *covariance*
 (Williams et al. 2017, "Information theoretic MPC"), which is the sampling
 density the ``(1 - 1/nu)`` importance-sampling term corrects for. MPPI so
-estimates the mean of ``exp(-(J(V) + lambda/2 V' Sigma^-1 V) / lambda)``: the
-noise implies the control cost ``R = lambda Sigma^-1`` on top of the user's cost.
+estimates the mean of ``exp(-(J(V) + lambda/2 (V - U_ref)' Sigma^-1 (V - U_ref)) /
+lambda)``: the noise implies the control cost ``R = lambda Sigma^-1`` on
+``u - u_ref`` on top of the user's cost. Centring it on the reference input
+matters: centred on zero, with ``lambda = 10`` the pull towards zero thrust
+outweighed the quadcopter's tracking cost and it fell. The default warm start
+(:meth:`MPPI.default_inputs`) is likewise ``u_ref`` (hover), not zero.
 
 With ``zero_noise_samples = n > 0`` the first ``n`` of the ``K`` samples are
 ``U`` itself (``du = 0``, no adjustment), so a good warm start is never
@@ -84,7 +93,7 @@ import numpy as np
 import torch
 
 from octoolbox.controllers.base import Plan, shift_and_pad
-from octoolbox.costs import Cost
+from octoolbox.costs import Cost, input_references
 from octoolbox.errors import as_matrix, check_choice, check_positive
 from octoolbox.evaluation import run_trials, score
 from octoolbox.lowering import lower
@@ -321,10 +330,12 @@ def path_cost_adjustment(
     lambda_: float,
     nu_scale: float,
     sigma_inv: torch.Tensor,
+    u_ref: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Control-cost terms of the adjusted path cost (paper, eq. ``cost``).
 
-    ``lambda sum_j [u_j' Sigma^-1 du_j + (1 - 1/nu)/2 du_j' Sigma^-1 du_j]`` per sample.
+    ``lambda sum_j [(u_j - u_ref_j)' Sigma^-1 du_j + (1 - 1/nu)/2 du_j' Sigma^-1 du_j]``
+    per sample.
 
     Parameters
     ----------
@@ -338,12 +349,15 @@ def path_cost_adjustment(
         Exploration scale ``nu >= 1``.
     sigma_inv : Tensor, shape (nu, nu)
         ``Sigma^-1`` of the unscaled noise.
+    u_ref : Tensor, shape (..., H, nu), optional
+        The input the control cost is centred on (the cost's reference input);
+        ``None`` for zero.
 
     Returns
     -------
     Tensor, shape (..., K)
     """
-    Uw = U @ sigma_inv  # (..., H, nu)
+    Uw = (U if u_ref is None else U - u_ref) @ sigma_inv  # (..., H, nu)
     linear = torch.einsum("...hn,...khn->...k", Uw, eps)
     if nu_scale == 1.0:
         return lambda_ * linear
@@ -622,10 +636,12 @@ class MPPI:
 
     # ------------------------------------------------------------------ protocol
     def default_inputs(self) -> np.ndarray:
-        """Initial sequence ``(H, nu)``: zeros clamped to the input bounds."""
-        return np.tile(
-            np.clip(np.zeros(self.nu), self.model.u_min, self.model.u_max), (self.horizon, 1)
-        )
+        """Initial sequence ``(H, nu)``: the cost's reference input
+        (:attr:`Cost.reference_input`, e.g. the hover thrust), else zeros, clamped to
+        the input bounds."""
+        u = self.cost.reference_input
+        u = np.zeros(self.nu) if u is None else u
+        return np.tile(np.clip(u, self.model.u_min, self.model.u_max), (self.horizon, 1))
 
     def reset(self, seed: int | Sequence[int] | None = None) -> None:
         """Reseed the experts' generators.
@@ -740,9 +756,10 @@ class MPPI:
         Tensor, shape (E, H, nu)
         """
         U = torch.clamp(U, self._u_min, self._u_max) if self._bounded else U
+        U_ref = self._input_references(R)
         ok = torch.ones(self.experts, dtype=torch.bool, device=self.device)
         for _ in range(self.config.iterations):
-            U, valid = self._iteration(X, U, R)
+            U, valid = self._iteration(X, U, R, U_ref)
             ok = ok & valid
         bad = (~ok).cpu().numpy()
         self.failures += int(bad.sum())
@@ -772,6 +789,17 @@ class MPPI:
             return as_matrix(R, "reference", (H1, nr)).reshape(-1)
         return as_matrix(R, "reference", (E, H1, nr)).reshape(E, H1 * nr)
 
+    def _input_references(self, R: Any) -> torch.Tensor | None:
+        """``u_ref (E or 1, H, nu)`` of flattened references ``R``, or None (see module doc)."""
+        if R is None or not self.nr:
+            return None
+        H1 = self.horizon + 1
+        Rn = R.detach().cpu().numpy() if isinstance(R, torch.Tensor) else np.asarray(R)
+        u_ref = input_references(self.cost, Rn.reshape(-1, H1, self.nr)[:, :-1])
+        if u_ref is None:
+            return None
+        return torch.as_tensor(np.ascontiguousarray(u_ref), dtype=self.dtype, device=self.device)
+
     def _noise(self) -> torch.Tensor:
         """Standard normal draws ``(H, nu, E, K)``, expert ``e`` from its own generator."""
         H, nu, K = self.horizon, self.nu, self.config.samples
@@ -783,7 +811,7 @@ class MPPI:
         return Z
 
     def _iteration(
-        self, X: torch.Tensor, U: torch.Tensor, R: Any
+        self, X: torch.Tensor, U: torch.Tensor, R: Any, U_ref: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         E, nu, K = self.experts, self.nu, self.config.samples
         cfg = self.config
@@ -803,7 +831,7 @@ class MPPI:
         dU = V - Ut  # the perturbations after clamping
         S = self._rollout(X, V, R).reshape(E, K)
         eps = dU.permute(2, 3, 0, 1)  # (E, K, H, nu) view
-        S = S + path_cost_adjustment(U, eps, cfg.lambda_, cfg.nu_scale, self._sigma_inv)
+        S = S + path_cost_adjustment(U, eps, cfg.lambda_, cfg.nu_scale, self._sigma_inv, U_ref)
         return mppi_update(U, eps, S, cfg.lambda_), torch.isfinite(S).any(dim=-1)
 
     def _rollout(self, X: torch.Tensor, V: torch.Tensor, R: Any) -> torch.Tensor:
