@@ -3,8 +3,10 @@
 - :func:`plot_trajectory`: states and inputs over time, one panel per signal
   group, with the reference dashed when given.
 - :func:`plot_path_3d`: the quadcopter's 3-D path against its target curve.
-- :func:`animate`: a cart-pole or quadcopter animation saved as GIF (pillow),
-  or MP4 when the path ends in ``.mp4`` and ffmpeg is installed.
+- :func:`animate`: an animation saved as GIF (pillow), or MP4 when the path
+  ends in ``.mp4`` and ffmpeg is installed: a drawing of the cart-pole or the
+  quadcopter, and for any other plant the state and input strips over time
+  with a moving time cursor.
 
 Every function returns the matplotlib ``Figure`` (or the written path) and
 writes a file when ``path`` is given.
@@ -68,8 +70,25 @@ def plot_trajectory(
         Drawn dashed over the states.
     """
     plt = _pyplot()
+    fig, axes = _signal_axes(plt, plant)
+    _draw_signals(axes, traj, plant, reference_states)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+    return fig
+
+
+def _signal_axes(plt, plant: Plant):
+    """One panel per state group (shared unit) and one for the inputs."""
+    rows = len(_groups(plant)) + 1
+    fig, axes = plt.subplots(rows, 1, figsize=(8, 2.1 * rows), sharex=True, squeeze=False)
+    return fig, axes[:, 0]
+
+
+def _draw_signals(axes, traj: Trajectory, plant: Plant, reference_states: Any = None) -> None:
+    """States (grouped by unit) and inputs of ``traj`` on ``axes``."""
     groups = _groups(plant)
-    fig, axes = plt.subplots(len(groups) + 1, 1, figsize=(8, 2.1 * (len(groups) + 1)), sharex=True)
     t = traj.times
     for ax, idx in zip(axes, groups, strict=False):
         for i in idx:
@@ -92,11 +111,6 @@ def plot_trajectory(
     ax.set_xlabel("time [s]")
     ax.legend(loc="upper right", fontsize="small", ncol=plant.nu)
     ax.grid(alpha=0.3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    _save(fig, path)
-    return fig
 
 
 def plot_path_3d(
@@ -153,9 +167,18 @@ def animate(
     fps: int = 25,
     max_frames: int = 200,
 ) -> Path:
-    """Animate a cart-pole or quadcopter trajectory into ``path`` (.gif or .mp4).
+    """Animate a trajectory of any plant into ``path`` (.gif or .mp4).
 
+    The cart-pole and the quadcopter (the plants built by
+    :func:`~octoolbox.plants.CartPole` and :func:`~octoolbox.plants.Quadcopter`)
+    are drawn; any other plant is shown as its state and input strips over time
+    (the panels of :func:`plot_trajectory`) with a cursor moving along them.
     Frames are subsampled to at most ``max_frames``.
+
+    Raises
+    ------
+    ValueError
+        ``path`` does not end in ``.gif`` or ``.mp4``, or ``.mp4`` without ffmpeg.
     """
     from matplotlib import animation
 
@@ -164,16 +187,48 @@ def animate(
     writer = _writer(path, fps)
     path.parent.mkdir(parents=True, exist_ok=True)
     frames = np.unique(np.linspace(0, traj.states.shape[0] - 1, max_frames).astype(int))
-    if plant.nx == 4 and "theta" in plant.state_names:
+    drawing = _drawing(plant)
+    if drawing == "cartpole":
         fig, update = _cartpole_frames(plt, traj, plant)
-    elif plant.nx == 12:
+    elif drawing == "quadcopter":
         fig, update = _quad_frames(plt, traj, plant, curve)
     else:
-        raise ValueError(f"no animation for plant {plant.name!r}; supported: cartpole, quadcopter")
+        fig, update = _strip_frames(plt, traj, plant)
     anim = animation.FuncAnimation(fig, update, frames=frames, blit=False)
     anim.save(path, writer=writer)
     plt.close(fig)
     return path
+
+
+def _drawing(plant: Plant) -> str | None:
+    """``"cartpole"`` or ``"quadcopter"`` for the built-in plants (by their parameter
+    record, so a perturbed copy is drawn too), else ``None``."""
+    from octoolbox.plants import CartPoleParams, QuadcopterParams
+
+    if isinstance(plant.params, CartPoleParams) and plant.nx == 4:
+        return "cartpole"
+    if isinstance(plant.params, QuadcopterParams) and plant.nx == 12:
+        return "quadcopter"
+    return None
+
+
+def _strip_frames(plt, traj: Trajectory, plant: Plant):
+    """States and inputs over time with a vertical cursor at the frame's time."""
+    fig, axes = _signal_axes(plt, plant)
+    _draw_signals(axes, traj, plant)
+    t0 = traj.times[0]
+    cursors = [ax.axvline(t0, color="tab:red", lw=1.2) for ax in axes]
+    label = axes[0].set_title(f"{plant.name}: t = 0.00 s")
+    fig.tight_layout()
+
+    def update(k: int):
+        t = traj.times[k]
+        for c in cursors:
+            c.set_xdata([t, t])
+        label.set_text(f"{plant.name}: t = {t - t0:.2f} s")
+        return (*cursors, label)
+
+    return fig, update
 
 
 def _cartpole_frames(plt, traj: Trajectory, plant: Plant):

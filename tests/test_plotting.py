@@ -2,10 +2,12 @@
 
 import shutil
 
+import casadi as ca
 import numpy as np
 import pytest
 from PIL import Image
 
+from octoolbox import Plant
 from octoolbox.plotting import animate, plot_path_3d, plot_trajectory
 from octoolbox.simulation import simulate
 from octoolbox.tasks import make_task
@@ -47,3 +49,25 @@ def test_animation_path_errors(tmp_path, quad_run):
     if shutil.which("ffmpeg") is None:
         with pytest.raises(ValueError, match="ffmpeg"):
             animate(traj, task.plant, tmp_path / "quad.mp4")
+
+
+def test_any_plant_is_animated_as_strips_with_a_moving_cursor(tmp_path):
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    plant = Plant.from_expressions(x=x, u=u, xdot=ca.vertcat(x[1], -x[0] + u[0]),
+                                   state_names=("q", "qdot"), state_units=("m", "m/s"),
+                                   name="oscillator")
+    traj = simulate(plant, lambda z, t: np.array([0.1]), [1.0, 0.0], 40, 0.05)
+    path = animate(traj, plant, tmp_path / "osc.gif", max_frames=5)
+    gif = Image.open(path)
+    assert gif.n_frames == 5
+
+    def cursor_column(frame: int) -> float:
+        gif.seek(frame)
+        rgb = np.asarray(gif.convert("RGB"), int)
+        red = (rgb[..., 0] > 150) & (rgb[..., 1] < 130) & (rgb[..., 2] < 130)  # the cursor
+        columns = np.flatnonzero(red.sum(axis=0) > rgb.shape[0] // 4)  # a tall red line
+        assert columns.size, f"no cursor in frame {frame}"
+        return float(columns.mean())
+
+    positions = [cursor_column(k) for k in range(5)]
+    assert all(b > a for a, b in zip(positions, positions[1:], strict=False))
