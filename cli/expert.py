@@ -19,8 +19,6 @@ import numpy as np
 
 from octoolbox.compile import MODES
 
-PLANTS = ("quad", "quadcopter", "cartpole")
-
 
 def _parse_params(values: tuple[str, ...], plant) -> dict[str, Any]:
     """``NAME=VALUE`` strings -> parameter changes (tuple fields take comma lists)."""
@@ -65,7 +63,7 @@ def _summary(task, traj, mpc, options: dict[str, Any]) -> dict[str, Any]:
     solve_ms = solve_ms[np.isfinite(solve_ms)] * 1e3
     spent = float(np.sum(solve_ms)) / 1e3
     planner = mpc.planner
-    return {
+    summary = {
         "plant": task.plant.name,
         "task": task.name,
         "controller": options["controller"],
@@ -79,32 +77,38 @@ def _summary(task, traj, mpc, options: dict[str, Any]) -> dict[str, Any]:
         "params": options["params"],
         "cost": float(cost) if math.isfinite(cost) else None,
         "success": task.success(cost),
+        "success_threshold": float(task.failure_threshold),
         "diverged": bool(traj.diverged),
-        "tracking_rms": _tracking_rms(task, traj),
         "solve_ms_median": float(np.median(solve_ms)),
         "solve_ms_p95": float(np.percentile(solve_ms, 95)),
         "solve_ms_max": float(np.max(solve_ms)),
         "realtime_factor": float(traj.steps * task.dt / spent) if spent > 0 else None,
-        "compile_seconds": float(getattr(planner, "compile_seconds", 0.0)),
-        "native": bool(getattr(planner, "native", False)),
     }
+    # Only what applies: a reason when diverged, tracking error for a tracking task,
+    # compile time for a planner that compiles (iLQG).
+    if traj.diverged:
+        summary["diverged_reason"] = traj.diverged_reason
+    if task.curve is not None:
+        summary["tracking_rms"] = _tracking_rms(task, traj)
+    if hasattr(planner, "compile_seconds"):
+        summary["compile_seconds"] = float(planner.compile_seconds)
+        summary["native"] = bool(getattr(planner, "native", False))
+    return summary
 
 
 def _tracking_rms(task, traj) -> float | None:
-    """Quadcopter: RMS distance [m] to the reference point of the same time; cart-pole:
-    RMS of ``|(x, wrap(theta))|`` over the second half (the metric's window)."""
+    """RMS distance [m] to the reference point of the same time (a tracking task)."""
     X = traj.states
     if not np.all(np.isfinite(X)):
         return None
-    if task.curve is not None:
-        ref = task.reference(float(traj.times[0]), traj.steps)[:, :3]
-        err = np.linalg.norm(X[:, :3] - ref, axis=1)
-    else:
-        from octoolbox.metrics import wrap_angle
-
-        tail = X[X.shape[0] // 2 :]
-        err = np.hypot(tail[:, 0], wrap_angle(tail[:, 1]))
+    ref = task.reference(float(traj.times[0]), traj.steps)[:, :3]
+    err = np.linalg.norm(X[:, :3] - ref, axis=1)
     return float(np.sqrt(np.mean(err**2)))
+
+
+def success_rule(threshold: float) -> str:
+    """The protocol's success test in words."""
+    return f"cost <= {threshold:g} and not diverged"
 
 
 def _table(summary: dict[str, Any]) -> str:
@@ -116,13 +120,20 @@ def _table(summary: dict[str, Any]) -> str:
     rows = [
         ("episode", f"{s['plant']} {s['task']}, {s['steps']} steps ({s['duration']:.2f} s)"),
         ("expert", f"{s['controller']}, H={s['horizon']}, {s['iterations']} iteration(s)/step"),
-        ("protocol cost", f"{fmt(s['cost'])}  (success: {success})"),
-        ("tracking RMS", f"{fmt(s['tracking_rms'], '.4f')}"),
+        ("protocol cost", f"{fmt(s['cost'])}  (success: {success}; success means "
+                          f"{success_rule(s['success_threshold'])})"),
+    ]
+    if s["diverged"]:
+        rows.append(("diverged", s["diverged_reason"]))
+    if "tracking_rms" in s:
+        rows.append(("tracking RMS [m]", fmt(s["tracking_rms"], ".4f")))
+    rows += [
         ("solve time [ms]", f"median {s['solve_ms_median']:.3f}, p95 {s['solve_ms_p95']:.3f}, "
                             f"max {s['solve_ms_max']:.3f}"),
         ("real-time factor", fmt(s["realtime_factor"], ".1f")),
-        ("compile [s]", f"{s['compile_seconds']:.2f} (native code: {s['native']})"),
     ]
+    if "compile_seconds" in s:
+        rows.append(("compile [s]", f"{s['compile_seconds']:.2f} (native code: {s['native']})"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
@@ -154,10 +165,12 @@ def _animate(path: str, traj, plant, task) -> None:
 
 
 @click.command("expert")
-@click.option("--plant", "plant_name", type=click.Choice(PLANTS), default="quad",
-              show_default=True, help="Plant to control.")
+@click.option("--plant", "plant_name", default="quad", show_default=True,
+              help="Plant to control: quad, quadcopter, cartpole, or a plant registered with a "
+                   "task (octoolbox.tasks.register_task) by a module given to octool --module.")
 @click.option("--task", "task_name", default=None,
-              help="circle|fig8 (quadcopter) or swingup (cart-pole); default per plant.")
+              help="circle|fig8 (quadcopter), swingup (cart-pole) or a registered task; "
+                   "default per plant.")
 @click.option("--controller", type=click.Choice(["ilqg", "mppi"]), default=None,
               help="Expert; default ilqg for the quadcopter, mppi for the cart-pole.")
 @click.option("--horizon", type=click.IntRange(min=1), default=None,
@@ -188,8 +201,16 @@ def expert(plant_name, task_name, controller, horizon, duration, iterations, see
     """Run one episode of an expert controller and report protocol cost and solve times."""
     from octoolbox.experts import build_expert, default_controller, expert_defaults
     from octoolbox.simulation import simulate
-    from octoolbox.tasks import make_task, task_names
+    from octoolbox.tasks import make_task, task_names, task_plant_names
 
+    if plant_name not in task_plant_names():
+        raise click.BadParameter(
+            f"{plant_name!r} is not a plant with a task; allowed: "
+            + ", ".join(task_plant_names())
+            + " (a plant registered by a module needs octool --module MODULE and a task, "
+            "octoolbox.tasks.register_task)",
+            param_hint="'--plant'",
+        )
     allowed = task_names(plant_name)
     if task_name is not None and task_name not in allowed:
         raise click.BadParameter(
@@ -263,7 +284,8 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
         "plant": task.plant.name, "task": task.name, "controller": controller,
         "horizon": horizon or expert_defaults(task, controller).horizon, "steps": steps,
         "trials": trials, "seed": seed, "perturbation": label,
-        "success_rate": cell.success_rate, "cost_mean": cell.cost_mean,
+        "success_rate": cell.success_rate,
+        "success_threshold": float(task.failure_threshold), "cost_mean": cell.cost_mean,
         "cost_std": cell.cost_std, "solve_ms_median": float(np.median(solve_ms)),
         "solve_ms_p95": float(np.percentile(solve_ms, 95)), "seconds": seconds,
     }
@@ -281,7 +303,8 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
     mean = "-" if summary["cost_mean"] is None else f"{cell.cost_mean:.2f} +- {cell.cost_std:.2f}"
     click.echo(f"{task.plant.name} {task.name}, {controller}, {trials} trials ({label}), "
                f"{seconds:.1f} s")
-    click.echo(f"success rate  {cell.success_rate:.1f} %  ({cell.successes}/{trials})")
+    click.echo(f"success rate  {cell.success_rate:.1f} %  ({cell.successes}/{trials}; success "
+               f"means {success_rule(task.failure_threshold)})")
     click.echo(f"cost          {mean}  (over successful trials)")
 
 

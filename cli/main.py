@@ -29,10 +29,29 @@ def set_threads(threads: int) -> None:
               help="torch intra-op threads per process (default 1, or $OMP_NUM_THREADS when "
                    "set): on these 2-core machines a PI-Net training step took 4-6x longer "
                    "with 2 threads once another process ran (docs/benchmarks.md).")
-def main(threads: int | None) -> None:
+@click.option("--module", "modules", multiple=True, metavar="MODULE", envvar="OCTOOL_MODULES",
+              help="Import MODULE first (repeatable; the current directory is searched): a "
+                   "module that registers plants and tasks (octoolbox.plants.register_plant, "
+                   "octoolbox.tasks.register_task) makes them usable by --plant.")
+def main(threads: int | None, modules: tuple[str, ...]) -> None:
     """octoolbox: optimal control on symbolic CasADi plants."""
     if threads is not None or "OMP_NUM_THREADS" not in os.environ:
         set_threads(threads or 1)
+    import_modules(modules)
+
+
+def import_modules(modules: tuple[str, ...]) -> None:
+    """Import user modules by name (the current directory first on the path)."""
+    import importlib
+
+    if modules and os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError as exc:
+            raise click.BadParameter(f"cannot import {name!r}: {exc}",
+                                     param_hint="'--module'") from None
 
 
 def _register() -> None:

@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from octoolbox.costs import Cost
-from octoolbox.errors import check_choice
+from octoolbox.errors import as_vector, check_choice, check_positive
 from octoolbox.metrics import FAILURE_THRESHOLD, swingup_cost, tracking_cost, wrap_angle
 from octoolbox.plant import Plant
 from octoolbox.plants import CartPole, Quadcopter
@@ -249,6 +250,83 @@ def swingup_task(plant: Plant | None = None) -> Task:
     )
 
 
+# ------------------------------------------------------------- user plants
+def regulation_task(
+    plant: Plant,
+    cost: Cost,
+    *,
+    dt: float,
+    steps: int,
+    x0: Any,
+    x_goal: Any,
+    x0_spread: Any = 0.0,
+    threshold: float = FAILURE_THRESHOLD,
+    name: str = "regulate",
+) -> Task:
+    """A task that brings ``plant`` from around ``x0`` to the state ``x_goal``.
+
+    Parameters
+    ----------
+    plant : Plant
+    cost : Cost
+        The controller's cost (e.g. :func:`~octoolbox.costs.QuadraticCost` with
+        ``x_ref=x_goal`` and the input that holds it as ``u_ref``); its default
+        reference is used at every step.
+    dt : float
+        Sampling interval [s].
+    steps : int
+        Episode length in steps (test and training).
+    x0 : array_like, shape (nx,)
+        Nominal initial state.
+    x_goal : array_like, shape (nx,)
+        Target state.
+    x0_spread : float or array_like (nx,)
+        Protocol initial states are ``x0 + U(-x0_spread, x0_spread)`` per entry.
+    threshold : float
+        Success: metric at most this (default the protocol's 100).
+    name : str
+
+    Notes
+    -----
+    The metric is the mean over the episode of ``|x_k - x_goal|^2`` (state units
+    squared, angles wrapped for ``plant.periodic_states``).
+    """
+    x0 = as_vector(x0, "x0", plant.nx)
+    goal = as_vector(x_goal, "x_goal", plant.nx)
+    spread = np.broadcast_to(np.asarray(x0_spread, float), (plant.nx,)).copy()
+    if np.any(~np.isfinite(spread)) or np.any(spread < 0):
+        raise ValueError(f"x0_spread must be >= 0 (scalar or ({plant.nx},)); got {x0_spread!r}")
+    if (cost.nx, cost.nu) != (plant.nx, plant.nu):
+        raise ValueError(f"cost is for nx={cost.nx}, nu={cost.nu}; the plant has nx="
+                         f"{plant.nx}, nu={plant.nu}")
+    if not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps must be a positive integer; got {steps!r}")
+    periodic = list(plant.periodic_states)
+    reference = cost.default_reference
+
+    def metric(states) -> float:
+        err = np.asarray(states, float) - goal
+        err[:, periodic] = wrap_angle(err[:, periodic])
+        return float(np.mean(np.sum(err**2, axis=1)))
+
+    def sampler(rng: np.random.Generator, n: int):
+        return x0 + rng.uniform(-1.0, 1.0, size=(n, plant.nx)) * spread, np.zeros(n)
+
+    return Task(
+        name=name,
+        plant=plant,
+        cost=cost,
+        dt=check_positive(dt, "dt"),
+        steps=int(steps),
+        train_steps=int(steps),
+        reference_fn=lambda times: np.tile(reference, (np.atleast_1d(times).size, 1)),
+        sampler=sampler,
+        metric_fn=metric,
+        nominal_x0=x0,
+        failure_threshold=check_positive(threshold, "threshold"),
+    )
+
+
 TASKS: dict[str, dict[str, Callable[..., Task]]] = {
     "quadcopter": {"circle": lambda plant=None: quad_task("circle", plant),
                    "fig8": lambda plant=None: quad_task("fig8", plant)},
@@ -258,19 +336,76 @@ DEFAULT_TASK = {"quadcopter": "circle", "cartpole": "swingup"}
 PLANT_ALIASES = {"quad": "quadcopter", "quadcopter": "quadcopter", "cartpole": "cartpole"}
 
 
+USER_TASKS: dict[str, dict[str, Callable[[Plant], Task]]] = {}
+
+
+def register_task(
+    plant: str, name: str, factory: Callable[[Plant], Task], default: bool = False
+) -> None:
+    """Make task ``name`` available for the plant registered as ``plant``.
+
+    ``factory(plant) -> Task`` receives ``make_plant(plant)`` (see
+    :func:`octoolbox.plants.register_plant`); :func:`regulation_task` builds a
+    simple one. Afterwards ``make_task(plant, name)`` and ``octool expert
+    --plant PLANT --task NAME`` use it (the CLI imports the registering module
+    with ``octool --module MODULE``). The first task registered for a plant, or
+    one with ``default=True``, is its default.
+
+    Raises
+    ------
+    ValueError
+        ``plant`` is not a registered plant, or is a built-in plant.
+    """
+    from octoolbox.plants import plant_names
+
+    check_choice(plant, "registered plant", [p for p in plant_names() if p not in PLANT_ALIASES])
+    if not name or not isinstance(name, str):
+        raise ValueError(f"task name must be a non-empty string; got {name!r}")
+    tasks = USER_TASKS.setdefault(plant, {})
+    tasks[name] = factory
+    if default or plant not in DEFAULT_TASK:
+        DEFAULT_TASK[plant] = name
+
+
+def task_plant_names() -> tuple[str, ...]:
+    """Plant names that have tasks: the built-in ones and registered ones with a task."""
+    return (*PLANT_ALIASES, *USER_TASKS)
+
+
 def task_names(plant: str) -> tuple[str, ...]:
-    """Task names available for a plant name (``quad``, ``quadcopter``, ``cartpole``)."""
-    check_choice(plant, "plant", PLANT_ALIASES)
+    """Task names available for a plant name (``quad``, ``quadcopter``, ``cartpole`` or a
+    plant registered with a task)."""
+    check_choice(plant, "plant", task_plant_names())
+    if plant in USER_TASKS:
+        return tuple(USER_TASKS[plant])
     return tuple(TASKS[PLANT_ALIASES[plant]])
 
 
 def make_task(plant: str, task: str | None = None) -> Task:
     """Build a registered task; ``task=None`` picks the plant's default."""
-    check_choice(plant, "plant", PLANT_ALIASES)
-    key = PLANT_ALIASES[plant]
+    check_choice(plant, "plant", task_plant_names())
+    key = plant if plant in USER_TASKS else PLANT_ALIASES[plant]
     task = task or DEFAULT_TASK[key]
-    check_choice(task, f"task for plant {plant!r}", TASKS[key])
+    check_choice(task, f"task for plant {plant!r}", task_names(plant))
+    if plant in USER_TASKS:
+        from octoolbox.plants import make_plant
+
+        built = USER_TASKS[plant][task](make_plant(plant))
+        if not isinstance(built, Task):
+            raise TypeError(f"the factory of task {task!r} returned {type(built).__name__}, "
+                            "not a Task")
+        return built if built.name == task else dataclasses.replace(built, name=task)
     return TASKS[key][task]()
 
 
-__all__ = ["Task", "make_task", "task_names", "quad_task", "swingup_task", "wrap_angle"]
+__all__ = [
+    "Task",
+    "make_task",
+    "quad_task",
+    "register_task",
+    "regulation_task",
+    "swingup_task",
+    "task_names",
+    "task_plant_names",
+    "wrap_angle",
+]

@@ -28,7 +28,13 @@ def make_plant(name: str, **params: float) -> Plant:
 
 
 def register_plant(name: str, factory: Callable[..., Plant]) -> None:
-    """Add a user-defined plant factory under ``name``."""
+    """Add a user-defined plant factory under ``name``.
+
+    ``factory(**params) -> Plant`` builds the plant (keyword arguments change its
+    parameters). To run experts on it from :func:`octoolbox.tasks.make_task`
+    and ``octool expert --plant NAME``, register a task for it with
+    :func:`octoolbox.tasks.register_task`.
+    """
     if not name or not isinstance(name, str):
         raise ValueError(f"plant name must be a non-empty string; got {name!r}")
     REGISTRY[name] = factory
