@@ -4,8 +4,9 @@ State ``x = [x, theta, xdot, thetadot]`` in ``[m, rad, m/s, rad/s]``;
 ``theta = 0`` is upright, ``theta = pi`` hangs down, positive ``theta`` tilts
 the pole towards ``+x``. Input ``u`` [N] is the horizontal force on the cart,
 bounded to ``[-20, 20]``. The pole is massless with a point mass ``m`` at its
-tip, a distance ``l`` from the pivot. The domain (``Plant.state_bound``) is
-``|x| <= 100`` m: a simulation that runs the cart further is stopped as diverged.
+tip, a distance ``l`` from the pivot. The cart runs on an unbounded track (no
+``Plant.state_bound``): stopping runs of a far-away cart would change which states
+imitation learning collects, and such runs fail the protocol's metric anyway.
 
 With ``s = sin(theta)``, ``c = cos(theta)`` the Lagrangian
 ``L = (M + m) xdot^2 / 2 + m l c xdot thetadot + m l^2 thetadot^2 / 2 - m g l c``
@@ -24,13 +25,11 @@ from __future__ import annotations
 import dataclasses
 
 import casadi as ca
-import numpy as np
 
 from octoolbox.params import PlantParams
 from octoolbox.plant import Plant
 
 FORCE_LIMIT = 20.0  # N
-CART_RANGE = 100.0  # m, the domain |x| <= 100 m (test starts are within 5 m)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,5 +96,4 @@ def CartPole(params: CartPoleParams | None = None, **changes: float) -> Plant:
         u_max=[FORCE_LIMIT],
         name="cartpole",
         periodic_states=(1,),
-        state_bound=[CART_RANGE, np.inf, np.inf, np.inf],
     )
