@@ -330,15 +330,25 @@ def collect(
     else:
         learner_in = np.stack([r[2] for r in mixer.records], 1)
     T = states.shape[1]
-    valid = np.all(np.isfinite(batch.states[:, :T]), axis=2)
+    # a record teaches only with a finite state and a finite expert plan
+    valid = np.all(np.isfinite(batch.states[:, :T]), axis=2) & np.isfinite(plans).all((2, 3))
+    # a batch whose every episode diverged stops early: pad to the episode length, invalid
+    pad = task.train_steps - T
     data = Dataset(
-        np.where(valid[..., None], states, np.nan).astype(np.float32),
-        plans.astype(np.float32),
-        learner_in.astype(np.float32),
-        valid,
+        _pad_steps(np.where(valid[..., None], states, np.nan), pad, np.nan).astype(np.float32),
+        _pad_steps(plans, pad, 0.0).astype(np.float32),
+        _pad_steps(learner_in, pad, 0.0).astype(np.float32),
+        _pad_steps(valid, pad, False),
         np.full(episodes, iteration, np.int32),
     )
     return data, score(task, batch, "collect")
+
+
+def _pad_steps(a: np.ndarray, pad: int, value: Any) -> np.ndarray:
+    """``a (E, T, ...)`` with ``pad`` more steps of ``value`` on axis 1."""
+    if pad <= 0:
+        return a
+    return np.concatenate([a, np.full((a.shape[0], pad, *a.shape[2:]), value, a.dtype)], 1)
 
 
 def in_bounds(normalizer: Any, states: np.ndarray, bound: float) -> np.ndarray:

@@ -218,3 +218,23 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
     assert cfg.dagger.collect_x0_offset == 0.5  # the quick preset's for MPC-FNN on the quad
     with pytest.raises(ValueError, match="collect_x0_offset must be a number >= 0"):
         dataclasses.replace(cfg.dagger, collect_x0_offset=-1.0)
+
+
+def test_collect_pads_a_batch_whose_every_episode_diverged():
+    """Every episode stopped at its first step (non-finite expert input): the records still span
+    the episode length, all invalid (a NaN label is no label), and aggregate with other
+    iterations' data."""
+    from learn.dagger import collect, spec_for
+    from learn.policies import build_policy
+
+    class Broken(FeedbackExpert):
+        def plan_batch(self, X, U_init, t):
+            return np.full_like(super().plan_batch(X, U_init, t), np.nan)
+
+    cfg = tiny(iterations=1, epochs=1)
+    learner = PolicyController(build_policy(spec_for(cfg, TASK), cfg.policy, seed=0))
+    data, result = collect(TASK, Broken(TASK, 20), learner, 1.0, 4, 0, 0)
+    assert data.valid.shape == (4, TASK.train_steps) and not data.valid.any()
+    assert result.successes == 0
+    empty = Dataset.empty(TASK.train_steps, 4, 20, 1)
+    assert empty.concat(data).size == 0
