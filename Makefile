@@ -4,11 +4,12 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-dev
 BENCH_STAMP := $(VENV)/.installed-bench
+DOCS_STAMP := $(VENV)/.installed-docs
 export MPLBACKEND := Agg
 # One intra-op thread: on 2-core machines small torch ops were ~10x slower with 2 (see docs).
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: venv demo test test-fast lint bench clean
+.PHONY: venv demo test test-fast lint bench docs clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -40,5 +41,13 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/mppi.py
 	$(PY) bench/pinet.py --iterations 1 10 50 --naive --threads 1 2
 
+$(DOCS_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,docs]"
+	touch $(DOCS_STAMP)
+
+# HTML site in docs/_build/html; runs every example (sphinx-gallery); any warning fails.
+docs: $(DOCS_STAMP)
+	$(PY) -m sphinx -W --keep-going -b html docs docs/_build/html
+
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache docs/_build docs/auto_examples docs/api/generated

@@ -1,4 +1,10 @@
-"""A frictionless cart-pole swinging freely: energy stays constant; with friction it decays.
+"""
+A cart-pole swinging freely
+===========================
+
+Released 143 degrees from upright with no force on the cart, a frictionless
+cart-pole keeps its energy (an independent check of the model and of RK4);
+with cart friction it decays.
 
 Run: ``python examples/02_cartpole_free_swing.py`` (writes a plot and a GIF).
 """

@@ -1,7 +1,13 @@
-"""Define your own plant in a few lines, then linearize, design an LQR and simulate.
+"""
+Your own plant in a few lines
+=============================
 
-A damped pendulum on a motor, ``theta'' = -(g/l) sin(theta) - c theta' + u / (m l^2)``,
-with theta = 0 hanging down; the LQR holds it upright (theta = pi).
+Define a plant from CasADi expressions, then linearize it, design an LQR and
+simulate. A damped pendulum on a motor,
+``theta'' = -(g/l) sin(theta) - c theta' + u / (m l^2)``, with ``theta = 0``
+hanging down; the LQR holds it upright (``theta = pi``), also when the pendulum
+is 60 % heavier than the design assumed.
+
 Run: ``python examples/03_user_defined_plant.py``.
 """
 

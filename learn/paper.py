@@ -1,6 +1,6 @@
 """The paper's published numbers (Table 1 and the two sweep figures).
 
-Transcribed from ``shared/spec/protocol.md`` (Pereira et al. 2018, Table 1):
+Transcribed from ``docs/protocol.md`` (Pereira et al. 2018, Table 1):
 per task and perturbation, per policy, ``(success %, cost mean, cost std)``;
 the cost is ``None`` where no trial succeeded.
 """

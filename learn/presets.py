@@ -1,6 +1,6 @@
 """Run configurations: the ``paper`` protocol and a CPU-sized ``quick`` version.
 
-``paper`` is ``shared/spec/protocol.md`` exactly: 23 MPC-DAgger / DAgger
+``paper`` is ``docs/protocol.md`` exactly: 23 MPC-DAgger / DAgger
 iterations with the paper's beta schedule, 64 episodes per iteration, 500
 epochs per iteration (PI-Net: 100, with ``K = 100``, ``U = 1``), ``H = 20``,
 Adam at a constant ``lr = 1e-3``. It is meant for a GPU.

@@ -6,6 +6,7 @@ numpy/torch code, simulates them, and controls them (LQR, iLQG, MPPI).
 torch is imported only lazily, by the batched torch backend.
 """
 
+from octoolbox.costs import Cost, QuadraticCost
 from octoolbox.params import PlantParams
 from octoolbox.plant import DiscreteModel, Plant
 from octoolbox.plants import CartPole, CartPoleParams, Quadcopter, QuadcopterParams, make_plant
@@ -15,9 +16,11 @@ __version__ = "0.1.0"
 __all__ = [
     "CartPole",
     "CartPoleParams",
+    "Cost",
     "DiscreteModel",
     "Plant",
     "PlantParams",
+    "QuadraticCost",
     "Quadcopter",
     "QuadcopterParams",
     "make_plant",

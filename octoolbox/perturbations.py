@@ -1,7 +1,7 @@
 """The protocol's perturbations and parameter sweeps, parsed from short specs.
 
 Perturbations change only the simulated plant (the controller keeps the
-nominal model). Specs (``shared/spec/protocol.md``):
+nominal model). Specs (``docs/protocol.md``):
 
 =============  ===========  ==============================================
 spec           plant        meaning

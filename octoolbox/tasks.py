@@ -3,7 +3,7 @@
 A :class:`Task` bundles everything an experiment needs: the nominal plant,
 the sampling interval ``dt`` [s], episode lengths, the controller's cost
 (with its time-varying reference), the initial-state distribution and the
-protocol's metric and success test (``shared/spec/protocol.md``).
+protocol's metric and success test (``docs/protocol.md``).
 
 Each trial starts at an initial state ``x0`` and a reference time ``t0`` (the
 phase at which a quadcopter starts on its curve); the reference at step
@@ -29,7 +29,7 @@ from octoolbox.trajectories import Curve
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Task:
-    """An experiment definition (see module docstring).
+    """An experiment definition (see :mod:`octoolbox.tasks`).
 
     Attributes
     ----------

@@ -1,12 +1,15 @@
 """Controllers: LQR, iLQG, MPPI and the receding-horizon MPC shell.
 
 Submodules are imported on first use, so ``import octoolbox.controllers``
-stays light and never imports torch.
+stays light and never imports torch; ``dir()``, ``help()`` and tab completion
+still list every controller (MPPI's names only where torch is installed, since
+looking them up imports it).
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from typing import Any
 
 from octoolbox.controllers.base import MPC, Plan, SequenceController, shift_and_pad
@@ -29,4 +32,23 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'octoolbox.controllers' has no attribute {name!r}")
 
 
-__all__ = ["MPC", "Plan", "SequenceController", "shift_and_pad", *_LAZY]
+# Lazy submodules that need a package beyond the core install.
+_REQUIRES = {"octoolbox.controllers.mppi": "torch"}
+
+
+def _available(module: str) -> bool:
+    needed = _REQUIRES.get(module)
+    return needed is None or importlib.util.find_spec(needed) is not None
+
+
+__all__ = [
+    "MPC",
+    "Plan",
+    "SequenceController",
+    "shift_and_pad",
+    *(name for name, module in _LAZY.items() if _available(module)),
+]
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -577,7 +577,7 @@ def _built_iteration(model: DiscreteModel, cost: Cost, horizon: int, config: ILQ
 
 
 class ILQG:
-    """Control-limited iLQG / DDP planner (see the module docstring).
+    """Control-limited iLQG / DDP planner (the problem: :mod:`octoolbox.controllers.ilqg`).
 
     Parameters
     ----------

@@ -115,7 +115,7 @@ TerminalCost = Callable[[torch.Tensor], torch.Tensor]
 class MPPIConfig:
     """Settings of an MPPI controller (validated on construction).
 
-    See the module docstring for the exact problem and the mapping of
+    See :mod:`octoolbox.controllers.mppi` for the exact problem and the mapping of
     ``lambda_``, ``nu_scale``, ``noise_std`` and ``dt`` to the paper.
     """
 
