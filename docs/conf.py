@@ -9,6 +9,7 @@ pages as they are. Both generated folders and ``docs/_build`` are gitignored.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -72,3 +73,14 @@ html_theme_options = {
 }
 html_sidebars = {"index": [], "install": [], "protocol": []}
 html_show_sourcelink = False
+
+
+def _hide_private_parameters(app, what, name, obj, options, signature, return_annotation):
+    """Drop ``_name=...`` parameters (internal plumbing such as ``Plant(_cache=...)``)."""
+    if signature and "_" in signature:
+        signature = re.sub(r",\s*_\w+=[^,)]*", "", signature)
+    return signature, return_annotation
+
+
+def setup(app):
+    app.connect("autodoc-process-signature", _hide_private_parameters)

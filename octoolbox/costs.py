@@ -218,24 +218,37 @@ def QuadraticCost(
 
     Parameters
     ----------
-    Q : array_like, shape (nx, nx), or (nx,) for a diagonal
-        Symmetric positive semidefinite.
-    R : array_like, shape (nu, nu), or (nu,)
-        Symmetric positive semidefinite. ``R = 0`` (no input cost) is allowed:
-        MPPI's sampling noise adds the control cost ``lambda Sigma^-1`` (``Sigma``
-        is checked positive definite) and iLQG regularizes a singular ``Q_uu``
-        (Levenberg-Marquardt); :class:`~octoolbox.controllers.LQR`, which takes
-        ``R`` itself, requires it positive definite.
-    Qf : array_like, optional; defaults to ``Q``
-        Symmetric positive semidefinite.
-    x_ref : array_like, shape (nx,), optional (zeros)
-    u_ref : array_like, shape (nu,), optional (zeros)
+    Q : array_like, shape (nx, nx) or (nx,)
+        State weight (a diagonal when one-dimensional), symmetric positive
+        semidefinite.
+    R : array_like, shape (nu, nu) or (nu,)
+        Input weight, symmetric positive semidefinite. ``R = 0`` (no input cost)
+        is allowed: MPPI's sampling noise adds the control cost
+        ``lambda Sigma^-1`` (``Sigma`` is checked positive definite) and iLQG
+        regularizes a singular ``Q_uu`` (Levenberg-Marquardt);
+        :class:`~octoolbox.controllers.LQR`, which takes ``R`` itself, requires
+        it positive definite.
+    Qf : array_like, shape (nx, nx) or (nx,), optional
+        Terminal state weight, symmetric positive semidefinite; ``Q`` when
+        omitted.
+    x_ref : array_like, shape (nx,), optional
+        Default target state; zeros when omitted.
+    u_ref : array_like, shape (nu,), optional
+        Default reference input (e.g. the hover thrust); zeros when omitted.
+        iLQG's and MPPI's default warm starts use it.
+
+    Returns
+    -------
+    Cost
+        With ``nr = nx + nu`` and ``default_reference = [x_ref, u_ref]``.
 
     Raises
     ------
     ValueError
-        A weight that is not square, symmetric or (semi)definite as stated; the
-        message names the matrix and its smallest eigenvalue.
+        A weight that is not square, symmetric or (semi)definite as stated (the
+        message names the matrix and its smallest eigenvalue), a ``Qf`` of
+        another shape than ``Q``, or a reference of the wrong length or with
+        non-finite entries.
     """
     Q = weight_matrix(Q, "Q")
     R = weight_matrix(R, "R")
