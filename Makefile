@@ -41,8 +41,9 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/mppi.py
 	$(PY) bench/pinet.py --iterations 1 10 50 --naive --threads 1 2
 
+# The API reference and the gallery need every optional module: torch (learn), gymnasium (envs).
 $(DOCS_STAMP): $(STAMP)
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,docs]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,docs,learn,envs]"
 	touch $(DOCS_STAMP)
 
 # HTML site in docs/_build/html; runs every example (sphinx-gallery); any warning fails.
