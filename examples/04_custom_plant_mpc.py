@@ -38,8 +38,8 @@ out = Path(os.environ.get("OCTOOLBOX_OUT", "out/examples"))
 #     I phi'' =  a (f2 - f1)
 #
 # The physical parameters are a symbolic input ``p``, so a heavier copy of the
-# plant later needs no rebuild. Each rotor pushes between 0 N and twice the
-# hover thrust.
+# plant later needs no rebuild; ``positive`` names those that must stay above
+# zero. Each rotor pushes between 0 N and twice the hover thrust.
 x = ca.SX.sym("x", 6)
 u = ca.SX.sym("u", 2)
 p = ca.SX.sym("p", 4)
@@ -61,8 +61,14 @@ quad2d = Plant.from_expressions(
     state_units=["m", "m", "rad", "m/s", "m/s", "rad/s"],
     input_names=["f1", "f2"], input_units=["N", "N"],
     u_min=[0.0, 0.0], u_max=[2 * hover_thrust, 2 * hover_thrust], name="quad2d",
+    positive=["mass", "arm", "inertia", "gravity"],
 )
 print(quad2d)
+# ``positive`` is checked here and by every ``with_params``:
+try:
+    quad2d.with_params(mass=-1.0)
+except ValueError as error:
+    print("ValueError:", error)
 
 # %%
 # Linearize at hover
