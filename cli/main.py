@@ -23,7 +23,19 @@ def set_threads(threads: int) -> None:
         sys.modules["torch"].set_num_threads(threads)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """Turns a damaged run file into a one-line error naming it (exit 1), no traceback."""
+
+    def invoke(self, ctx: click.Context):
+        from learn.runfiles import RunFileError
+
+        try:
+            return super().invoke(ctx)
+        except RunFileError as exc:
+            raise click.ClickException(str(exc)) from None
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="octoolbox")
 @click.option("--threads", type=click.IntRange(min=1), default=None, envvar="OCTOOL_THREADS",
               help="torch intra-op threads per process (default 1, or $OMP_NUM_THREADS when "

@@ -47,7 +47,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -61,6 +60,7 @@ from learn.controllers import PolicyController
 from learn.datasets import Dataset
 from learn.experts import ExpertConfig, SequenceExpert, make_expert
 from learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
+from learn.runfiles import read_json, read_torch, write_text, write_torch
 from learn.training import TrainConfig, make_optimizer, train
 from octoolbox.controllers import shift_and_pad
 from octoolbox.evaluation import CellResult, evaluate, position_offsets, score
@@ -372,28 +372,6 @@ def _int_seed(ss: np.random.SeedSequence) -> int:
 
 
 # ============================================================================ files
-def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def save_torch(obj: Any, path: Path) -> None:
-    """``torch.save`` atomically (temporary file, then ``os.replace``)."""
-    _atomic_write(Path(path), lambda tmp: torch.save(obj, tmp))
-
-
-def save_text(text: str, path: Path) -> None:
-    """Write ``text`` atomically."""
-    _atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text))
-
-
 def _config_diff(saved: dict[str, Any], wanted: dict[str, Any], prefix: str = "") -> list[str]:
     out = []
     for key in sorted(set(saved) | set(wanted)):
@@ -491,7 +469,7 @@ def run(
                 f"run directory {str(out)!r} already holds a run; pass --resume to continue "
                 f"it or choose another --out"
             )
-        saved = json.loads(config_path.read_text())
+        saved = read_json(config_path)
         try:  # options added since the run was started take their defaults, as the run did
             saved = RunConfig.from_dict(saved).to_dict()
         except (KeyError, TypeError, ValueError):
@@ -503,7 +481,7 @@ def run(
                 + "\n  ".join(diff)
             )
     out.mkdir(parents=True, exist_ok=True)
-    save_text(json.dumps(wanted, indent=2) + "\n", config_path)
+    write_text(config_path, json.dumps(wanted, indent=2) + "\n")
 
     spec = spec_for(config, task)
     policy = build_policy(spec, config.policy, seed=config.seed).to(device)
@@ -514,7 +492,7 @@ def run(
     start_iteration = 0
     data = Dataset.empty(task.train_steps, spec.nx, spec.horizon, spec.nu)
     if resume and state_path.exists():
-        state = torch.load(state_path, map_location=device, weights_only=True)
+        state = read_torch(state_path, map_location=device)
         policy.load_state_dict(state["policy"]["state_dict"])
         optimizer.load_state_dict(state["optimizer"])
         metrics, best = list(state["metrics"]), state["best"]
@@ -590,9 +568,10 @@ def run(
         data.save(out / "dataset.npz")
         _hook("dataset-saved", i)
         ckpt = policy.checkpoint()
-        save_torch(ckpt, out / "policies" / f"iter_{i:03d}.pt")
-        save_torch({"iteration": i, "policy": ckpt, "optimizer": optimizer.state_dict(),
-                    "metrics": metrics, "best": best}, state_path)
+        write_torch(out / "policies" / f"iter_{i:03d}.pt", ckpt)
+        write_torch(state_path, {"iteration": i, "policy": ckpt,
+                                 "optimizer": optimizer.state_dict(), "metrics": metrics,
+                                 "best": best})
         _write_outputs(out, metrics, best)
         _hook("committed", i)
         log(
@@ -601,7 +580,7 @@ def run(
             f"{row['seconds']:.0f}s (collect {t_collect:.0f}s, train {t_train:.0f}s)"
         )
 
-    final = torch.load(out / "policy.pt", map_location=device, weights_only=True)
+    final = read_torch(out / "policy.pt", map_location=device)
     best_policy = build_policy(spec, config.policy).to(device)
     best_policy.load_state_dict(final["state_dict"])
     return RunResult(best_policy.eval(), int(final["iteration"]), metrics, out)
@@ -613,10 +592,9 @@ def _finite_or_none(v: float) -> float | None:
 
 def _write_outputs(out: Path, metrics: list[dict[str, Any]], best: dict[str, Any] | None) -> None:
     """``metrics.jsonl`` and ``policy.pt`` (the best iteration) from the committed state."""
-    save_text("".join(json.dumps(r) + "\n" for r in metrics), out / "metrics.jsonl")
+    write_text(out / "metrics.jsonl", "".join(json.dumps(r) + "\n" for r in metrics))
     if best is not None:
-        ckpt = torch.load(out / "policies" / f"iter_{best['iteration']:03d}.pt",
-                          weights_only=True)
+        ckpt = read_torch(out / "policies" / f"iter_{best['iteration']:03d}.pt")
         ckpt.update(iteration=int(best["iteration"]), val_success=float(best["val_success"]),
                     val_cost=best["val_cost"])
-        save_torch(ckpt, out / "policy.pt")
+        write_torch(out / "policy.pt", ckpt)

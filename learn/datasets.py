@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from octoolbox.simulation import load_npz, save_npz
+from learn.runfiles import RunFileError, read_npz
+from octoolbox.simulation import save_npz
 
 FIELDS = ("states", "expert", "learner", "valid", "iteration")
 
@@ -105,7 +106,13 @@ class Dataset:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Dataset:
-        return cls(**load_npz(path, FIELDS))
+        """Read a saved dataset; :class:`learn.runfiles.RunFileError` names a damaged file."""
+        try:
+            return cls(**read_npz(path, FIELDS))
+        except ValueError as exc:
+            if isinstance(exc, RunFileError):
+                raise
+            raise RunFileError(f"{str(path)!r} is not a dataset of this toolbox: {exc}") from None
 
     # -- views for the policies (torch, float32) ---------------------------------------
     def steps(self, device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:

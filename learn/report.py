@@ -13,12 +13,12 @@ Figure 6).
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
 
 from learn.paper import PERTURBATIONS, POLICIES, POLICY_TITLES, SWEEPS, TABLE1, TASK_TITLES
+from learn.runfiles import RunFileError, read_json, read_jsonl
 
 # The paper's Figure 6: figure-of-8 paths from offset initial positions, reactive vs MPC-type.
 OFFSET_FIGURE_POLICIES = ("fnn", "mpc-rnn")
@@ -34,10 +34,10 @@ def load_evaluation(directory: str | os.PathLike) -> dict[str, Any]:
         raise FileNotFoundError(
             f"{str(path)!r} does not exist: run `octool evaluate` on that directory first"
         )
-    data = json.loads(path.read_text())
+    data = read_json(path)
     for key in ("task", "source", "cells"):
-        if key not in data:
-            raise ValueError(f"{str(path)!r} is not an evaluation file: missing {key!r}")
+        if not isinstance(data, dict) or key not in data:
+            raise RunFileError(f"{str(path)!r} is not an evaluation file: missing {key!r}")
     data["loaded_from"] = str(path.parent)  # where the run (config.json, policy.pt) lives now
     return data
 
@@ -199,8 +199,7 @@ def wall_times_markdown(evaluations: list[dict[str, Any]]) -> str:
         run_dir = run_directory(ev)
         iterations, training = "-", "-"
         if run_dir is not None and (run_dir / "metrics.jsonl").exists():
-            text = (run_dir / "metrics.jsonl").read_text()
-            rows = [json.loads(line) for line in text.splitlines() if line.strip()]
+            rows = read_jsonl(run_dir / "metrics.jsonl")
             iterations = str(len(rows))
             training = f"{sum(r['seconds'] for r in rows) / 60:.1f}"
         evaluation = f"{ev['seconds'] / 60:.1f}" if "seconds" in ev else "-"

@@ -15,13 +15,13 @@ import hashlib
 import json
 import os
 import platform
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from learn.paper import PERTURBATIONS
+from learn.runfiles import RunFileError, read_json, write_json
 from octoolbox.evaluation import CellResult, evaluate
 from octoolbox.perturbations import Perturbation, parse_perturbations
 from octoolbox.tasks import Task, make_task
@@ -30,16 +30,6 @@ from octoolbox.tasks import Task, make_task
 SWEEP_SPECS = {"fig8": "mass=1.0:1.5:0.05", "swingup": "pole_length=0.3:0.8:0.05"}
 PLANT_OF_TASK = {"circle": "quad", "fig8": "quad", "swingup": "cartpole"}
 REPRO_POLICIES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Atomic JSON write (temporary file in the same folder, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=2)
-        fh.write("\n")
-    os.replace(tmp, path)
 
 
 def machine_description() -> dict[str, str]:
@@ -75,13 +65,14 @@ def run_source(
 
     run_dir = Path(run_dir)
     config_path, policy_path = run_dir / "config.json", run_dir / "policy.pt"
+    hint = "a run directory (octool imitate --out) holds config.json and policy.pt"
     for path in (config_path, policy_path):
         if not path.exists():
-            raise FileNotFoundError(
-                f"{str(path)!r} does not exist; a run directory (octool imitate --out) holds "
-                "config.json and policy.pt"
-            )
-    config = json.loads(config_path.read_text())
+            raise FileNotFoundError(f"{str(path)!r} does not exist; {hint}")
+    config = read_json(config_path, hint)
+    for key in ("plant", "task"):
+        if not isinstance(config, dict) or key not in config:
+            raise RunFileError(f"{str(config_path)!r} is not a run configuration: no {key!r}")
     task = make_task(config["plant"], config["task"])
     policy = load_policy(policy_path)
     if (samples or iterations) and policy.config.name != "pinet":

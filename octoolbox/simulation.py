@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -30,6 +29,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from octoolbox.errors import as_matrix, check_positive
+from octoolbox.files import atomic_write
 from octoolbox.plant import Plant
 
 DIVERGENCE_LIMIT = 1e6
@@ -148,16 +148,9 @@ def save_npz(path: str | os.PathLike, **arrays: Any) -> Path:
     path = Path(path)
     if path.suffix != ".npz":
         path = path.with_suffix(path.suffix + ".npz")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, **{k: np.asarray(v) for k, v in arrays.items()})
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
+    return atomic_write(path, lambda tmp: np.savez(tmp, **{k: np.asarray(v)
+                                                         for k, v in arrays.items()}),
+                        suffix=".tmp.npz")
 
 
 def load_npz(

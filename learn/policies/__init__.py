@@ -63,12 +63,17 @@ def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy
     first format (before :data:`learn.policies.base.CHECKPOINT_FORMAT` 2) held
     PI-Net's ``noise_std`` in control scales; it is converted to input units.
     """
-    ckpt = source
+    from learn.runfiles import RunFileError, read_torch
+
+    ckpt, where = source, "not a policy checkpoint"
     if not isinstance(source, dict):
-        ckpt = torch.load(source, map_location=map_location, weights_only=True)
+        ckpt = read_torch(source, map_location)
+        where = f"{str(source)!r} is not a policy checkpoint"
+    if not isinstance(ckpt, dict):
+        raise RunFileError(f"{where}: it holds a {type(ckpt).__name__}")
     for key in ("spec", "config", "state_dict"):
         if key not in ckpt:
-            raise ValueError(f"not a policy checkpoint: missing {key!r} (has {sorted(ckpt)})")
+            raise RunFileError(f"{where}: missing {key!r} (has {sorted(ckpt)})")
     spec = PolicySpec(**{k: tuple(v) if isinstance(v, list) else v
                          for k, v in ckpt["spec"].items()})
     config = dict(ckpt["config"])
@@ -77,8 +82,12 @@ def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy
         # (exact for one input; the mean scale for several, where the scales differ little)
         u_scale = ckpt["state_dict"]["normalizer.u_scale"]
         config["noise_std"] = float(config["noise_std"] * u_scale.double().mean())
-    policy = policy_class(config["name"])(spec, PolicyConfig(**config))
-    policy.load_state_dict(ckpt["state_dict"])
+    try:
+        policy = policy_class(config["name"])(spec, PolicyConfig(**config))
+        policy.load_state_dict(ckpt["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        reason = str(exc).strip().splitlines()[0][:300]
+        raise RunFileError(f"{where}: its contents do not fit together ({reason})") from None
     return policy.to(map_location)
 
 
