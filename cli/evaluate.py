@@ -41,8 +41,8 @@ import click
 def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, trials, sweep,
                      samples, iterations, seed, out, as_json, quiet) -> None:
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
-    from learn.reproduce import evaluate_source, expert_source, run_source
     from learn.runfiles import write_json
+    from learn.sources import evaluate_source, expert_source, run_source
     from octoolbox.perturbations import PROTOCOL_PERTURBATIONS, parse_perturbations, parse_sweep
     from octoolbox.tasks import task_names
 

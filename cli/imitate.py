@@ -15,9 +15,9 @@ from pathlib import Path
 
 import click
 
-PLANTS = ("cartpole", "quad")
-POLICIES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
-ALGOS = ("mpc-dagger", "dagger", "supervised")
+from learn.names import ALGORITHMS as ALGOS
+from learn.names import PLANTS, PRESETS
+from learn.names import POLICY_NAMES as POLICIES
 
 
 @click.command("imitate", context_settings={"help_option_names": ["-h", "--help"]})
@@ -27,7 +27,7 @@ ALGOS = ("mpc-dagger", "dagger", "supervised")
 @click.option("--policy", type=click.Choice(POLICIES), required=True, help="Policy to train.")
 @click.option("--algo", type=click.Choice(ALGOS), default=None,
               help="Default: mpc-dagger for sequence policies, dagger for rnn/fnn.")
-@click.option("--preset", type=click.Choice(["quick", "paper"]), default="quick",
+@click.option("--preset", type=click.Choice(PRESETS), default="quick",
               show_default=True, help="quick: CPU-sized; paper: the protocol (GPU).")
 @click.option("--iterations", type=click.IntRange(min=1), default=None,
               help="DAgger iterations (beta schedule resampled).")

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import click
 
-TASKS = ("circle", "fig8", "swingup")
-POLICIES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
+from learn.names import POLICY_NAMES as POLICIES
+from learn.names import PRESETS, TASKS
 
 
 def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
@@ -25,7 +25,7 @@ def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]
 
 
 @click.command("reproduce")
-@click.option("--preset", type=click.Choice(["quick", "paper"]), default="quick",
+@click.option("--preset", type=click.Choice(PRESETS), default="quick",
               show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), default="out/reproduction",
               show_default=True)

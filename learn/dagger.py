@@ -59,6 +59,7 @@ from tqdm.auto import tqdm
 from learn.controllers import PolicyController
 from learn.datasets import Dataset
 from learn.experts import ExpertConfig, SequenceExpert, make_expert
+from learn.names import ALGORITHMS
 from learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
 from learn.runfiles import read_json, read_torch, write_text, write_torch
 from learn.training import TrainConfig, make_optimizer, train
@@ -67,7 +68,6 @@ from octoolbox.evaluation import CellResult, evaluate, position_offsets, score
 from octoolbox.simulation import simulate_batch
 from octoolbox.tasks import make_task
 
-ALGORITHMS = ("mpc-dagger", "dagger", "supervised")
 PROTOCOL_BETAS = (
     1.0, 0.8, 0.7, 0.6, 0.5, 0.45, 0.4, 0.35, 0.30, 0.25, 0.2, 0.18, 0.16, 0.14, 0.12, 0.10,
     0.08, 0.06, 0.04, 0.02, 0.0, 0.0, 0.0,

@@ -56,12 +56,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from learn.dagger import ALGORITHMS, DaggerConfig, RunConfig, default_algorithm
+from learn.dagger import DaggerConfig, RunConfig, default_algorithm
 from learn.experts import ExpertConfig
-from learn.policies import POLICY_NAMES, PolicyConfig, policy_kind
+from learn.names import ALGORITHMS, POLICY_NAMES, PRESETS
+from learn.policies import PolicyConfig, policy_kind
 from learn.training import TrainConfig
 
-PRESETS = ("quick", "paper")
 EXPERT_FOR_TASK = {"swingup": "mppi", "circle": "ilqg", "fig8": "ilqg"}
 
 _EPOCHS = {  # (preset, is_pinet) -> epochs per iteration

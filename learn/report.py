@@ -153,7 +153,7 @@ def plot_offset_paths(
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from learn.reproduce import run_source
+    from learn.sources import run_source
     from octoolbox.evaluation import run_trials, score
     from octoolbox.perturbations import parse_perturbations
 

@@ -63,3 +63,76 @@ def test_controllers_are_discoverable_without_importing_them():
     for name in expected:
         assert f"class {name}" in seen["help"], name
     assert {"QuadraticCost", "Cost"} <= set(seen["top"])
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Module -> project modules it imports, from every import statement (lazy ones too)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    files = {}
+    for package in ("octoolbox", "learn", "cli"):
+        for path in (root / package).rglob("*.py"):
+            parts = path.relative_to(root).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            files[name] = path
+    graph: dict[str, set[str]] = {name: set() for name in files}
+    for name, path in files.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]
+                                    + ([base] if base else []))
+                targets = [base] + [f"{base}.{a.name}" for a in node.names]
+            for target in targets:
+                if target in files and target != name:
+                    graph[name].add(target)
+    return graph
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        stack.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+def _is_package_edge(a: str, b: str) -> bool:
+    """A package's ``__init__`` importing its own submodule is how packages are built; a
+    submodule importing its parent package (which imports it) is a circle and is kept."""
+    return b.startswith(a + ".")
+
+
+def test_no_import_circles_in_a_static_read_of_all_imports():
+    graph = _import_graph()
+    pruned = {a: {b for b in bs if not _is_package_edge(a, b)} for a, bs in graph.items()}
+    assert _cycle(pruned) is None, " -> ".join(_cycle(pruned))
+    for name, targets in graph.items():
+        if name.startswith("octoolbox"):
+            assert not any(t.split(".")[0] in ("learn", "cli") for t in targets), name
+
+
+def test_the_cycle_finder_finds_a_planted_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": set()}) is None

@@ -15,8 +15,8 @@ import pytest
 import torch
 
 from learn.datasets import Dataset
-from learn.pinet import PINet
 from learn.policies import PolicyConfig, PolicySpec, build_policy, load_policy
+from learn.policies.pinet import PINet
 from learn.reach import reach
 
 SPEC = PolicySpec(nx=3, nu=2, horizon=5, u_min=(0.0, 0.0), u_max=(4.0, 4.0))

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from learn.controllers import PolicyController
-from learn.pinet import PINet, _Rollout
 from learn.policies import POLICY_NAMES, PolicyConfig, PolicySpec, build_policy, load_policy
+from learn.policies.pinet import PINet, _Rollout
 from octoolbox.controllers import shift_and_pad
 from octoolbox.controllers.mppi import mppi_iteration, mppi_update
 

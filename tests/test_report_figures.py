@@ -9,7 +9,8 @@ import pytest
 from learn.dagger import run
 from learn.presets import resolve
 from learn.report import load_evaluation, run_directory, write_report
-from learn.reproduce import evaluate_source, run_source, write_json
+from learn.runfiles import write_json
+from learn.sources import evaluate_source, run_source
 from octoolbox.perturbations import parse_perturbations
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from learn.reproduce import evaluate_source, machine_description, run_source
+from learn.sources import evaluate_source, machine_description, run_source
 from octoolbox.perturbations import parse_perturbations
 
 DOCS = Path(__file__).parent.parent / "docs"

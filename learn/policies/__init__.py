@@ -17,6 +17,7 @@ from typing import Any
 
 import torch
 
+from learn.names import POLICY_NAMES
 from learn.policies.base import (
     CHECKPOINT_FORMAT,
     POLICY_KINDS,
@@ -26,13 +27,11 @@ from learn.policies.base import (
     PolicySpec,
 )
 
-POLICY_NAMES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
-
 
 def policy_class(name: str) -> type[Policy]:
     """The class implementing policy ``name``."""
-    from learn.pinet import PINet
     from learn.policies.fnn import FNNPolicy, MPCFNNPolicy
+    from learn.policies.pinet import PINet
     from learn.policies.rnn import MPCRNNPolicy, RNNPolicy
 
     classes = {"pinet": PINet, "mpc-rnn": MPCRNNPolicy, "mpc-fnn": MPCFNNPolicy,

@@ -31,6 +31,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from learn.names import POLICY_NAMES
+
 POLICY_KINDS = ("sequence", "reactive", "recurrent")
 
 
@@ -127,7 +129,7 @@ class PolicyConfig:
         PI-Net: ``"float32"`` or ``"bfloat16"``, the dtype of the planner
         rollout's matrix products and stored activations (bfloat16 is mixed
         precision: parameters, cost sums and weight gradients stay float32;
-        fast only on CPUs with AMX or AVX512-BF16, see :mod:`learn.pinet`).
+        fast only on CPUs with AMX or AVX512-BF16, see :mod:`learn.policies.pinet`).
     """
 
     name: str
@@ -139,8 +141,6 @@ class PolicyConfig:
     rollout_dtype: str = "float32"
 
     def __post_init__(self) -> None:
-        from learn.policies import POLICY_NAMES
-
         if self.name not in POLICY_NAMES:
             raise ValueError(
                 f"unknown policy {self.name!r}; allowed: {', '.join(map(repr, POLICY_NAMES))}"
