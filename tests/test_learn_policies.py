@@ -208,3 +208,21 @@ def test_checkpoint_reload_gives_identical_controls(name, tmp_path):
     a, b = PolicyController(policy, seed=5), PolicyController(again, seed=5)
     for _ in range(3):
         np.testing.assert_array_equal(a(X, np.zeros(6)), b(X, np.zeros(6)))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_gradient_free_rollout_in_blocks_equals_the_saving_rollout(dtype):
+    """Test-time planning (no gradient) runs the rollout in blocks of rows with reused buffers;
+    each row sees the same operations, so the costs equal the training path's, block sizes
+    that do not divide the rows included."""
+    from learn.policies.pinet import rollout_costs
+
+    torch.manual_seed(0)
+    n, m, c, H, N = 16, 16, 5, 7, 1000
+    a1, Vc, W = torch.randn(N, n), torch.randn(H, N, c), 0.3 * torch.randn(n + c, n + m)
+    saving = _Rollout.apply(a1, Vc, W.clone().requires_grad_(True), dtype).detach()
+    for block in (1, 64, 300, N, 5000):
+        torch.testing.assert_close(rollout_costs(a1, Vc, W, dtype, block), saving, rtol=1e-6,
+                                   atol=1e-6)
+    with torch.no_grad():  # what the policy controllers run
+        torch.testing.assert_close(_Rollout.apply(a1, Vc, W, dtype), saving, rtol=1e-6, atol=1e-6)

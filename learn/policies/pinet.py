@@ -68,6 +68,45 @@ def _mppi_update():
     return mppi_update
 
 
+ROLLOUT_BLOCK = 4096  # rows per block of the gradient-free rollout (docs/benchmarks.md)
+
+
+def rollout_costs(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor, dtype: torch.dtype,
+                  block: int = ROLLOUT_BLOCK) -> torch.Tensor:
+    """:class:`_Rollout`'s output without its saved activations (no gradient).
+
+    The same operations row by row, over blocks of ``block`` rows with two step buffers
+    that are reused: the ``(H, N, .)`` activations a gradient needs are never allocated,
+    so a test-time planner at ``K = 2000`` over 128 trials stays in cache-sized buffers.
+    """
+    H, N, c = Vc.shape
+    n = a1.shape[1]
+    m = Waug.shape[1] - n
+    W = Waug.to(dtype)
+    Vd = Vc.to(dtype)
+    rows = max(1, min(int(block), N))
+    new = {"dtype": dtype, "device": a1.device}
+    buffers = (torch.empty(rows, n + c, **new), torch.empty(rows, n + c, **new))
+    pre, cost = torch.empty(rows, n + m, **new), torch.empty(rows, m, **new)
+    acc = torch.zeros(N, m, dtype=a1.dtype, device=a1.device)
+    for start in range(0, N, rows):
+        r = min(rows, N - start)
+        X, X_next = buffers[0][:r], buffers[1][:r]
+        p, q = pre[:r], cost[:r]
+        torch.sigmoid(a1[start:start + r], out=X[:, :n])
+        for j in range(H):
+            X[:, n:] = Vd[j, start:start + r]
+            if j + 1 < H:
+                torch.mm(X, W, out=p)
+                torch.sigmoid(p[:, :n], out=X_next[:, :n])
+                torch.sigmoid(p[:, n:], out=q)
+                X, X_next = X_next, X
+            else:
+                torch.mm(X, W[:, n:], out=q).sigmoid_()
+            acc[start:start + r].add_(q)
+    return acc
+
+
 class _Rollout(torch.autograd.Function):
     """Sum over the horizon of the cost layer's sigmoid activations.
 
@@ -81,6 +120,8 @@ class _Rollout(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, a1, Vc, Waug, dtype):  # noqa: D102
+        if not any(ctx.needs_input_grad):  # planning at test time: nothing to keep
+            return rollout_costs(a1, Vc, Waug, dtype)
         H, N, c = Vc.shape
         n = a1.shape[1]
         m = Waug.shape[1] - n
@@ -104,9 +145,8 @@ class _Rollout(torch.autograd.Function):
                 torch.mm(X, W[:, n:], out=cost).sigmoid_()
             acc.add_(cost)
             costs.append(cost)
-        if torch.is_grad_enabled() or any(ctx.needs_input_grad):
-            ctx.save_for_backward(W, *inputs, *costs)
-            ctx.sizes = (H, n)
+        ctx.save_for_backward(W, *inputs, *costs)
+        ctx.sizes = (H, n)
         return acc
 
     @staticmethod
