@@ -222,25 +222,83 @@ def compiled(fn: ca.Function, mode: str = "auto") -> ca.Function:
 
 def _build_library(fn: ca.Function, compiler: str, flags: tuple[str, ...], target: Path) -> None:
     """Generate C code for ``fn`` and compile it to ``target`` (atomic rename)."""
-    target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="octoolbox_cg_") as tmp:
         source = f"{fn.name()}.c"
         generator = ca.CodeGenerator(source, {"with_header": False})
         generator.add(fn)
         generator.generate(tmp + os.sep)
-        fd, partial = tempfile.mkstemp(dir=target.parent, prefix=target.stem, suffix=".tmp.so")
-        os.close(fd)
-        try:
-            cmd = [compiler, *flags, "-fPIC", "-shared", os.path.join(tmp, source), "-o", partial]
-            proc = subprocess.run(
-                [*cmd, "-lm"], capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S
-            )
-            if proc.returncode != 0:
-                raise RuntimeError(proc.stderr.strip()[-2000:] or f"exit status {proc.returncode}")
-            os.replace(partial, target)
-        finally:
-            if os.path.exists(partial):
-                os.remove(partial)
+        _compile_shared(compiler, flags, os.path.join(tmp, source), target, ("-lm",))
+
+
+def _compile_shared(
+    compiler: str, flags: tuple[str, ...], source: str, target: Path, libs: tuple[str, ...]
+) -> None:
+    """Compile the C file ``source`` to the shared library ``target``, written under a
+    temporary name and renamed into place; ``RuntimeError`` with the compiler's message."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, partial = tempfile.mkstemp(dir=target.parent, prefix=target.stem, suffix=".tmp.so")
+    os.close(fd)
+    try:
+        cmd = [compiler, *flags, "-fPIC", "-shared", source, "-o", partial, *libs]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S)
+        if proc.returncode != 0:
+            raise RuntimeError(proc.stderr.strip()[-2000:] or f"exit status {proc.returncode}")
+        os.replace(partial, target)
+    finally:
+        if os.path.exists(partial):
+            os.remove(partial)
+
+
+def source_library(
+    name: str, source: str, flags: tuple[str, ...], libs: tuple[str, ...] = ("-lm",)
+) -> tuple[Path, bool]:
+    """A shared library built from the C ``source`` text, cached on disk like
+    :func:`compile_function`'s (key: source, compiler, flags and, for ``-march=native``,
+    the CPU).
+
+    Parameters
+    ----------
+    name : str
+        File-name stem of the library (letters, digits, ``_``).
+    source : str
+        Complete C translation unit.
+    flags : tuple of str
+        Compiler flags (``-fPIC -shared`` are always added).
+    libs : tuple of str
+        Linker arguments placed after the source (``-lm``, ``-fopenmp``...).
+
+    Returns
+    -------
+    path : pathlib.Path
+        The library, loadable with ``ctypes.CDLL``.
+    cached : bool
+        It was already in the cache.
+
+    Raises
+    ------
+    CompilerNotFoundError
+        Without a C compiler on the ``PATH``.
+    RuntimeError
+        If the compiler rejects the source or flags (its message included).
+    """
+    compiler = find_compiler()
+    if compiler is None:
+        raise CompilerNotFoundError("no C compiler (gcc, cc or clang) on the PATH")
+    h = hashlib.sha256()
+    native = any(f.endswith("=native") for f in flags)
+    for part in (compiler, " ".join(flags), " ".join(libs), _cpu_fingerprint() if native else "",
+                 source):
+        h.update(part.encode())
+        h.update(b"\0")
+    library = _writable_cache_dir() / f"{name}_{h.hexdigest()[:32]}{_LIBRARY_SUFFIX}"
+    if library.exists():
+        return library, True
+    with tempfile.TemporaryDirectory(prefix="octoolbox_c_") as tmp:
+        path = os.path.join(tmp, f"{name}.c")
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(source)
+        _compile_shared(compiler, tuple(flags), path, library, tuple(libs))
+    return library, False
 
 
 __all__ = [
@@ -250,4 +308,5 @@ __all__ = [
     "compile_function",
     "compiled",
     "find_compiler",
+    "source_library",
 ]

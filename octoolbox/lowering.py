@@ -57,7 +57,9 @@ import numpy as np
 
 __all__ = ["BACKENDS", "BatchedFunction", "clear_cache", "lower", "supported_ops"]
 
-BACKENDS: tuple[str, ...] = ("numpy", "torch")
+BACKENDS: tuple[str, ...] = ("numpy", "torch", "c", "auto")
+"""``"c"``: compiled SIMD C (:mod:`octoolbox.native`); ``"auto"``: ``"c"`` where a C
+compiler is found, else ``"numpy"`` (with a one-line notice)."""
 
 # ----------------------------------------------------------------------------
 # Operation table
@@ -415,49 +417,50 @@ def _sanitize(name: str) -> str:
     return s if s and not s[0].isdigit() else "_" + s
 
 
-def _generate(fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpec]) -> _Generated:
-    """Translate the instruction list of an SX function into Python source."""
+@dataclass(frozen=True)
+class _Program:
+    """The instruction list of an SX function after constant folding.
+
+    ``steps`` holds, in execution order, ``("in", slot, i, nz)`` (load nonzero
+    ``nz`` of input ``i``), ``("op", slot, op_code, operands)`` (an operand is a
+    work slot ``int`` or a folded constant ``float``) and ``("out", i, nz, slot)``
+    (read nonzero ``nz`` of output ``i`` from ``slot``); ``out_const`` maps the
+    ``(i, nz)`` of outputs that folded to a constant to their value.  Every
+    code generator (Python here, C in :mod:`octoolbox.native`) emits from it.
+    """
+
+    steps: tuple[tuple[Any, ...], ...]
+    out_const: dict[tuple[int, int], float]
+    n_instructions: int
+
+
+def _program(fn: casadi.Function, backends: str = "numpy/torch") -> _Program:
+    """Walk the instruction list of ``fn`` once, folding constant operations."""
     fold_ns = dict(_numpy_namespace())
     fold_ns["_dt"] = np.dtype(np.float64)
-
     n_instr = fn.n_instructions()
-    lines: list[str] = []
-    const: dict[int, float] = {}  # work slot -> constant value (inlined)
-    typed: dict[str, str] = {}  # literal source -> name of typed constant
-    # output (i, nz) -> variable name holding it, or its constant value
-    out_val: dict[tuple[int, int], str | float] = {}
-
-    def operand(slot: int, kind: str) -> str:
-        if slot in const:
-            lit = _literal(const[slot])
-            if kind == "call":
-                if lit not in typed:
-                    typed[lit] = f"_k{len(typed)}"
-                return typed[lit]
-            return lit
-        return f"w{slot}"
-
+    steps: list[tuple[Any, ...]] = []
+    const: dict[int, float] = {}  # work slot -> constant value
+    out_const: dict[tuple[int, int], float] = {}
     for k in range(n_instr):
         op = fn.instruction_id(k)
         if op == _OP_INPUT:
             i, nz = fn.instruction_input(k)
             (o,) = fn.instruction_output(k)[:1]
             const.pop(o, None)
-            lines.append(f"w{o} = a{i}[{ins[i].flat[nz]}]")
+            steps.append(("in", o, i, nz))
         elif op == _OP_OUTPUT:
             (s,) = fn.instruction_input(k)[:1]
             i, nz = fn.instruction_output(k)
             if s in const:
-                out_val[(i, nz)] = const[s]
+                out_const[(i, nz)] = const[s]
             else:
-                var = f"o{i}_{nz}"
-                lines.append(f"{var} = w{s}")
-                out_val[(i, nz)] = var
+                steps.append(("out", i, nz, s))
         elif op == _OP_CONST:
             (o,) = fn.instruction_output(k)[:1]
             const[o] = float(fn.instruction_constant(k))
         elif op in _OPS:
-            arity, template, kind = _OPS[op]
+            arity, template, _ = _OPS[op]
             args = list(fn.instruction_input(k))[:arity]
             (o,) = fn.instruction_output(k)[:1]
             if len(args) < arity:
@@ -469,12 +472,11 @@ def _generate(fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpe
                 env = {f"x{j}": np.float64(const[a]) for j, a in enumerate(args)}
                 expr = template.format(*[f"x{j}" for j in range(arity)])
                 with np.errstate(all="ignore"):
-                    val = float(eval(expr, fold_ns, env))  # noqa: S307 - our own template
-                const[o] = val
+                    const[o] = float(eval(expr, fold_ns, env))  # noqa: S307 - our own template
                 continue
-            expr = template.format(*[operand(a, kind) for a in args])
+            operands = tuple(const[a] if a in const else int(a) for a in args)
             const.pop(o, None)
-            lines.append(f"w{o} = {expr}")
+            steps.append(("op", o, op, operands))
         else:
             name = _OP_NAMES.get(op, f"<op code {op}>")
             extra = ""
@@ -485,8 +487,43 @@ def _generate(fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpe
                 )
             raise NotImplementedError(
                 f"lower(): CasADi operation {name} (instruction {k} of "
-                f"{fn.name()!r}) has no numpy/torch mapping{extra}"
+                f"{fn.name()!r}) has no {backends} mapping{extra}"
             )
+    return _Program(tuple(steps), out_const, n_instr)
+
+
+def _generate(fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpec]) -> _Generated:
+    """Translate the instruction list of an SX function into Python source."""
+    prog = _program(fn)
+    n_instr = prog.n_instructions
+    lines: list[str] = []
+    typed: dict[str, str] = {}  # literal source -> name of typed constant
+    # output (i, nz) -> variable name holding it, or its constant value
+    out_val: dict[tuple[int, int], str | float] = dict(prog.out_const)
+
+    def operand(a: int | float, kind: str) -> str:
+        if isinstance(a, float):
+            lit = _literal(a)
+            if kind == "call":
+                if lit not in typed:
+                    typed[lit] = f"_k{len(typed)}"
+                return typed[lit]
+            return lit
+        return f"w{a}"
+
+    for step in prog.steps:
+        if step[0] == "in":
+            _, o, i, nz = step
+            lines.append(f"w{o} = a{i}[{ins[i].flat[nz]}]")
+        elif step[0] == "out":
+            _, i, nz, s = step
+            var = f"o{i}_{nz}"
+            lines.append(f"{var} = w{s}")
+            out_val[(i, nz)] = var
+        else:
+            _, o, op, operands = step
+            _, template, kind = _OPS[op]
+            lines.append(f"w{o} = " + template.format(*[operand(a, kind) for a in operands]))
 
     uses_zero = False
     uses_full = False
@@ -823,10 +860,15 @@ def lower(fn: casadi.Function, backend: str = "numpy") -> BatchedFunction:
     fn : casadi.Function
         The function to lower.  SX functions are used directly; other
         functions (e.g. MX) are converted with ``fn.expand()``.
-    backend : {"numpy", "torch"}
+    backend : {"numpy", "torch", "c", "auto"}
         Array library of the generated code.  ``"torch"`` results follow the
         dtype/device of the first tensor argument (float64 on CPU if there is
-        none) and support autograd.
+        none) and support autograd.  ``"c"`` compiles SIMD C for float32 /
+        float64 numpy arrays (:class:`octoolbox.native.NativeFunction`, built
+        on the first call of each dtype).  ``"auto"`` is ``"c"`` where a C
+        compiler is found and ``"numpy"`` otherwise; in ``"auto"`` mode a
+        missing compiler or failed build prints a one-line notice and runs
+        the numpy code.
 
     Returns
     -------
@@ -841,7 +883,9 @@ def lower(fn: casadi.Function, backend: str = "numpy") -> BatchedFunction:
     Raises
     ------
     ValueError
-        If ``backend`` is not one of ``"numpy"``, ``"torch"``.
+        If ``backend`` is not one of :data:`BACKENDS`.
+    octoolbox.compile.CompilerNotFoundError
+        For ``"c"`` without a C compiler.
     TypeError
         If ``fn`` is not a casadi.Function or cannot be expanded to SX.
     NotImplementedError
@@ -855,6 +899,18 @@ def lower(fn: casadi.Function, backend: str = "numpy") -> BatchedFunction:
         )
     if not isinstance(fn, casadi.Function):
         raise TypeError(f"lower() expects a casadi.Function, got {type(fn).__name__}")
+    if backend in ("c", "auto"):
+        from octoolbox import compile as _compile
+        from octoolbox import native
+
+        if not native.available():
+            if backend == "c":
+                raise _compile.CompilerNotFoundError(
+                    "lower(fn, 'c') needs a C compiler (gcc, cc or clang) on the PATH; none "
+                    "found. Use backend 'auto', 'numpy' or 'torch'."
+                )
+            native.notice("no C compiler found (gcc, cc, clang): lowered functions run numpy code")
+            backend = "numpy"
     try:
         key: tuple[str, str] | None = (
             hashlib.sha256(fn.serialize().encode()).hexdigest(),
@@ -869,7 +925,12 @@ def lower(fn: casadi.Function, backend: str = "numpy") -> BatchedFunction:
     ins = [_io_spec(sx.name_in(i), sx.sparsity_in(i)) for i in range(sx.n_in())]
     outs = [_io_spec(sx.name_out(i), sx.sparsity_out(i)) for i in range(sx.n_out())]
     gen = _generate(sx, ins, outs)
-    bf = BatchedFunction(sx, backend, ins, outs, gen)
+    if backend in ("c", "auto"):
+        from octoolbox.native import NativeFunction
+
+        bf: BatchedFunction = NativeFunction(sx, ins, outs, gen, strict=backend == "c")
+    else:
+        bf = BatchedFunction(sx, backend, ins, outs, gen)
     if key is not None:
         _CACHE[key] = bf
     return bf

@@ -431,11 +431,14 @@ class DiscreteModel:
         B = np.asarray(B).reshape(self.nx, H, self.nu).transpose(1, 0, 2)
         return A, B
 
-    def batch(self, backend: str = "numpy"):
+    def batch(self, backend: str = "auto"):
         """Batched ``F``: ``(B, nx), (B, nu), (B, np) or (np,) -> ((B, nx),)``.
 
-        Lowered from the same CasADi graph to numpy or torch code; see
-        :mod:`octoolbox.lowering`.
+        Lowered from the same CasADi graph (:func:`octoolbox.lowering.lower`):
+        ``"auto"`` (default) is compiled SIMD C where a C compiler is found and
+        numpy code otherwise (with a one-line notice); ``"c"``, ``"numpy"`` and
+        ``"torch"`` choose one. The C and numpy backends take numpy arrays of
+        float32 or float64, torch takes tensors (autograd, any device).
         """
         from octoolbox.lowering import lower
 

@@ -363,7 +363,7 @@ def simulate_batch(
     if len(seeds) != B:
         raise ValueError(f"seeds must have {B} entries; got {len(seeds)}")
     rngs = [np.random.default_rng(s) for s in seeds]
-    step = plant.discretize(dt, method, substeps).batch("numpy")
+    step = plant.discretize(dt, method, substeps).batch("auto")
 
     X = np.full((B, steps + 1, plant.nx), np.nan)
     U = np.full((B, steps, plant.nu), np.nan)

@@ -97,11 +97,12 @@ from octoolbox.costs import Cost, input_references
 from octoolbox.errors import as_matrix, check_choice, check_positive
 from octoolbox.evaluation import run_trials, score
 from octoolbox.lowering import lower
+from octoolbox.native import NativeFunction
 from octoolbox.perturbations import Perturbation
 from octoolbox.plant import DiscreteModel
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
-ROLLOUTS = ("auto", "numpy", "torch")
+ROLLOUTS = ("auto", "c", "numpy", "torch")
 STATUS_OK = "max_iterations"
 STATUS_ALL_INFINITE = "kept last good plan: all sample costs non-finite"
 
@@ -150,8 +151,9 @@ class MPPIConfig:
     compile: bool = False
     """Pass the torch rollout through ``torch.compile`` (first call compiles, ~1 min)."""
     rollout: str = "auto"
-    """Rollout code: ``"numpy"`` (CPU only), ``"torch"``, or ``"auto"`` = numpy on CPU
-    unless ``compile``, torch otherwise."""
+    """Rollout code: ``"c"`` (compiled SIMD C, CPU only), ``"numpy"`` (CPU only),
+    ``"torch"``, or ``"auto"`` = C on CPU unless ``compile`` (numpy, with a one-line
+    notice, where no C compiler is found), torch otherwise."""
 
     def __post_init__(self) -> None:
         _check_int(self.samples, "samples", 1)
@@ -184,9 +186,9 @@ class MPPIConfig:
         if not isinstance(self.compile, bool):
             raise TypeError(f"compile must be a bool; got {self.compile!r}")
         check_choice(self.rollout, "rollout", ROLLOUTS)
-        if self.rollout == "numpy" and torch.device(self.device).type != "cpu":
-            raise ValueError(f"rollout='numpy' needs device 'cpu'; got {self.device!r}")
-        if self.rollout == "numpy" and self.compile:
+        if self.rollout in ("c", "numpy") and torch.device(self.device).type != "cpu":
+            raise ValueError(f"rollout={self.rollout!r} needs device 'cpu'; got {self.device!r}")
+        if self.rollout in ("c", "numpy") and self.compile:
             raise ValueError("compile=True compiles the torch rollout; use rollout='torch'")
 
     def replace(self, **changes: Any) -> MPPIConfig:
@@ -200,11 +202,12 @@ class MPPIConfig:
 
     @property
     def rollout_backend(self) -> str:
-        """The rollout code actually used: ``"numpy"`` or ``"torch"``."""
+        """The :func:`~octoolbox.lowering.lower` backend of the rollout: ``"auto"`` (C where
+        a compiler is found, else numpy), ``"c"``, ``"numpy"`` or ``"torch"``."""
         if self.rollout != "auto":
             return self.rollout
         on_cpu = torch.device(self.device).type == "cpu"
-        return "numpy" if on_cpu and not self.compile else "torch"
+        return "auto" if on_cpu and not self.compile else "torch"
 
     def covariance(self, nu: int) -> np.ndarray:
         """``Sigma (nu, nu)`` [input units^2] of the control perturbation, before ``nu_scale``."""
@@ -619,6 +622,8 @@ class MPPI:
         self._backend = config.rollout_backend
         self._cost_fn = horizon_cost_function(model, cost, self.horizon)
         self._kernel = lower(self._cost_fn, self._backend)
+        self._native = isinstance(self._kernel, NativeFunction)
+        self._S_out = np.empty((self.experts, config.samples, 1), config.dtype)
         self._torch_rollout: Callable[..., torch.Tensor] | None = None
         if self._backend == "torch":
             kernel = self._kernel
@@ -801,11 +806,11 @@ class MPPI:
         return torch.as_tensor(np.ascontiguousarray(u_ref), dtype=self.dtype, device=self.device)
 
     def _noise(self) -> torch.Tensor:
-        """Standard normal draws ``(H, nu, E, K)``, expert ``e`` from its own generator."""
+        """Standard normal draws ``(E, H, nu, K)``, expert ``e`` from its own generator."""
         H, nu, K = self.horizon, self.nu, self.config.samples
-        tk = {"dtype": self.dtype, "device": self.device}
-        draws = [torch.randn((H, nu, K), generator=g, **tk) for g in self._generators]
-        Z = draws[0].unsqueeze(2) if len(draws) == 1 else torch.stack(draws, 2)
+        Z = torch.empty((self.experts, H, nu, K), dtype=self.dtype, device=self.device)
+        for e, g in enumerate(self._generators):  # written in place: no stacking copy
+            torch.randn((H, nu, K), generator=g, out=Z[e])
         if self.config.zero_noise_samples:
             Z[..., : self.config.zero_noise_samples] = 0.0
         return Z
@@ -813,45 +818,54 @@ class MPPI:
     def _iteration(
         self, X: torch.Tensor, U: torch.Tensor, R: Any, U_ref: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        E, nu, K = self.experts, self.nu, self.config.samples
+        nu = self.nu
         cfg = self.config
-        # Time-major sample layout (H, nu, E, K): every (step, input) row of the
-        # rollout is one contiguous (E K,) vector, so the rollout needs no copy.
+        # Expert-major sample layout (E, H, nu, K): every (expert, step, input) row is one
+        # contiguous (K,) vector, which the compiled rollout reads in place.
         # V is built in place in the noise buffer: V = clip(U + L z).
-        V = _color(_smooth(self._noise(), cfg.smoothing, 0), self._chol, 1, inplace=True)
-        Ut = U.permute(1, 2, 0).unsqueeze(-1)  # (H, nu, E, 1)
+        V = _color(_smooth(self._noise(), cfg.smoothing, 1), self._chol, 2, inplace=True)
+        Ut = U.unsqueeze(-1)  # (E, H, nu, 1)
         V.add_(Ut)
         if self._bounded:
             if nu == 1:
                 V.clamp_(*self._scalar_bounds)
             else:
                 V = torch.maximum(
-                    torch.minimum(V, self._u_max.view(1, nu, 1, 1)), self._u_min.view(1, nu, 1, 1)
+                    torch.minimum(V, self._u_max.view(1, 1, nu, 1)), self._u_min.view(1, 1, nu, 1)
                 )
         dU = V - Ut  # the perturbations after clamping
-        S = self._rollout(X, V, R).reshape(E, K)
-        eps = dU.permute(2, 3, 0, 1)  # (E, K, H, nu) view
+        S = self._rollout(X, V, R)
+        eps = dU.permute(0, 3, 1, 2)  # (E, K, H, nu) view
         S = S + path_cost_adjustment(U, eps, cfg.lambda_, cfg.nu_scale, self._sigma_inv, U_ref)
         return mppi_update(U, eps, S, cfg.lambda_), torch.isfinite(S).any(dim=-1)
 
     def _rollout(self, X: torch.Tensor, V: torch.Tensor, R: Any) -> torch.Tensor:
-        """State path costs ``(E K,)`` of samples ``V (H, nu, E, K)`` from ``X (E, nx)``."""
-        E, K = self.experts, self.config.samples
-        B = E * K
-        Vrows = V.reshape(self.horizon * self.nu, B).T  # (B, H nu) view of contiguous rows
-        X0 = X[0] if E == 1 else X.repeat_interleave(K, dim=0)
+        """State path costs ``(E, K)`` of samples ``V (E, H, nu, K)`` from ``X (E, nx)``;
+        NaN (a diverged rollout) becomes ``inf``."""
+        E, K, HN = self.experts, self.config.samples, self.horizon * self.nu
         if R is not None:
             R = torch.as_tensor(R, dtype=self.dtype, device=self.device)
-            if R.dim() == 2:
-                R = R.repeat_interleave(K, dim=0)
-        if self._torch_rollout is not None:
-            S = self._torch_rollout(X0, Vrows, R)
-        else:
-            Vn = Vrows.numpy()
+        if self._native:
+            # one call per expert: its (K, H nu) samples are a transposed view of V[e],
+            # its state and references are shared by the K samples (nothing is copied)
+            Xn, Vn = X.cpu().numpy(), V.numpy()
             Rn = np.zeros(0, Vn.dtype) if R is None else R.cpu().numpy()
-            (Sn,) = self._kernel(X0.cpu().numpy(), Vn, Rn)
-            S = torch.from_numpy(Sn)
-        S = S.reshape(B)
+            for e in range(E):
+                r = Rn if Rn.ndim == 1 else Rn[e]
+                self._kernel(Xn[e], Vn[e].reshape(HN, K).T, r, out=(self._S_out[e],))
+            S = torch.from_numpy(self._S_out.reshape(E, K))
+        else:
+            Vrows = V.permute(0, 3, 1, 2).reshape(E * K, HN)  # (B, H nu); a view when E = 1
+            X0 = X[0] if E == 1 else X.repeat_interleave(K, dim=0)
+            if R is not None and R.dim() == 2:
+                R = R.repeat_interleave(K, dim=0)
+            if self._torch_rollout is not None:
+                S = self._torch_rollout(X0, Vrows, R)
+            else:
+                Rn = np.zeros(0, self._S_out.dtype) if R is None else R.cpu().numpy()
+                (Sn,) = self._kernel(X0.cpu().numpy(), Vrows.numpy(), Rn)
+                S = torch.from_numpy(Sn)
+            S = S.reshape(E, K)
         return torch.where(torch.isnan(S), torch.full_like(S, math.inf), S)
 
 
