@@ -7,9 +7,12 @@ Run with ``python bench/lowering.py``.  Evaluates N = 64,000 RK4 steps
   (``reduce_in``), and ``F.map(N, "thread", 2)``,
 * ``lower(F)`` (numpy, float64),
 * ``lower(F, "torch")`` in float64 and float32 on CPU, single-threaded,
+* ``lower(F, "c")`` (compiled SIMD C, preallocated output) in float64 and float32,
+  one thread and two OpenMP threads,
 
-and prints the median wall time over several repeats and the ratio to the
-serial ``Function.map`` time.  Takes well under a minute.
+and prints the median wall time over several repeats, the ratios to the serial
+``Function.map`` and to the map with shared ``p``, and steps per second.
+Takes well under a minute.
 """
 
 from __future__ import annotations
@@ -114,16 +117,41 @@ def main() -> None:
     else:
         print("torch not installed: skipping torch rows")
 
+    # (d) compiled SIMD C, preallocated outputs
+    from octoolbox import native
+
+    if native.available():
+        bc = lower(F, "c")
+        for dtype in (np.float64, np.float32):
+            args = [a.astype(dtype) for a in (X, U, P)]
+            out = (np.empty((N, 4), dtype),)
+            for threads in (1, 2):
+                t, got = timeit(
+                    lambda a=args, o=out, n=threads: bc(*a, out=o, threads=n)[0], REPEATS * 3
+                )
+                err = float(np.max(np.abs(got.astype(float) - ref)))
+                label = f"lower(F, 'c') {np.dtype(dtype).name}, {threads} thread"
+                rows.append((label + ("s" if threads > 1 else ""), t, err))
+    else:
+        print("no C compiler: skipping the compiled rows")
+
     print(
         f"median of {REPEATS} repeats (after one warm-up call); casadi {ca.__version__}, "
         f"numpy {np.__version__}"
     )
+    t_shared = rows[1][1]
     w = max(len(r[0]) for r in rows)
-    print(f"{'method':<{w}}  {'time [ms]':>10}  {'t / t_map':>9}  {'speedup':>8}  {'max|err|':>9}")
-    print("-" * (w + 46))
+    print(
+        f"{'method':<{w}}  {'time [ms]':>10}  {'steps/s':>9}  {'vs map':>7}  "
+        f"{'vs map p shared':>15}  {'max|err|':>9}"
+    )
+    print("-" * (w + 62))
     for label, ms, err in rows:
-        print(f"{label:<{w}}  {ms:>10.2f}  {ms / t_map:>9.3f}  {t_map / ms:>7.1f}x  {err:>9.1e}")
-    print("t_map = F.map(N); max|err| = max abs difference to F.map(N) output")
+        print(
+            f"{label:<{w}}  {ms:>10.3f}  {N / ms * 1e3:>9.2e}  {t_map / ms:>6.1f}x  "
+            f"{t_shared / ms:>14.1f}x  {err:>9.1e}"
+        )
+    print("vs map = F.map(N) time / time; max|err| = max abs difference to F.map(N) output")
 
 
 if __name__ == "__main__":

@@ -13,11 +13,16 @@ Cases (``--cases``):
 - ``compile``: our ``compile=True`` path and pytorch-mppi's ``MPPI.compile()``
   (torch.compile; each first call compiles for about a minute).
 
+Our single and batch cases run with each ``--rollouts`` backend (``c``: the
+compiled SIMD rollout, the default where a C compiler is found; ``numpy``: the
+lowered numpy code), against the same pytorch-mppi measurement.
+
 Every case runs at each ``--threads`` setting (``torch.set_num_threads``).
 Times are medians over ``--repeats`` commands after warm-up calls; the
 ratio is pytorch-mppi's time over ours. Example::
 
     .venv/bin/python bench/mppi.py --cases single,batch --threads 1,2
+    .venv/bin/python bench/mppi.py --samples 4000 --batch-samples 4000 --threads 1
 """
 
 from __future__ import annotations
@@ -78,9 +83,15 @@ class Problem:
         rng = np.random.default_rng(0)
         self.X0, _ = self.task.sample_initial_states(64, rng)
 
-    def ours(self, samples: int, experts: int = 1, compile: bool = False) -> MPPI:
+    def ours(
+        self, samples: int, experts: int = 1, compile: bool = False, rollout: str = "auto"
+    ) -> MPPI:
         config = MPPIConfig(
-            samples=samples, lambda_=self.lambda_, noise_std=self.noise_std, compile=compile
+            samples=samples,
+            lambda_=self.lambda_,
+            noise_std=self.noise_std,
+            compile=compile,
+            rollout="torch" if compile else rollout,
         )
         return MPPI(self.model, self.task.cost, HORIZON, config, experts=experts, seed=0)
 
@@ -101,10 +112,14 @@ class Problem:
         )
 
 
-def single_case(prob: Problem, samples: int, repeats: int, compile: bool) -> tuple[float, float]:
+def single_case(
+    prob: Problem, samples: int, repeats: int, compile: bool, rollouts: list[str]
+) -> tuple[dict[str, float], float]:
     x = prob.X0[0]
-    mpc = MPC(prob.ours(samples, compile=compile))
-    ours = median_time(lambda: mpc(x, 0.0), repeats)
+    ours = {}
+    for rollout in rollouts:
+        mpc = MPC(prob.ours(samples, compile=compile, rollout=rollout))
+        ours[rollout] = median_time(lambda mpc=mpc: mpc(x, 0.0), repeats)
     theirs_ctrl = prob.theirs(samples)
     if compile:
         theirs_ctrl.compile()
@@ -114,12 +129,14 @@ def single_case(prob: Problem, samples: int, repeats: int, compile: bool) -> tup
 
 
 def batch_case(
-    prob: Problem, experts: int, samples: int, repeats: int, compile: bool
-) -> tuple[float, float]:
+    prob: Problem, experts: int, samples: int, repeats: int, compile: bool, rollouts: list[str]
+) -> tuple[dict[str, float], float]:
     X = np.resize(prob.X0, (experts, 4))
-    ctrl = prob.ours(samples, experts=experts, compile=compile).controller()
     t = np.zeros(experts)
-    ours = median_time(lambda: ctrl(X, t), repeats, warmup=2)
+    ours = {}
+    for rollout in rollouts:
+        ctrl = prob.ours(samples, experts=experts, compile=compile, rollout=rollout).controller()
+        ours[rollout] = median_time(lambda ctrl=ctrl: ctrl(X, t), repeats, warmup=2)
     controllers = [prob.theirs(samples) for _ in range(experts)]
     if compile:
         for c in controllers:
@@ -141,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--experts", type=int, default=64)
     parser.add_argument("--batch-samples", type=int, default=1000)
     parser.add_argument("--threads", default="1,2", help="torch intra-op thread settings")
+    parser.add_argument("--rollouts", default="c,numpy", help="our rollout backends: c,numpy")
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--lambda", dest="lambda_", type=float, default=1.0)
     parser.add_argument("--noise-std", type=float, default=3.0)
@@ -161,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
             "arm-pytorch-utilities pytorch-seed)"
         )
         return 0
+    rollouts = [r.strip() for r in args.rollouts.split(",") if r.strip()]
     prob = Problem(args.lambda_, args.noise_std)
     ks = [int(k) for k in args.samples.split(",")]
     print(
@@ -168,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         f" float32 CPU, H={HORIZON}, lambda={args.lambda_}, noise std={args.noise_std} N"
     )
     header = (
-        f"{'threads':>7} {'case':<34} {'octoolbox ms':>13} {'pytorch-mppi ms':>16} {'ratio':>7}"
+        f"{'threads':>7} {'case':<42} {'octoolbox ms':>13} {'pytorch-mppi ms':>16} {'ratio':>7}"
     )
     print(header)
     print("-" * len(header))
@@ -179,22 +198,31 @@ def main(argv: list[str] | None = None) -> int:
             tag = " compiled" if compile else ""
             if "single" in cases or compile:
                 for k in ks if not compile else [1000]:
-                    ours, theirs = single_case(prob, k, args.repeats, compile)
-                    rows.append((f"single K={k}{tag}", ours, theirs))
-                    _print_row(threads, *rows[-1])
+                    ours, theirs = single_case(
+                        prob, k, args.repeats, compile, ["torch"] if compile else rollouts
+                    )
+                    for rollout, t in ours.items():
+                        rows.append((f"single K={k}{tag} [{rollout}]", t, theirs))
+                        _print_row(threads, *rows[-1])
             if "batch" in cases:
                 ours, theirs = batch_case(
-                    prob, args.experts, args.batch_samples, max(3, args.repeats // 5), compile
+                    prob,
+                    args.experts,
+                    args.batch_samples,
+                    max(3, args.repeats // 5),
+                    compile,
+                    ["torch"] if compile else rollouts,
                 )
-                name = f"{args.experts} experts x K={args.batch_samples}{tag}"
-                rows.append((name, ours, theirs))
-                _print_row(threads, *rows[-1])
+                for rollout, t in ours.items():
+                    name = f"{args.experts} experts x K={args.batch_samples}{tag} [{rollout}]"
+                    rows.append((name, t, theirs))
+                    _print_row(threads, *rows[-1])
     return 0
 
 
 def _print_row(threads: int, name: str, ours: float, theirs: float) -> None:
     ratio = theirs / ours
-    print(f"{threads:>7} {name:<34} {ours * 1e3:>13.2f} {theirs * 1e3:>16.2f} {ratio:>6.1f}x")
+    print(f"{threads:>7} {name:<42} {ours * 1e3:>13.2f} {theirs * 1e3:>16.2f} {ratio:>6.1f}x")
     sys.stdout.flush()
 
 

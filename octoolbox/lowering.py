@@ -1,4 +1,4 @@
-"""Lower CasADi SX functions to batched numpy / torch callables.
+"""Lower CasADi SX functions to batched numpy / torch / compiled C callables.
 
 Approach
 --------
@@ -27,6 +27,10 @@ scalar input is a contiguous row.  Each output is assembled with a single
 ``np.stack`` / ``torch.stack`` of its entries in dense row-major order
 (structural zeros filled with a shared zero vector, constant entries
 broadcast to ``(B,)``), followed by a free reshape.
+
+The ``"c"`` backend (:mod:`octoolbox.native`) emits C from the same folded
+instruction list (:func:`_program`) and compiles it; ``"auto"`` takes it where
+a C compiler is found and numpy code otherwise.
 
 torch is imported lazily, only when a torch backend function is built or
 called, so the toolbox works without torch installed.  The torch path uses

@@ -290,7 +290,7 @@ def generate_c(
         f"  const long nblocks = (n + {block} - 1) / {block};",
         "  (void)a; (void)sb; (void)sj; (void)o; (void)threads;",
         "#ifdef _OPENMP",
-        "#pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)",
+        "#pragma omp parallel for num_threads(threads) schedule(dynamic, 8) if (threads > 1)",
         "#endif",
         "  for (long blk = 0; blk < nblocks; ++blk) {",
         f"    const long b0 = blk * {block};",

@@ -5,7 +5,7 @@ with the physical parameters ``p`` as a symbolic input, plus the numbers
 that make it usable: names and units of states and inputs, input bounds and
 a frozen parameter record. ``discretize`` turns it into a
 :class:`DiscreteModel` ``x_next = F(x, u, p)`` with exact Jacobians, horizon
-rollouts in one call and batched numpy/torch callables lowered from the same
+rollouts in one call and batched C/numpy/torch callables lowered from the same
 graph. ``with_params`` swaps the numeric parameter vector only: every CasADi
 function built so far is shared between the nominal and the perturbed plant.
 

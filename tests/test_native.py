@@ -17,7 +17,13 @@ from test_lowering import many_ops, sparse_and_const, special_values
 
 from octoolbox import compile as octo_compile
 from octoolbox import native
-from octoolbox.controllers.mppi import MPPI, MPPIConfig
+from octoolbox.controllers.mppi import (
+    MPPI,
+    MPPIConfig,
+    mppi_update,
+    path_cost_adjustment,
+    rollout_path_costs,
+)
 from octoolbox.lowering import BatchedFunction, clear_cache, lower
 from octoolbox.native import NativeFunction
 from octoolbox.plant import Plant
@@ -219,3 +225,43 @@ def test_mppi_float32_compiled_rollout_costs_match_numpy():
     for e in range(2):
         ref = numpy_kernel(X[e].numpy(), V[e].reshape(20, 300).T.numpy(), np.zeros(0))[0][:, 0]
         np.testing.assert_allclose(S[e], ref, rtol=1e-5)
+
+
+@needs_compiler
+@pytest.mark.parametrize("nu_scale", [1.0, 2.0])
+def test_mppi_update_equals_the_pure_functions_for_the_same_noise(nu_scale):
+    """The controller (compiled rollout, float64) against the generic torch rollout, the
+    control-cost adjustment and mppi_update, fed the noise the experts draw."""
+    task = make_task("cartpole")
+    model, cost = task.model(), task.cost
+    H, K, seeds, std = 20, 400, [4, 9], 3.0
+    config = MPPIConfig(samples=K, noise_std=std, dtype="float64", rollout="c",
+                        nu_scale=nu_scale, zero_noise_samples=1)  # fmt: skip
+    X = np.array([[0.0, np.pi, 0.0, 0.0], [0.4, 2.0, -0.5, 1.0]])
+    U = np.random.default_rng(5).normal(scale=4.0, size=(2, H, 1))
+    got = MPPI(model, cost, H, config, experts=2, seed=seeds).plan_batch(X, U)
+
+    step, running = model.batch("torch"), lower(cost.running, "torch")
+    terminal = lower(cost.terminal, "torch")
+    p = torch.as_tensor(model.p)
+    Ut = torch.as_tensor(U)
+    Z = torch.stack([
+        torch.randn((H, 1, K), generator=torch.Generator().manual_seed(s), dtype=torch.float64)
+        for s in seeds
+    ])  # fmt: skip
+    Z[..., :1] = 0.0
+    eps = (np.sqrt(nu_scale) * std * Z).permute(0, 3, 1, 2)  # (E, K, H, nu)
+    V = torch.clamp(Ut.unsqueeze(1) + eps, -20.0, 20.0)
+    eps = V - Ut.unsqueeze(1)
+    S = rollout_path_costs(
+        lambda x, u: step(x, u, p)[0],
+        lambda x, u: running(x, u, None)[0],
+        torch.as_tensor(X),
+        V,
+        lambda x: terminal(x, None)[0],
+    )
+    sigma_inv = torch.tensor([[1.0 / std**2]], dtype=torch.float64)
+    S = S + path_cost_adjustment(Ut, eps, 1.0, nu_scale, sigma_inv)
+    expected = mppi_update(Ut, eps, S, 1.0).numpy()
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+    assert np.abs(expected - U).max() > 0.1

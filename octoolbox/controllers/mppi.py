@@ -60,19 +60,24 @@ The pure torch functions :func:`sample_noise`, :func:`path_cost_adjustment`,
 :func:`mppi_iteration` work with arbitrary torch dynamics and costs and are
 differentiable (PI-Net uses them with learned networks). :class:`MPPI` runs
 ``E`` independent controllers as one tensor program over ``(E, K, H, nu)``
-samples. Its rollout is a single CasADi function of ``(x_0, V, references)``
-that unrolls the model and cost over the horizon (nominal parameters inlined
-and folded, common subexpressions merged), lowered once by
-:mod:`octoolbox.lowering` to numpy code (the CPU default: numpy's per-call
-overhead is about a third of torch's for these small elementwise operations)
-or to torch code (CUDA, and ``rollout="torch"``); ``compile=True`` passes
-the torch rollout through :func:`torch.compile`. All randomness comes from one
-``torch.Generator`` per expert, so expert ``e`` of a batch seeded
-``s_1 .. s_E`` plans exactly like a single controller seeded ``s_e``.
+samples, stored expert-major as ``(E, H, nu, K)``. Its rollout is a single
+CasADi function of ``(x_0, V, references)`` that unrolls the model and cost
+over the horizon (nominal parameters inlined and folded, common
+subexpressions merged), lowered once by :mod:`octoolbox.lowering`: to
+compiled SIMD C on the CPU (the default where a C compiler is found; one call
+per expert reads its ``(K, H nu)`` samples in place and writes a preallocated
+cost buffer), to numpy code (``rollout="numpy"``, and the CPU fallback
+without a compiler) or to torch code (CUDA, and ``rollout="torch"``);
+``compile=True`` passes the torch rollout through :func:`torch.compile`. The
+sampling, the cost adjustment and the update stay torch operations. With
+``nu_scale = 1`` the adjustment is linear in ``du`` and the update is the
+convex combination ``sum_k w_k V_k``, so ``du`` is never formed. All
+randomness comes from one ``torch.Generator`` per expert, so expert ``e`` of a
+batch seeded ``s_1 .. s_E`` plans exactly like a single controller seeded ``s_e``.
 
 Threads: on the 2-core CPU machines of this project one torch intra-op thread
 is the choice (:func:`torch_threads`, used by :func:`evaluate_mppi`): the
-numpy rollout is single-threaded anyway, and with two threads the many small
+compiled and numpy rollouts run on one thread, and with two threads the many small
 torch operations of pytorch-mppi and of a single controller ran several times
 slower whenever another process was busy (``bench/mppi.py`` measures both).
 
@@ -794,23 +799,13 @@ class MPPI:
             return as_matrix(R, "reference", (H1, nr)).reshape(-1)
         return as_matrix(R, "reference", (E, H1, nr)).reshape(E, H1 * nr)
 
-    def _input_references(self, R: Any) -> torch.Tensor | None:
-        """``u_ref (E or 1, H, nu)`` of flattened references ``R``, or None (see module doc)."""
-        if R is None or not self.nr:
-            return None
-        H1 = self.horizon + 1
-        Rn = R.detach().cpu().numpy() if isinstance(R, torch.Tensor) else np.asarray(R)
-        u_ref = input_references(self.cost, Rn.reshape(-1, H1, self.nr)[:, :-1])
-        if u_ref is None:
-            return None
-        return torch.as_tensor(np.ascontiguousarray(u_ref), dtype=self.dtype, device=self.device)
-
-    def _noise(self) -> torch.Tensor:
-        """Standard normal draws ``(E, H, nu, K)``, expert ``e`` from its own generator."""
+    def _noise(self, std: float = 1.0) -> torch.Tensor:
+        """Normal draws ``(E, H, nu, K)`` of standard deviation ``std``, expert ``e`` from
+        its own generator (``std * torch.randn``, bit for bit)."""
         H, nu, K = self.horizon, self.nu, self.config.samples
         Z = torch.empty((self.experts, H, nu, K), dtype=self.dtype, device=self.device)
         for e, g in enumerate(self._generators):  # written in place: no stacking copy
-            torch.randn((H, nu, K), generator=g, out=Z[e])
+            Z[e].normal_(0.0, std, generator=g)
         if self.config.zero_noise_samples:
             Z[..., : self.config.zero_noise_samples] = 0.0
         return Z
@@ -823,7 +818,10 @@ class MPPI:
         # Expert-major sample layout (E, H, nu, K): every (expert, step, input) row is one
         # contiguous (K,) vector, which the compiled rollout reads in place.
         # V is built in place in the noise buffer: V = clip(U + L z).
-        V = _color(_smooth(self._noise(), cfg.smoothing, 1), self._chol, 2, inplace=True)
+        if nu == 1:  # L is a scalar: drawn at its scale
+            V = _smooth(self._noise(float(self._chol[0, 0])), cfg.smoothing, 1)
+        else:
+            V = _color(_smooth(self._noise(), cfg.smoothing, 1), self._chol, 2, inplace=True)
         Ut = U.unsqueeze(-1)  # (E, H, nu, 1)
         V.add_(Ut)
         if self._bounded:
@@ -833,11 +831,22 @@ class MPPI:
                 V = torch.maximum(
                     torch.minimum(V, self._u_max.view(1, 1, nu, 1)), self._u_min.view(1, 1, nu, 1)
                 )
-        dU = V - Ut  # the perturbations after clamping
         S = self._rollout(X, V, R)
-        eps = dU.permute(0, 3, 1, 2)  # (E, K, H, nu) view
-        S = S + path_cost_adjustment(U, eps, cfg.lambda_, cfg.nu_scale, self._sigma_inv, U_ref)
-        return mppi_update(U, eps, S, cfg.lambda_), torch.isfinite(S).any(dim=-1)
+        Vk = V.permute(0, 3, 1, 2)  # (E, K, H, nu) view
+        lam = cfg.lambda_
+        if cfg.nu_scale == 1.0:
+            # The adjustment is linear in du = V - U and the update is the convex combination
+            # sum_k w_k V_k (mppi_update with eps = V - U), so du is never formed.
+            S = S + (
+                path_cost_adjustment(U, Vk, lam, 1.0, self._sigma_inv, U_ref)
+                - path_cost_adjustment(U, U.unsqueeze(-3), lam, 1.0, self._sigma_inv, U_ref)
+            )
+            w, valid = softmin_weights(S, lam)
+            mixed = torch.einsum("...k,...khn->...hn", w, Vk)
+            return torch.where(valid[:, None, None], mixed, U), valid
+        eps = Vk - U.unsqueeze(-3)  # the perturbations after clamping
+        S = S + path_cost_adjustment(U, eps, lam, cfg.nu_scale, self._sigma_inv, U_ref)
+        return mppi_update(U, eps, S, lam), torch.isfinite(S).any(dim=-1)
 
     def _rollout(self, X: torch.Tensor, V: torch.Tensor, R: Any) -> torch.Tensor:
         """State path costs ``(E, K)`` of samples ``V (E, H, nu, K)`` from ``X (E, nx)``;
