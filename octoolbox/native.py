@@ -195,7 +195,7 @@ def _has_vector_variant(fn: str, ctype: str) -> bool:
     )
 
 
-def _c_literal(v: float, ctype: str) -> str:
+def _c_literal(v: float) -> str:
     if math.isnan(v):
         return "((T)NAN)"
     if math.isinf(v):
@@ -227,22 +227,27 @@ def generate_c(
     prog = _program(fn, "C")
     loads: dict[tuple[int, int], int] = {}  # (input, nonzero) -> buffer row of x<input>
     stores: dict[tuple[int, int], int] = {}  # (output, nonzero) -> buffer row of r<output>
+    n_loads, n_stores = [0] * len(ins), [0] * len(outs)
     body: list[str] = []
     used_math: set[str] = set()
     slots: set[int] = set()
 
     def operand(a: int | float) -> str:
-        return _c_literal(a, ctype) if isinstance(a, float) else f"w{a}"
+        return _c_literal(a) if isinstance(a, float) else f"w{a}"
 
     for step in prog.steps:
         if step[0] == "in":
             _, o, i, nz = step
-            row = loads.setdefault((i, nz), sum(1 for key in loads if key[0] == i))
+            if (i, nz) not in loads:
+                loads[(i, nz)], n_loads[i] = n_loads[i], n_loads[i] + 1
+            row = loads[(i, nz)]
             slots.add(o)
             body.append(f"w{o} = x{i}[{row}][k];")
         elif step[0] == "out":
             _, i, nz, s = step
-            row = stores.setdefault((i, nz), sum(1 for key in stores if key[0] == i))
+            if (i, nz) not in stores:
+                stores[(i, nz)], n_stores[i] = n_stores[i], n_stores[i] + 1
+            row = stores[(i, nz)]
             body.append(f"r{i}[{row}][k] = w{s};")
         else:
             _, o, op, operands = step
@@ -258,8 +263,6 @@ def generate_c(
             expr = template.replace("@", suffix).format(*[operand(a) for a in operands])
             body.append(f"w{o} = {expr};")
 
-    n_loads = [sum(1 for key in loads if key[0] == i) for i in range(len(ins))]
-    n_stores = [sum(1 for key in stores if key[0] == i) for i in range(len(outs))]
     n_rows = sum(n_loads) + sum(n_stores)
     block = _block_size(n_rows, np.dtype(dtype).itemsize)
     if n_rows * block * np.dtype(dtype).itemsize > 16 * _STACK_BYTES:
@@ -327,7 +330,7 @@ def generate_c(
             if (i, nz) in stores:
                 values[flat] = f"r{i}[{stores[(i, nz)]}][k]"
             else:
-                values[flat] = _c_literal(prog.out_const.get((i, nz), 0.0), ctype)
+                values[flat] = _c_literal(prog.out_const.get((i, nz), 0.0))
         c.extend(f"      q[{j}] = {v};" for j, v in enumerate(values))
         c.append("    }")
     c += ["  }", "  return 0;", "}", ""]
@@ -373,15 +376,8 @@ class NativeFunction(BatchedFunction):
     Called like every :class:`~octoolbox.lowering.BatchedFunction` (same shapes,
     broadcasting and errors), with numpy arrays (or anything ``np.asarray``
     accepts) of float32 or float64; other dtypes run the numpy code. Results are
-    numpy arrays of the compute dtype.
-
-    Parameters (of the call, keyword-only)
-    --------------------------------------
-    out : tuple of ndarray, optional
-        Preallocated C-contiguous outputs, one per CasADi output, shape
-        ``(B, n)`` / ``(B, n, m)`` and the compute dtype; filled and returned.
-    threads : int
-        OpenMP threads sharing the batch (default 1).
+    numpy arrays of the compute dtype. Keyword-only call arguments: ``out``
+    (see :meth:`__call__`) and ``threads``.
 
     Attributes
     ----------
@@ -425,12 +421,35 @@ class NativeFunction(BatchedFunction):
     def __call__(
         self, *args: Any, out: Sequence[np.ndarray] | None = None, threads: int = 1
     ) -> tuple[np.ndarray, ...]:
-        """Evaluate on a batch; see the class docstring and :class:`BatchedFunction`."""
+        """Evaluate on a batch (shapes as for :class:`BatchedFunction`).
+
+        Parameters
+        ----------
+        *args : array_like
+            One array per CasADi input.
+        out : tuple of ndarray, optional
+            Preallocated writeable C-contiguous outputs, one per CasADi output, shape
+            ``(B, n)`` / ``(B, n, m)`` and the compute dtype; filled and returned.
+        threads : int
+            OpenMP threads sharing the batch's blocks (default 1).
+
+        Returns
+        -------
+        tuple of ndarray
+            ``out`` when given, else new arrays.
+
+        Raises
+        ------
+        ValueError
+            For a bad shape, ``out`` or ``threads`` (naming the argument).
+        """
         if len(args) != self.n_in:
             raise TypeError(
                 f"{self.name}: expected {self.n_in} arguments "
                 f"({', '.join(self.names_in)}), got {len(args)}"
             )
+        if not isinstance(threads, (int, np.integer)) or isinstance(threads, bool) or threads < 1:
+            raise ValueError(f"threads must be an integer >= 1; got {threads!r}")
         given = [None if a is None else np.asarray(a) for a in args]
         fdt = [a.dtype for a in given if a is not None and a.dtype.kind == "f"]
         dt = np.result_type(*fdt) if fdt else np.dtype(np.float64)
@@ -461,8 +480,6 @@ class NativeFunction(BatchedFunction):
         optrs = self._ptr_out()
         for i, res in enumerate(results):
             optrs[i] = res.ctypes.data
-        if not isinstance(threads, (int, np.integer)) or isinstance(threads, bool) or threads < 1:
-            raise ValueError(f"threads must be an integer >= 1; got {threads!r}")
         kernel(ptrs, sb, sj, optrs, B, int(threads))
         return tuple(results)
 

@@ -265,3 +265,19 @@ def test_mppi_update_equals_the_pure_functions_for_the_same_noise(nu_scale):
     expected = mppi_update(Ut, eps, S, 1.0).numpy()
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
     assert np.abs(expected - U).max() > 0.1
+
+
+@needs_compiler
+def test_mppi_compiled_rollout_with_per_expert_references():
+    task = make_task("quad", "circle")
+    H = 4  # a short horizon keeps the first compile short
+    X = np.tile(task.nominal_x0, (2, 1))
+    X[1, :3] += [0.3, -0.2, 0.1]
+    ref = np.stack([task.reference(t, H) for t in (0.0, 1.3)])  # (E, H+1, nr)
+    plans = {}
+    for rollout in ("c", "numpy"):
+        config = MPPIConfig(samples=200, noise_std=0.5, dtype="float64", rollout=rollout)
+        mppi = MPPI(task.model(), task.cost, H, config, experts=2, seed=[1, 2])
+        plans[rollout] = mppi.plan_batch(X, None, ref)
+    np.testing.assert_allclose(plans["c"], plans["numpy"], rtol=0, atol=1e-9)
+    assert not np.allclose(plans["c"][0], plans["c"][1], atol=1e-3)

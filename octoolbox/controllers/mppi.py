@@ -799,6 +799,17 @@ class MPPI:
             return as_matrix(R, "reference", (H1, nr)).reshape(-1)
         return as_matrix(R, "reference", (E, H1, nr)).reshape(E, H1 * nr)
 
+    def _input_references(self, R: Any) -> torch.Tensor | None:
+        """``u_ref (E or 1, H, nu)`` of flattened references ``R``, or None (see module doc)."""
+        if R is None or not self.nr:
+            return None
+        H1 = self.horizon + 1
+        Rn = R.detach().cpu().numpy() if isinstance(R, torch.Tensor) else np.asarray(R)
+        u_ref = input_references(self.cost, Rn.reshape(-1, H1, self.nr)[:, :-1])
+        if u_ref is None:
+            return None
+        return torch.as_tensor(np.ascontiguousarray(u_ref), dtype=self.dtype, device=self.device)
+
     def _noise(self, std: float = 1.0) -> torch.Tensor:
         """Normal draws ``(E, H, nu, K)`` of standard deviation ``std``, expert ``e`` from
         its own generator (``std * torch.randn``, bit for bit)."""
