@@ -39,7 +39,10 @@ def test_reevaluating_a_committed_run_reproduces_its_numbers(run_dir):
     for old, new in zip(saved["cells"], again["cells"], strict=True):
         if same_machine:
             assert new["success_rate"] == old["success_rate"], old["label"]
-            np.testing.assert_allclose(_costs(new), _costs(old), rtol=1e-6)
+            # The runs were evaluated with the numpy plant step; simulate_batch now runs the
+            # compiled one, equal to it to ~1e-16 per step, which the float32 policies'
+            # closed loops amplify to <= 1e-5 in a trial's cost (8.5e-6 measured).
+            np.testing.assert_allclose(_costs(new), _costs(old), rtol=5e-5)
         else:
             assert abs(new["success_rate"] - old["success_rate"]) <= 200 / saved["trials"]
             if old["cost_mean"] is not None and new["cost_mean"] is not None:
