@@ -438,7 +438,7 @@ class _Program:
     n_instructions: int
 
 
-def _program(fn: casadi.Function, backends: str = "numpy/torch") -> _Program:
+def _program(fn: casadi.Function) -> _Program:
     """Walk the instruction list of ``fn`` once, folding constant operations."""
     fold_ns = dict(_numpy_namespace())
     fold_ns["_dt"] = np.dtype(np.float64)
@@ -491,14 +491,15 @@ def _program(fn: casadi.Function, backends: str = "numpy/torch") -> _Program:
                 )
             raise NotImplementedError(
                 f"lower(): CasADi operation {name} (instruction {k} of "
-                f"{fn.name()!r}) has no {backends} mapping{extra}"
+                f"{fn.name()!r}) has no numpy/torch/C mapping{extra}"
             )
     return _Program(tuple(steps), out_const, n_instr)
 
 
-def _generate(fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpec]) -> _Generated:
-    """Translate the instruction list of an SX function into Python source."""
-    prog = _program(fn)
+def _generate(
+    fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpec], prog: _Program
+) -> _Generated:
+    """Translate the folded instruction list ``prog`` of an SX function into Python source."""
     n_instr = prog.n_instructions
     lines: list[str] = []
     typed: dict[str, str] = {}  # literal source -> name of typed constant
@@ -928,11 +929,14 @@ def lower(fn: casadi.Function, backend: str = "numpy") -> BatchedFunction:
     sx = _as_sx_function(fn)
     ins = [_io_spec(sx.name_in(i), sx.sparsity_in(i)) for i in range(sx.n_in())]
     outs = [_io_spec(sx.name_out(i), sx.sparsity_out(i)) for i in range(sx.n_out())]
-    gen = _generate(sx, ins, outs)
+    prog = _program(sx)
+    gen = _generate(sx, ins, outs, prog)
+    bf: Any
     if backend in ("c", "auto"):
         from octoolbox.native import NativeFunction
 
-        bf: BatchedFunction = NativeFunction(sx, ins, outs, gen, strict=backend == "c")
+        numpy_fn = BatchedFunction(sx, "numpy", ins, outs, gen)
+        bf = NativeFunction(sx, numpy_fn, prog, strict=backend == "c")
     else:
         bf = BatchedFunction(sx, backend, ins, outs, gen)
     if key is not None:

@@ -1,8 +1,9 @@
 """The compiled backend of :mod:`octoolbox.lowering`: batched SX functions as SIMD C.
 
-``lower(fn, "c")`` walks the same folded instruction list as the numpy and
-torch backends (:func:`octoolbox.lowering._program`) and emits one C function
-per floating type::
+``lower(fn, "c")`` takes the same folded instruction list as the numpy and
+torch backends (``octoolbox.lowering._program``, handed over by
+:func:`~octoolbox.lowering.lower`: this module imports nothing from the
+lowering) and emits one C function per floating type::
 
     int octo_kernel(const T *const *a, const long *sb, const long *sj,
                     T *const *o, long n, int threads)
@@ -48,7 +49,6 @@ import casadi
 import numpy as np
 
 from octoolbox import compile as _compile
-from octoolbox.lowering import _OP_NAMES, BatchedFunction, _Generated, _IOSpec, _program
 
 __all__ = ["NativeFunction", "available", "notice"]
 
@@ -122,6 +122,7 @@ _C_SPECS: dict[str, str] = {
     "OP_LIFT": "{0}",
 }
 _C_OPS: dict[int, str] = {getattr(casadi, n): t for n, t in _C_SPECS.items() if hasattr(casadi, n)}
+_OP_NAMES: dict[int, str] = {getattr(casadi, n): n for n in dir(casadi) if n.startswith("OP_")}
 # libm functions with vector variants in glibc's libmvec (probed before declaring them)
 _VECTOR_MATH = (
     "sin", "cos", "tan", "exp", "log", "pow", "asin", "acos", "atan", "sinh", "cosh",
@@ -212,9 +213,12 @@ def _block_size(n_rows: int, itemsize: int) -> int:
 
 
 def generate_c(
-    fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpec], dtype: np.dtype
+    fn: casadi.Function, prog: Any, ins: Sequence[Any], outs: Sequence[Any], dtype: np.dtype
 ) -> str:
     """C source of ``octo_kernel`` for an SX function in ``dtype`` (float32 or float64).
+
+    ``prog`` is the function's folded instruction list and ``ins`` / ``outs`` the
+    shapes of its inputs and outputs (``octoolbox.lowering._program`` / ``_IOSpec``).
 
     Raises
     ------
@@ -224,7 +228,6 @@ def generate_c(
     """
     ctype = _C_TYPES[np.dtype(dtype)]
     suffix = "f" if ctype == "float" else ""
-    prog = _program(fn, "C")
     loads: dict[tuple[int, int], int] = {}  # (input, nonzero) -> buffer row of x<input>
     stores: dict[tuple[int, int], int] = {}  # (output, nonzero) -> buffer row of r<output>
     n_loads, n_stores = [0] * len(ins), [0] * len(outs)
@@ -337,8 +340,9 @@ def generate_c(
     return "\n".join(head + c)
 
 
-def build(fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpec],
-          dtype: np.dtype) -> Any:
+def build(
+    fn: casadi.Function, prog: Any, ins: Sequence[Any], outs: Sequence[Any], dtype: np.dtype
+) -> Any:
     """Compile (or load from the cache) the ``dtype`` kernel of ``fn``; a ctypes function.
 
     Tries OpenMP threads first, then SIMD pragmas only, then the portable flags.
@@ -347,7 +351,7 @@ def build(fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpec],
     ------
     CompilerNotFoundError, RuntimeError, NotImplementedError
     """
-    source = generate_c(fn, ins, outs, dtype)
+    source = generate_c(fn, prog, ins, outs, dtype)
     name = "lowered_" + "".join(ch if ch.isalnum() else "_" for ch in fn.name())[:40]
     errors = []
     attempts = [FLAGS + omp for omp in _OPENMP_FLAGS] + [_compile.PORTABLE_FLAGS]
@@ -370,37 +374,46 @@ def build(fn: casadi.Function, ins: Sequence[_IOSpec], outs: Sequence[_IOSpec],
     raise RuntimeError(f"compiling {fn.name()!r} failed: " + " | ".join(errors)[-2000:])
 
 
-class NativeFunction(BatchedFunction):
+class NativeFunction:
     """A CasADi function lowered to compiled SIMD C (``lower(fn, "c")`` or ``"auto"``).
 
-    Called like every :class:`~octoolbox.lowering.BatchedFunction` (same shapes,
-    broadcasting and errors), with numpy arrays (or anything ``np.asarray``
-    accepts) of float32 or float64; other dtypes run the numpy code. Results are
-    numpy arrays of the compute dtype. Keyword-only call arguments: ``out``
-    (see :meth:`__call__`) and ``threads``.
+    Built by :func:`octoolbox.lowering.lower` around the numpy
+    :class:`~octoolbox.lowering.BatchedFunction` of the same function, whose
+    shape checks it shares and whose code runs where no kernel can be built.
+    Called like it (same shapes, broadcasting and errors), with numpy arrays (or
+    anything ``np.asarray`` accepts) of float32 or float64; other dtypes run the
+    numpy code. Results are numpy arrays of the compute dtype. Keyword-only call
+    arguments: ``out`` (see :meth:`__call__`) and ``threads``.
 
     Attributes
     ----------
+    backend : str
+        ``"c"``.
     strict : bool
         ``True`` (``lower(fn, "c")``): a failed build raises. ``False``
         (``"auto"``): it prints a notice and runs the numpy code instead.
+    name, n_in, n_out, names_in, names_out, n_instructions, shapes_in, shapes_out
+        As for :class:`~octoolbox.lowering.BatchedFunction`.
     """
 
-    def __init__(
-        self,
-        fn: casadi.Function,
-        ins: Sequence[_IOSpec],
-        outs: Sequence[_IOSpec],
-        gen: _Generated,
-        strict: bool,
-    ) -> None:
-        super().__init__(fn, "c", ins, outs, gen)
+    backend = "c"
+
+    def __init__(self, fn: casadi.Function, numpy_fn: Any, prog: Any, strict: bool) -> None:
         self.strict = strict
+        self.numpy_fn = numpy_fn
+        for attr in ("name", "n_in", "n_out", "names_in", "names_out", "n_instructions",
+                     "shapes_in", "shapes_out"):  # fmt: skip
+            setattr(self, attr, getattr(numpy_fn, attr))
+        self._ins, self._outs = numpy_fn._ins, numpy_fn._outs
         self._fn = fn
+        self._prog = prog
         self._kernels: dict[np.dtype, Any] = {}
         self._ptr_in = ctypes.c_void_p * max(1, self.n_in)
         self._ptr_out = ctypes.c_void_p * max(1, self.n_out)
         self._long_in = ctypes.c_long * max(1, self.n_in)
+
+    def __repr__(self) -> str:
+        return f"NativeFunction({self.numpy_fn!r}, strict={self.strict})"
 
     def kernel(self, dtype: Any) -> Any:
         """The compiled ``dtype`` kernel (built on first use), or ``None`` when falling back."""
@@ -409,7 +422,7 @@ class NativeFunction(BatchedFunction):
             return None
         if dt not in self._kernels:
             try:
-                self._kernels[dt] = build(self._fn, self._ins, self._outs, dt)
+                self._kernels[dt] = build(self._fn, self._prog, self._ins, self._outs, dt)
             except (RuntimeError, NotImplementedError) as exc:
                 if self.strict:
                     raise
@@ -455,7 +468,7 @@ class NativeFunction(BatchedFunction):
         dt = np.result_type(*fdt) if fdt else np.dtype(np.float64)
         kernel = self.kernel(dt)
         if kernel is None:
-            res = self._call_numpy(args)
+            res = self.numpy_fn(*args)
             if out is None:
                 return res
             for o, r in zip(out, res, strict=True):
@@ -465,7 +478,7 @@ class NativeFunction(BatchedFunction):
             np.zeros(s.dense_shape, dt) if a is None and s.numel == 0 else np.asarray(a)
             for a, s in zip(given, self._ins, strict=True)
         ]
-        B, _, rows = self._batch([a.shape for a in arrs])
+        B, _, rows = self.numpy_fn._batch([a.shape for a in arrs])
         size = dt.itemsize
         ptrs, sb, sj, keep = self._ptr_in(), self._long_in(), self._long_in(), []
         for i, (a, r, s) in enumerate(zip(arrs, rows, self._ins, strict=True)):

@@ -72,7 +72,11 @@ def test_every_controller_reaches_the_target_and_stays_near_it_when_heavier(tuto
         final_error = np.linalg.norm(traj.states[-1, :2] - target)
         # Nominal: on target. 30 % heavier, no integral action: a steady height
         # offset of about (0.3 m g / 2) / K_z = 0.22 m for the LQR, similar for the MPCs.
-        limit = 0.05 if case == "nominal" else 0.35
+        # MPPI's sampled plans jitter around the target: over MPPI seeds 0-11 its nominal
+        # final error ranged 0.01-0.15 m (a third above 0.05 m, with main's code as with
+        # the compiled rollout), so it gets its own nominal limit.
+        nominal = 0.2 if label == "MPPI-MPC" else 0.05
+        limit = nominal if case == "nominal" else 0.35
         assert final_error < limit, (label, case, final_error)
         assert np.all(np.abs(traj.states[:, 2]) < 1.0), (label, case)  # never near flipping
 
