@@ -24,15 +24,26 @@ def set_threads(threads: int) -> None:
 
 
 class _Group(click.Group):
-    """Turns a damaged run file into a one-line error naming it (exit 1), no traceback."""
+    """Turns a damaged run file, or a command that needs PyTorch where it is missing, into a
+    one-line error (exit 1), no traceback."""
 
     def invoke(self, ctx: click.Context):
-        from learn.runfiles import RunFileError
+        from octoolbox.errors import LEARN_INSTALL, is_missing_torch
 
         try:
             return super().invoke(ctx)
-        except RunFileError as exc:
-            raise click.ClickException(str(exc)) from None
+        except Exception as exc:
+            # a RunFileError comes from learn.runfiles, so it is imported when one is raised
+            # (importing it here would need torch for every command)
+            runfiles = sys.modules.get("learn.runfiles")
+            if runfiles is not None and isinstance(exc, runfiles.RunFileError):
+                raise click.ClickException(str(exc)) from None
+            if is_missing_torch(exc):
+                name = ctx.invoked_subcommand or "this command"
+                raise click.ClickException(
+                    f"octool {name} needs PyTorch here, which is not installed: {LEARN_INSTALL}"
+                ) from None
+            raise
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

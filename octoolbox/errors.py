@@ -82,3 +82,22 @@ def check_names(names: Sequence[str] | None, name: str, size: int, default: str)
     if len(names) != size:
         raise ValueError(f"{name} must have {size} entries; got {len(names)}: {names}")
     return names
+
+
+LEARN_INSTALL = "pip install 'octoolbox[learn]'"
+
+
+def missing_torch(feature: str) -> ImportError:
+    """The error raised when ``feature`` needs PyTorch and it is not installed.
+
+    Its ``name`` is ``"torch"``, as for Python's own "No module named 'torch'",
+    so callers (the CLI) recognize both with :func:`is_missing_torch`.
+    """
+    return ImportError(f"{feature} needs PyTorch, which is not installed: {LEARN_INSTALL}",
+                       name="torch")
+
+
+def is_missing_torch(exc: BaseException) -> bool:
+    """``True`` for an ``ImportError`` caused by PyTorch (or one of its modules) missing."""
+    name = getattr(exc, "name", None) or ""
+    return isinstance(exc, ImportError) and name.split(".")[0] == "torch"

@@ -289,8 +289,10 @@ _TORCH_NS: dict[str, Any] | None = None
 def _import_torch() -> Any:
     try:
         import torch
-    except ImportError as exc:  # pragma: no cover - depends on environment
-        raise ImportError("backend='torch' requires PyTorch to be installed") from exc
+    except ImportError as exc:
+        from octoolbox.errors import missing_torch
+
+        raise missing_torch("backend='torch' of octoolbox.lowering") from exc
     return torch
 
 

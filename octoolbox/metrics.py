@@ -6,6 +6,10 @@
   distance of ``(x, wrap(theta))`` to ``(0, 0)``.
 
 An episode whose cost exceeds ``FAILURE_THRESHOLD`` (or that diverged) fails.
+
+The ``*_step_cost`` functions give the same metrics one step at a time (the
+gymnasium environments' rewards): summed over the states ``k = 1 .. T`` of an
+episode they equal the episode functions.
 """
 
 from __future__ import annotations
@@ -44,6 +48,20 @@ def swingup_cost(states) -> float:
     T = X.shape[0] - 1
     tail = X[T - T // 2 + 1 :] if T > 1 else X[-1:]
     return float(np.sum(np.hypot(tail[:, 0], wrap_angle(tail[:, 1]))))
+
+
+def tracking_step_cost(states, curve: Curve) -> np.ndarray:
+    """Per-step tracking cost [m] of states ``(B, 12)``: distance of each position to ``curve``."""
+    return curve.distance(np.asarray(states, float)[:, :3])
+
+
+def swingup_step_cost(states, k, steps: int) -> np.ndarray:
+    """Per-step swing-up cost of states ``(B, 4)`` that are the ``k (B,)``-th of episodes of
+    ``steps`` steps: ``hypot(x, wrap(theta))`` in the scored second half, 0 before it."""
+    X = np.asarray(states, float)
+    first = min(steps - steps // 2 + 1, steps)  # the first state swingup_cost scores
+    scored = np.asarray(k) >= first
+    return np.where(scored, np.hypot(X[:, 0], wrap_angle(X[:, 1])), 0.0)
 
 
 def is_success(cost: float, threshold: float = FAILURE_THRESHOLD) -> bool:

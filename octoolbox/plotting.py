@@ -7,6 +7,7 @@
   ends in ``.mp4`` and ffmpeg is installed: a drawing of the cart-pole or the
   quadcopter, and for any other plant the state and input strips over time
   with a moving time cursor.
+- :func:`render_frame`: the last such frame as an RGB array (the environments' ``render``).
 
 Every function returns the matplotlib ``Figure`` (or the written path) and
 writes a file when ``path`` is given.
@@ -187,17 +188,39 @@ def animate(
     writer = _writer(path, fps)
     path.parent.mkdir(parents=True, exist_ok=True)
     frames = np.unique(np.linspace(0, traj.states.shape[0] - 1, max_frames).astype(int))
-    drawing = _drawing(plant)
-    if drawing == "cartpole":
-        fig, update = _cartpole_frames(plt, traj, plant)
-    elif drawing == "quadcopter":
-        fig, update = _quad_frames(plt, traj, plant, curve)
-    else:
-        fig, update = _strip_frames(plt, traj, plant)
+    fig, update = _frames(plt, traj, plant, curve)
     anim = animation.FuncAnimation(fig, update, frames=frames, blit=False)
     anim.save(path, writer=writer)
     plt.close(fig)
     return path
+
+
+def _frames(plt, traj: Trajectory, plant: Plant, curve: Curve | None):
+    """``(fig, update(k))`` drawing ``plant`` at step ``k`` of ``traj``."""
+    drawing = _drawing(plant)
+    if drawing == "cartpole":
+        return _cartpole_frames(plt, traj, plant)
+    if drawing == "quadcopter":
+        return _quad_frames(plt, traj, plant, curve)
+    return _strip_frames(plt, traj, plant)
+
+
+def render_frame(traj: Trajectory, plant: Plant, curve: Curve | None = None) -> np.ndarray:
+    """A picture of ``traj`` at its last state as an RGB array ``(height, width, 3)`` uint8.
+
+    The last frame :func:`animate` would draw: the cart-pole or the quadcopter (with its
+    trail and ``curve``), any other plant's state and input strips.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    plt = _pyplot()
+    fig, update = _frames(plt, traj, plant, curve)
+    update(traj.states.shape[0] - 1)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    image = np.asarray(canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return image
 
 
 def _drawing(plant: Plant) -> str | None:

@@ -21,7 +21,14 @@ import numpy as np
 
 from octoolbox.costs import Cost
 from octoolbox.errors import as_vector, check_choice, check_positive
-from octoolbox.metrics import FAILURE_THRESHOLD, swingup_cost, tracking_cost, wrap_angle
+from octoolbox.metrics import (
+    FAILURE_THRESHOLD,
+    swingup_cost,
+    swingup_step_cost,
+    tracking_cost,
+    tracking_step_cost,
+    wrap_angle,
+)
 from octoolbox.plant import Plant
 from octoolbox.plants import CartPole, Quadcopter
 from octoolbox.trajectories import Curve
@@ -55,6 +62,12 @@ class Task:
         The single initial state used by demos (e.g. hanging cart-pole).
     curve : Curve or None
         The quadcopter's target curve.
+    failure_threshold : float
+        Episodes costing more than this fail.
+    step_cost_fn : callable or None
+        ``(states (B, nx), k (B,), steps) -> (B,)``: the metric's term for each state
+        that is the ``k``-th (1..steps) of an episode of ``steps`` steps; over an episode
+        the terms sum to :meth:`metric` (the environments' rewards, :mod:`octoolbox.envs`).
     """
 
     name: str
@@ -69,6 +82,7 @@ class Task:
     nominal_x0: np.ndarray
     curve: Curve | None = None
     failure_threshold: float = FAILURE_THRESHOLD
+    step_cost_fn: Callable[[np.ndarray, np.ndarray, int], np.ndarray] | None = None
 
     @property
     def duration(self) -> float:
@@ -181,6 +195,7 @@ def quad_task(kind: str = "circle", plant: Plant | None = None) -> Task:
         metric_fn=lambda states: tracking_cost(states, curve),
         nominal_x0=x0,
         curve=curve,
+        step_cost_fn=lambda states, k, steps: tracking_step_cost(states, curve),
     )
 
 
@@ -247,6 +262,7 @@ def swingup_task(plant: Plant | None = None) -> Task:
         sampler=sampler,
         metric_fn=swingup_cost,
         nominal_x0=np.array([0.0, np.pi, 0.0, 0.0]),
+        step_cost_fn=swingup_step_cost,
     )
 
 

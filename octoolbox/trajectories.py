@@ -15,6 +15,7 @@ protocol's tracking metric).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -96,7 +97,12 @@ class Curve:
         if self.kind == "circle":
             rho = np.hypot(P[:, 0], P[:, 1])
             return np.hypot(rho - self.size, P[:, 2] - self.height)
-        return _polyline_distance(P, self.points())
+        return _polyline_distance(P, self._vertices)
+
+    @functools.cached_property
+    def _vertices(self) -> np.ndarray:
+        """The polyline of :meth:`distance`, built once per curve (an environment step uses it)."""
+        return self.points()
 
     def feedforward(self, t, mass: float, gravity: float = 9.81) -> tuple[np.ndarray, np.ndarray]:
         """Attitude ``(T, 3)`` [rad] and per-rotor thrust ``(T,)`` [N] for the reference.

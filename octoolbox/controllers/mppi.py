@@ -81,7 +81,9 @@ compiled and numpy rollouts run on one thread, and with two threads the many sma
 torch operations of pytorch-mppi and of a single controller ran several times
 slower whenever another process was busy (``bench/mppi.py`` measures both).
 
-torch is imported by this module only; ``import octoolbox`` does not load it.
+torch is imported by this module only; ``import octoolbox`` does not load it. Without
+torch installed, importing this module raises an ``ImportError`` that says
+``pip install 'octoolbox[learn]'``.
 """
 
 from __future__ import annotations
@@ -95,7 +97,13 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-import torch
+
+try:
+    import torch
+except ImportError as exc:  # the core installs without torch; MPPI is in the `learn` extra
+    from octoolbox.errors import missing_torch
+
+    raise missing_torch("MPPI (octoolbox.controllers.mppi)") from exc
 
 from octoolbox.controllers.base import Plan, shift_and_pad
 from octoolbox.costs import Cost, input_references
