@@ -14,7 +14,7 @@ export OMP_NUM_THREADS ?= 1
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,learn,envs]"
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -32,7 +32,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 $(BENCH_STAMP): $(STAMP)
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,bench]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,learn,envs,bench]"
 	touch $(BENCH_STAMP)
 
 bench: $(BENCH_STAMP)
@@ -40,6 +40,7 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/expert.py
 	$(PY) bench/mppi.py
 	$(PY) bench/pinet.py --iterations 1 10 50 --naive --threads 1 2
+	$(PY) bench/envs.py
 
 # The API reference and the gallery need every optional module: torch (learn), gymnasium (envs).
 $(DOCS_STAMP): $(STAMP)

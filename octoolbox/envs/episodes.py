@@ -12,7 +12,7 @@ Observation, ``(nx + preview * nr,)``
     The state ``x`` in physical units, then ``preview`` rows of the cost's
     reference ``r (nr,)`` at times ``t, t + dt, ...``. When ``relative`` (the
     default when ``nr >= nx``: the first ``nx`` entries of the reference are a
-    state, as in :func:`~octoolbox.costs.quadratic_cost` and the tracking tasks)
+    state, as in :func:`~octoolbox.costs.QuadraticCost` and the tracking tasks)
     those entries are given as ``r[:nx] - x`` (angle differences of the plant's
     ``periodic_states`` wrapped to ``[-pi, pi)``); the rest (e.g. feed-forward
     inputs) as they are.
