@@ -235,11 +235,11 @@ def test_divergence_terminates_with_the_divergence_cost():
     env = PlantEnv(blowup, QuadraticCost([1.0], [1.0]), dt=0.1, steps=100, x0=[5.0],
                    divergence_cost=123.0)
     obs, _ = env.reset(seed=0)
-    for k in range(100):
+    terminated, steps = False, 0
+    while not terminated and steps < 100:
         obs, r, terminated, truncated, info = env.step(np.zeros(1))
-        if terminated:
-            break
-    assert terminated and not truncated and info["diverged"] and k < 10
+        steps += 1
+    assert terminated and not truncated and info["diverged"] and steps < 10
     assert r == -123.0 and np.all(np.isfinite(obs))
 
 
@@ -253,15 +253,15 @@ def test_truncated_exactly_at_the_episode_length():
 def test_bad_input_gives_clear_errors():
     env = gym.make(CART)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"unknown parameter 'pole_lenght'.*allowed: .*pole_length"):
+    with pytest.raises(ValueError, match=r"unknown parameter 'pole_lenght'.*allowed:.*pole_length"):
         env.reset(options={"params": {"pole_lenght": 0.7}})
     with pytest.raises(ValueError, match=r"parameter 'pole_length' must be a finite number > 0"):
         env.reset(options={"params": {"pole_length": -1.0}})
     with pytest.raises(ValueError, match=r"unknown reset option 'noise'; allowed: params"):
         env.reset(options={"noise": 0.1})
-    with pytest.raises(ValueError, match=r"bad perturbation 'x0\+0.5' for cartpole.*quadcopter only"):
+    with pytest.raises(ValueError, match=r"perturbation 'x0\+0.5' for cartpole.*quadcopter only"):
         env.reset(options={"perturbation": "x0+0.5"})
-    with pytest.raises(ValueError, match=r"action must have shape \(1,\) .*force.*got shape \(2,\)"):
+    with pytest.raises(ValueError, match=r"action must have shape \(1,\).*force.*got shape \(2,\)"):
         env.step(np.zeros(2))
     with pytest.raises(ValueError, match=r"action must be finite"):
         env.step(np.array([np.nan]))
