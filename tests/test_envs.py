@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import re
 import warnings
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -275,3 +277,21 @@ def test_bad_input_gives_clear_errors():
         PlantEnv(pendulum_plant(), QuadraticCost(PEND_Q, PEND_R), steps=10, x0=[0, 0])
     with pytest.raises(ValueError, match=r"unknown plant 'cartpol'"):
         PlantEnv(task="cartpol/swingup")
+
+
+def test_environments_page_examples_run(tmp_path, monkeypatch):
+    text = (Path(__file__).parent.parent / "docs" / "environments.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 4
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    for block in blocks:
+        exec(compile(block, "docs/environments.md", "exec"), namespace)
+    assert namespace["obs"].shape == (2 + 1 * 3,)  # the pendulum: state, then r - x and u_ref
+    assert namespace["frame"].shape[2] == 3
+    assert "my/Pendulum-v0" in gym.registry
+
+
+def test_module_prefixed_id_imports_the_package():
+    env = gym.make("octoolbox.envs:octoolbox/CartPoleSwingUp-v0")
+    assert isinstance(env.unwrapped, PlantEnv)
