@@ -70,11 +70,6 @@ class Perturbation:
     def apply(self, plant: Plant) -> Plant:
         """The simulated plant: ``plant`` with this perturbation's parameters."""
         return plant.with_params(**self.params) if self.params else plant
-        direction = rng.standard_normal((X0.shape[0], 3))
-        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-        X0 = X0.copy()
-        X0[:, :3] += self.x0_offset * direction
-        return X0
 
 
 def plant_family(plant: Plant) -> str:
