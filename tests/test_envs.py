@@ -252,6 +252,13 @@ def test_truncated_exactly_at_the_episode_length():
     assert flags == [False] * 6 + [True]
 
 
+def test_step_before_reset_is_an_error():
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+        PlantEnv(task="cartpole/swingup").step(np.zeros(1))
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+        PlantVectorEnv(2, task="cartpole/swingup").step(np.zeros((2, 1)))
+
+
 def test_bad_input_gives_clear_errors():
     env = gym.make(CART)
     env.reset(seed=0)

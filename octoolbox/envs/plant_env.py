@@ -130,6 +130,7 @@ class PlantEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": max(1, round(1 / self.episodes.dt))}
         self._history: tuple[list, list] = ([], [])
+        self._reset_done = False
 
     @property
     def state(self) -> np.ndarray:
@@ -145,16 +146,19 @@ class PlantEnv(gym.Env):
         self._batch.options = episode_options(self.episodes, options, 1, self.defaults)
         self._batch.start([0], [self.np_random])
         self._history = ([self.state], [])
+        self._reset_done = True
         return self._batch.observe()[0], {"time": float(self._batch.times[0])}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply ``action (nu,)`` [input units] for one step of ``dt``."""
+        if not self._reset_done:
+            raise RuntimeError("call reset() before step()")
         plant = self.episodes.plant
         U = check_actions(action, (plant.nu,), plant)[None, :]
         reward, terminated, truncated, applied = self._batch.step(
             U, [self.np_random], np.ones(1, bool)
         )
-        if self.render_mode is not None:
+        if self.render_mode is not None:  # the episode so far, for render()
             self._history[0].append(self.state)
             self._history[1].append(applied[0])
         info = {"time": float(self._batch.times[0]), "input": applied[0],

@@ -106,6 +106,8 @@ class PlantVectorEnv(VectorEnv):
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply ``actions (num_envs, nu)``; copies whose episode ended last step restart."""
+        if self._rngs[0] is None:
+            raise RuntimeError("call reset() before step()")
         plant = self.episodes.plant
         U = check_actions(actions, (self.num_envs, plant.nu), plant)
         active = ~self._done
