@@ -302,3 +302,17 @@ def test_environments_page_examples_run(tmp_path, monkeypatch):
 def test_module_prefixed_id_imports_the_package():
     env = gym.make("octoolbox.envs:octoolbox/CartPoleSwingUp-v0")
     assert isinstance(env.unwrapped, PlantEnv)
+
+
+def test_vector_reset_options_hold_for_the_automatic_resets():
+    envs = gym.make_vec(CART, 2, steps=3)
+    envs.reset(seed=0, options={"params": {"pole_length": 0.8}})
+    for _ in range(3):
+        *_, truncated, _ = envs.step(np.zeros((2, 1)))
+    assert truncated.all()
+    obs, reward, *_ = envs.step(np.zeros((2, 1)))  # the automatic reset: reward 0
+    assert np.all(reward == 0)
+    nxt, *_ = envs.step(np.full((2, 1), 4.0))
+    model = CartPole().with_params(pole_length=0.8).discretize(0.05)
+    for i in range(2):
+        np.testing.assert_allclose(nxt[i], model.step(obs[i], [4.0]), rtol=1e-12)
