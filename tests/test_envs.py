@@ -242,6 +242,7 @@ def test_divergence_terminates_with_the_divergence_cost():
         obs, r, terminated, truncated, info = env.step(np.zeros(1))
         steps += 1
     assert terminated and not truncated and info["diverged"] and steps < 10
+    assert "x0" in info["diverged_reason"]
     assert r == -123.0 and np.all(np.isfinite(obs))
 
 
@@ -316,3 +317,16 @@ def test_vector_reset_options_hold_for_the_automatic_resets():
     model = CartPole().with_params(pole_length=0.8).discretize(0.05)
     for i in range(2):
         np.testing.assert_allclose(nxt[i], model.step(obs[i], [4.0]), rtol=1e-12)
+
+
+def test_leaving_the_plants_domain_terminates():
+    # the quadcopter's domain: positions within 100 m (Plant.state_bound); with all rotors
+    # off it falls 100 m in about 4.5 s, long before the 1e6 divergence limit
+    env = gym.make(CIRCLE)
+    env.reset(seed=0)
+    terminated, steps = False, 0
+    while not terminated and steps < 750:
+        obs, r, terminated, truncated, info = env.step(np.zeros(4))
+        steps += 1
+    assert terminated and 200 < steps < 250 and r == -100.0
+    assert "domain" in info["diverged_reason"] and abs(obs[2]) <= 100

@@ -1,8 +1,9 @@
 """The core works without PyTorch, and what needs it says `pip install 'octoolbox[learn]'`.
 
-A fresh interpreter whose first meta-path finder refuses torch (every ``import torch``
-then fails as on a machine without it; ``sys.modules["torch"] = None`` would not do:
-scipy inspects that entry) runs plants, LQR, iLQG-MPC, simulation, plots and
+A fresh interpreter whose meta-path finders find no torch (``import torch`` raises
+"No module named 'torch'" and ``importlib.util.find_spec("torch")`` is ``None``, as on a
+machine without it; ``sys.modules["torch"] = None`` would not do: scipy inspects that
+entry) runs plants, LQR, iLQG-MPC, simulation, plots and
 the environments, and checks the messages of MPPI, the torch lowering, ``learn`` and
 the CLI. (``.ci/run`` also installs the core into a fresh venv without torch.)
 """
@@ -24,13 +25,22 @@ PROBE = r'''
 import json, sys
 
 
-class NoTorch:  # a meta-path finder that finds no torch, as on a machine without it
+class HideTorch:  # wraps a meta-path finder: it finds no torch, as on a machine without it
+    def __init__(self, finder):
+        self.finder = finder
+
     def find_spec(self, name, path=None, target=None):
         if name.split(".")[0] == "torch":
-            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+            return None
+        return self.finder.find_spec(name, path, target)
+
+    def __getattr__(self, attr):
+        return getattr(self.finder, attr)
 
 
-sys.meta_path.insert(0, NoTorch())
+sys.meta_path[:] = [HideTorch(f) for f in sys.meta_path]
+import importlib.util
+assert importlib.util.find_spec("torch") is None
 import numpy as np
 out = {}
 

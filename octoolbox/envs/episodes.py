@@ -22,10 +22,11 @@ Reward
     minus ``l(x_k, u_k, r_k)`` (plus ``lf(x_T, r_T)`` at the last step) for a
     plain cost, so the return is minus the cost's total ``J``.
 Termination
-    ``terminated`` when the state reached is non-finite or beyond the
-    simulation's divergence limit (:data:`octoolbox.simulation.DIVERGENCE_LIMIT`);
-    the reward of that step is ``-divergence_cost`` and the observation stays
-    the last finite one. ``truncated`` after ``steps`` steps.
+    ``terminated`` when the state reached diverged as the simulation defines it:
+    non-finite, beyond :data:`octoolbox.simulation.DIVERGENCE_LIMIT`, or outside
+    the plant's domain ``|x_i| <= plant.state_bound[i]``; the reward of that step
+    is ``-divergence_cost`` and the observation stays the last one inside.
+    ``truncated`` after ``steps`` steps.
 Actions
     Inputs in physical units; control noise (``noise_std``) is added, then the
     input is clamped to the plant's bounds, as in :func:`octoolbox.simulation.simulate`.
@@ -391,6 +392,9 @@ class EpisodeBatch:
         Reference start times [s]; copy ``i`` is at time ``t0[i] + k[i] dt``.
     k : ndarray, shape (n,)
         Steps taken in the current episodes.
+    X_reached : ndarray, shape (n, nx)
+        The states the last step reached, diverged ones included (``X`` keeps a
+        diverged copy's last finite state).
     options : EpisodeOptions
     """
 
@@ -404,6 +408,7 @@ class EpisodeBatch:
             self._terminal = _batched(spec.cost.terminal, vectorized)
         self._periodic = [i for i in plant.periodic_states if spec.relative]
         self.X = np.zeros((self.n, plant.nx))
+        self.X_reached = self.X.copy()
         self.t0 = np.zeros(self.n)
         self.k = np.zeros(self.n, dtype=np.int64)
         self.options = episode_options(spec, None, self.n)
@@ -460,8 +465,9 @@ class EpisodeBatch:
                 U[i] += opts.noise_std * rngs[i].standard_normal(plant.nu)
         U = plant.clip_input(U)
         X_next = self._step(self.X, U, opts.P)
+        self.X_reached = X_next
         k_next = self.k + 1
-        bad = _diverged(X_next) & active
+        bad = _diverged(X_next, plant.state_bound) & active
         with np.errstate(all="ignore"):
             cost = self._step_cost(U, X_next, k_next)
         reward = np.where(bad, -spec.divergence_cost, -cost)

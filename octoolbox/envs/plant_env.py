@@ -18,7 +18,7 @@ from octoolbox.envs.episodes import (
     task_spec,
 )
 from octoolbox.plant import Plant
-from octoolbox.simulation import DIVERGENCE_LIMIT
+from octoolbox.simulation import DIVERGENCE_LIMIT, divergence_reason
 from octoolbox.tasks import Task
 
 
@@ -54,13 +54,13 @@ def make_spec(
 def spaces_of(spec: EpisodeSpec) -> tuple[spaces.Box, spaces.Box]:
     """Action space (the input bounds, physical units) and observation space of ``spec``.
 
-    States are bounded by the divergence limit (a state beyond it ends the episode and
-    is never observed); reference entries are unbounded.
+    States are bounded by the plant's domain and the divergence limit (a state beyond
+    them ends the episode and is never observed); reference entries are unbounded.
     """
     plant = spec.plant
     action = spaces.Box(plant.u_min, plant.u_max, (plant.nu,), np.float64)
     high = np.full(spec.obs_size, np.inf)
-    high[: plant.nx] = DIVERGENCE_LIMIT
+    high[: plant.nx] = np.minimum(plant.state_bound, DIVERGENCE_LIMIT)
     observation = spaces.Box(-high, high, (spec.obs_size,), np.float64)
     return action, observation
 
@@ -163,6 +163,9 @@ class PlantEnv(gym.Env):
             self._history[1].append(applied[0])
         info = {"time": float(self._batch.times[0]), "input": applied[0],
                 "diverged": bool(terminated[0])}
+        if terminated[0]:
+            t = info["time"] + self.episodes.dt  # the diverged copy's clock stays put
+            info["diverged_reason"] = divergence_reason(plant, self._batch.X_reached[0], t)
         return (self._batch.observe()[0], float(reward[0]), bool(terminated[0]),
                 bool(truncated[0]), info)
 
