@@ -17,15 +17,7 @@ reproduce    the whole Table 1 reproduction
 report       Table 1, the sweeps and Figure 6 from evaluation files
 reach        how far a sequence policy can move its input toward the expert's plan
 
-torch is imported here (``learn`` is the torch half of the project, the ``learn``
-extra); without it, importing ``learn`` raises an ``ImportError`` that says
-``pip install 'octoolbox[learn]'``. The toolbox is used only through its public
-modules (protocol trials and their scores: ``octoolbox.evaluation``).
+torch is imported here (``learn`` is the torch half of the project); the
+toolbox is used only through its public modules (protocol trials and their
+scores: ``octoolbox.evaluation``).
 """
-
-try:
-    import torch  # noqa: F401
-except ImportError as exc:
-    from octoolbox.errors import missing_torch
-
-    raise missing_torch("learn (imitation learning, PI-Net)") from exc

@@ -88,7 +88,8 @@ out["mppi_module"] = message("import octoolbox.controllers.mppi")
 out["lowering"] = message(
     "from octoolbox.lowering import lower\nfrom octoolbox import CartPole\n"
     "lower(CartPole().discretize(0.05).F, 'torch')")
-out["learn"] = message("import learn.pinet")
+out["learn"] = message("import learn.policies.pinet")
+import learn.names  # torch-free: the CLI's choices
 
 from click.testing import CliRunner
 from cli.main import main

@@ -15,7 +15,12 @@ from __future__ import annotations
 
 from typing import Any
 
-import torch
+try:
+    import torch
+except ImportError as exc:  # the learned policies are the `learn` extra
+    from octoolbox.errors import missing_torch
+
+    raise missing_torch("learn.policies (PI-Net, MPC-RNN, MPC-FNN, RNN, FNN)") from exc
 
 from learn.names import POLICY_NAMES
 from learn.policies.base import (
