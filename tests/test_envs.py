@@ -330,3 +330,13 @@ def test_leaving_the_plants_domain_terminates():
         steps += 1
     assert terminated and 200 < steps < 250 and r == -100.0
     assert "domain" in info["diverged_reason"] and abs(obs[2]) <= 100
+
+
+def test_vector_env_renders_each_copy():
+    envs = gym.make_vec(CART, 2, render_mode="rgb_array")
+    envs.reset(seed=0)
+    for _ in range(3):
+        envs.step(np.array([[20.0], [-20.0]]))
+    frames = envs.render()
+    assert len(frames) == 2 and all(f.ndim == 3 and f.dtype == np.uint8 for f in frames)
+    assert not np.array_equal(frames[0], frames[1])  # two carts in different places

@@ -383,6 +383,8 @@ class EpisodeBatch:
         Number of copies.
     vectorized : bool
         Step through lowered numpy code (one call for all copies) instead of CasADi.
+    record : bool
+        Keep each copy's states and inputs since its episode began (for :meth:`frame`).
 
     Attributes
     ----------
@@ -398,7 +400,7 @@ class EpisodeBatch:
     options : EpisodeOptions
     """
 
-    def __init__(self, spec: EpisodeSpec, n: int, vectorized: bool) -> None:
+    def __init__(self, spec: EpisodeSpec, n: int, vectorized: bool, record: bool = False) -> None:
         self.spec = spec
         self.n = int(n)
         plant = spec.plant
@@ -412,6 +414,8 @@ class EpisodeBatch:
         self.t0 = np.zeros(self.n)
         self.k = np.zeros(self.n, dtype=np.int64)
         self.options = episode_options(spec, None, self.n)
+        self._record = record
+        self._history: list[tuple[list, list]] = [([], []) for _ in range(self.n)]
 
     @property
     def times(self) -> np.ndarray:
@@ -430,6 +434,8 @@ class EpisodeBatch:
             self.X[i] = x0[0] if opts.x0 is None else opts.x0[i]
             self.t0[i] = t0[0] if opts.t0 is None else opts.t0[i]
             self.k[i] = 0
+            if self._record:
+                self._history[i] = ([self.X[i].copy()], [])
 
     def observe(self) -> np.ndarray:
         """Observations ``(n, obs_size)`` (layout in the module docstring)."""
@@ -476,7 +482,24 @@ class EpisodeBatch:
         self.X[moved] = X_next[moved]
         self.k[moved] = k_next[moved]
         truncated = moved & (k_next >= spec.steps)
+        if self._record:
+            for i in np.flatnonzero(moved):
+                self._history[i][0].append(self.X[i].copy())
+                self._history[i][1].append(U[i])
         return reward, bad, truncated, U
+
+    def frame(self, i: int) -> np.ndarray:
+        """Copy ``i``'s episode so far drawn as an RGB image ``(height, width, 3)`` uint8
+        (:func:`octoolbox.plotting.render_frame`; needs ``record=True``)."""
+        from octoolbox.plotting import render_frame
+        from octoolbox.simulation import Trajectory
+
+        states, inputs = self._history[i]
+        X = np.array(states if states else [self.X[i]])
+        U = np.array(inputs).reshape(-1, self.spec.plant.nu)
+        T = U.shape[0]
+        times = self.t0[i] + self.spec.dt * np.arange(T + 1)
+        return render_frame(Trajectory(times, X, U, np.zeros(T)), self.spec.plant, self.spec.curve)
 
     def _step_cost(self, U: np.ndarray, X_next: np.ndarray, k_next: np.ndarray) -> np.ndarray:
         spec = self.spec

@@ -51,6 +51,13 @@ def make_spec(
                      preview=preview, divergence_cost=divergence_cost)
 
 
+def check_render_mode(render_mode: str | None) -> str | None:
+    """``render_mode`` if it is ``None`` or ``"rgb_array"``, else ``ValueError``."""
+    if render_mode not in (None, "rgb_array"):
+        raise ValueError(f"render_mode must be None or 'rgb_array'; got {render_mode!r}")
+    return render_mode
+
+
 def spaces_of(spec: EpisodeSpec) -> tuple[spaces.Box, spaces.Box]:
     """Action space (the input bounds, physical units) and observation space of ``spec``.
 
@@ -123,13 +130,11 @@ class PlantEnv(gym.Env):
                                   divergence_cost=divergence_cost)
         self.defaults = {"params": params, "noise_std": noise_std}
         episode_options(self.episodes, self.defaults, 1)  # fail here, not at the first reset
-        self._batch = EpisodeBatch(self.episodes, 1, vectorized=False)
+        self.render_mode = check_render_mode(render_mode)
+        self._batch = EpisodeBatch(self.episodes, 1, vectorized=False,
+                                   record=render_mode is not None)
         self.action_space, self.observation_space = spaces_of(self.episodes)
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array'; got {render_mode!r}")
-        self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": max(1, round(1 / self.episodes.dt))}
-        self._history: tuple[list, list] = ([], [])
         self._reset_done = False
 
     @property
@@ -145,7 +150,6 @@ class PlantEnv(gym.Env):
         super().reset(seed=seed)
         self._batch.options = episode_options(self.episodes, options, 1, self.defaults)
         self._batch.start([0], [self.np_random])
-        self._history = ([self.state], [])
         self._reset_done = True
         return self._batch.observe()[0], {"time": float(self._batch.times[0])}
 
@@ -158,9 +162,6 @@ class PlantEnv(gym.Env):
         reward, terminated, truncated, applied = self._batch.step(
             U, [self.np_random], np.ones(1, bool)
         )
-        if self.render_mode is not None:  # the episode so far, for render()
-            self._history[0].append(self.state)
-            self._history[1].append(applied[0])
         info = {"time": float(self._batch.times[0]), "input": applied[0],
                 "diverged": bool(terminated[0])}
         if terminated[0]:
@@ -175,15 +176,4 @@ class PlantEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() needs render_mode='rgb_array' at construction")
             return None
-        from octoolbox.plotting import render_frame
-        from octoolbox.simulation import Trajectory
-
-        states, inputs = self._history
-        if not states:
-            states = [self.state]
-        X = np.array(states)
-        U = np.array(inputs).reshape(-1, self.episodes.plant.nu)
-        T = U.shape[0]
-        t = self._batch.t0[0] + self.episodes.dt * np.arange(T + 1)
-        return render_frame(Trajectory(t, X, U, np.zeros(T)), self.episodes.plant,
-                            self.episodes.curve)
+        return self._batch.frame(0)

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -20,7 +21,7 @@ from gymnasium.vector.utils import batch_space
 
 from octoolbox.costs import Cost
 from octoolbox.envs.episodes import EpisodeBatch, check_actions, episode_options
-from octoolbox.envs.plant_env import make_spec, spaces_of
+from octoolbox.envs.plant_env import check_render_mode, make_spec, spaces_of
 from octoolbox.plant import Plant
 from octoolbox.tasks import Task
 
@@ -28,13 +29,14 @@ from octoolbox.tasks import Task
 class PlantVectorEnv(VectorEnv):
     """``num_envs`` copies of a :class:`~octoolbox.envs.PlantEnv`, stepped together.
 
-    Parameters are those of :class:`~octoolbox.envs.PlantEnv` (``render_mode``
-    excepted: render a single environment). A ``reset`` with ``options`` applies
+    Parameters are those of :class:`~octoolbox.envs.PlantEnv`; ``render()`` returns one
+    image per copy. A ``reset`` with ``options`` applies
     them to every copy and to the copies' automatic resets after it; each
     ``params`` value may be a number or one value per copy (``(num_envs,)``).
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"],
+                "render_fps": 25}
 
     def __init__(
         self,
@@ -55,20 +57,19 @@ class PlantVectorEnv(VectorEnv):
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer; got {num_envs!r}")
-        if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r}: the vector environment does not "
-                             "render; render a single PlantEnv (gym.make)")
         self.episodes = make_spec(plant, cost, task=task, dt=dt, steps=steps, x0=x0,
                                   reference=reference, preview=preview,
                                   divergence_cost=divergence_cost)
         self.num_envs = int(num_envs)
         self.defaults = {"params": params, "noise_std": noise_std}
-        self._batch = EpisodeBatch(self.episodes, self.num_envs, vectorized=True)
+        self.render_mode = check_render_mode(render_mode)
+        self._batch = EpisodeBatch(self.episodes, self.num_envs, vectorized=True,
+                                   record=render_mode is not None)
         self._batch.options = episode_options(self.episodes, self.defaults, self.num_envs)
         self.single_action_space, self.single_observation_space = spaces_of(self.episodes)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.render_mode = None
+        self.metadata = {**self.metadata, "render_fps": max(1, round(1 / self.episodes.dt))}
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._done = np.zeros(self.num_envs, bool)
         self._all = np.ones(self.num_envs, bool)
@@ -118,6 +119,13 @@ class PlantVectorEnv(VectorEnv):
         self._done = terminated | truncated
         return (self._batch.observe(), reward, terminated, truncated,
                 self._info(active, applied, terminated))
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """Each copy's episode so far as an RGB image (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() needs render_mode='rgb_array' at construction")
+            return None
+        return tuple(self._batch.frame(i) for i in range(self.num_envs))
 
     def _info(self, stepped: np.ndarray, applied: np.ndarray | None,
               diverged: np.ndarray | None) -> dict[str, Any]:
