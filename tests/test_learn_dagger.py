@@ -215,7 +215,7 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
     r = np.linalg.norm(offsets, axis=1)
     assert r.max() <= 0.5 + 1e-6 and r.min() > 0
     np.testing.assert_array_equal(moved.states[:, 0, 3:], plain.states[:, 0, 3:])
-    assert cfg.dagger.collect_x0_offset == 0.5  # the quick preset's for MPC-RNN on the quad
+    assert cfg.dagger.collect_x0_offset == 0.0  # in no preset (docs/reproduction.md)
     with pytest.raises(ValueError, match="collect_x0_offset must be a number >= 0"):
         dataclasses.replace(cfg.dagger, collect_x0_offset=-1.0)
 
