@@ -87,11 +87,11 @@ _QUICK_TRAIN = {"mpc-fnn": {"epochs": 300, "lr": 3e-3, "lr_min": 1e-5}}
 _QUAD_COLLECTION = {"collect_noise_std": 0.5, "normalizer_relative_floor": 0.1,
                     "state_bound": 20.0}
 _QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
-# Training offsets (DaggerConfig.collect_x0_offset) are in no preset: collected episodes that
-# started up to 0.5 m off the curve made the circle MPC-RNN worse under noise (sigma+0.9 100 ->
-# 37 %) without helping x0+0.5 (25 -> 27 %), and the fig-8 MPC-FNN fail validation
-# (docs/reproduction.md, failed variants)
-_QUICK_X0_OFFSET: dict[tuple[str, str], float] = {}
+# quick, figure-of-8, MPC-RNN: collected episodes start up to 0.5 m off the curve (uniform in
+# the ball, DaggerConfig.collect_x0_offset): x0+0.5 8.6 -> 87.5 %, m+0.3 0 -> 100 %, baseline
+# 100 -> 97.7 %. Not on the circle (MPC-RNN sigma+0.9 100 -> 37 %, x0+0.5 25 -> 27 %) nor for
+# the fig-8 MPC-FNN (validation 0 % through iteration 4); docs/reproduction.md
+_QUICK_X0_OFFSET = {("mpc-rnn", "fig8"): 0.5}
 
 
 def resolve(

@@ -205,7 +205,7 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
     task = make_task("quad", "circle")
     from learn.experts import make_expert
 
-    cfg = resolve("quad", "circle", "mpc-rnn", iterations=1, epochs=1, episodes=4)
+    cfg = resolve("quad", "fig8", "mpc-rnn", iterations=1, epochs=1, episodes=4)
     learner = PolicyController(build_policy(spec_for(cfg, task), cfg.policy, seed=0))
     short = dataclasses.replace(task, train_steps=2)
     expert = make_expert(short, cfg.expert, 16)
@@ -215,7 +215,8 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
     r = np.linalg.norm(offsets, axis=1)
     assert r.max() <= 0.5 + 1e-6 and r.min() > 0
     np.testing.assert_array_equal(moved.states[:, 0, 3:], plain.states[:, 0, 3:])
-    assert cfg.dagger.collect_x0_offset == 0.0  # in no preset (docs/reproduction.md)
+    assert cfg.dagger.collect_x0_offset == 0.5  # the quick preset's, fig-8 MPC-RNN only
+    assert resolve("quad", "circle", "mpc-rnn").dagger.collect_x0_offset == 0.0
     with pytest.raises(ValueError, match="collect_x0_offset must be a number >= 0"):
         dataclasses.replace(cfg.dagger, collect_x0_offset=-1.0)
 
