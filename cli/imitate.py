@@ -47,6 +47,10 @@ from learn.names import POLICY_NAMES as POLICIES
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
+@click.option("--collect-x0-offset", "collect_x0_offset", type=click.FloatRange(min=0.0),
+              default=None, help="Radius [m] of random initial-position offsets of the collected "
+                                 "episodes, uniform in the ball (quick preset: 0.5 for the "
+                                 "fig-8 MPC-RNN, else 0 = protocol).")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Run directory.")
@@ -56,6 +60,7 @@ def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
     rollout_dtype: str | None, planner_noise: float | None, collect_noise: float | None,
+    collect_x0_offset: float | None,
     device: str, seed: int, out: str, resume: bool, quiet: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
@@ -86,6 +91,7 @@ def imitate(
             raise click.UsageError("--device cuda: no CUDA device is available to torch")
     config = resolve(plant, task, policy, algo, preset, iterations=iterations, epochs=epochs,
                      episodes=episodes, samples=samples, collect_noise_std=collect_noise,
+                     collect_x0_offset=collect_x0_offset,
                      rollout_dtype=rollout_dtype, planner_noise_std=planner_noise,
                      seed=seed, device=device)
     start = time.perf_counter()

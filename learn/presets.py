@@ -108,6 +108,7 @@ def resolve(
     collect_noise_std: float | None = None,
     rollout_dtype: str | None = None,
     planner_noise_std: float | None = None,
+    collect_x0_offset: float | None = None,
     seed: int = 0,
     device: str = "cpu",
     expert: str | None = None,
@@ -119,7 +120,8 @@ def resolve(
     protocol's noise-free collection); ``rollout_dtype`` is PI-Net's planner
     precision (``"float32"``, the default, or ``"bfloat16"``, see
     :class:`learn.policies.PolicyConfig`); ``planner_noise_std`` PI-Net's
-    sampling noise [input units] (default: the task's, ``_PINET_NOISE``).
+    sampling noise [input units] (default: the task's, ``_PINET_NOISE``);
+    ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets.
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
@@ -148,6 +150,8 @@ def resolve(
     collection = dict(_QUICK_DAGGER.get(task, {})) if preset == "quick" else {}
     if preset == "quick" and (policy, task) in _QUICK_X0_OFFSET:
         collection["collect_x0_offset"] = _QUICK_X0_OFFSET[(policy, task)]
+    if collect_x0_offset is not None:
+        collection["collect_x0_offset"] = float(collect_x0_offset)
     if collect_noise_std is not None:
         collection["collect_noise_std"] = float(collect_noise_std)
     return RunConfig(

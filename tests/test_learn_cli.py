@@ -19,6 +19,9 @@ from cli.imitate import imitate
     (["--policy", "fnn", "--plant", "quad", "--task", "swingup"], "not a task of 'quad'"),
     (["--policy", "cnn"], "Invalid value for '--policy'"),
     (["--policy", "fnn", "--collect-noise", "-1"], "-1.0 is not in the range x>=0"),
+    (["--policy", "fnn", "--planner-noise", "0.3"], "--planner-noise applies to --policy pinet"),
+    (["--policy", "pinet", "--planner-noise", "0"], "0.0 is not in the range x>0"),
+    (["--policy", "fnn", "--collect-x0-offset", "-0.5"], "-0.5 is not in the range x>=0"),
 ])
 def test_usage_errors(tmp_path, args, message):
     result = CliRunner().invoke(imitate, [*args, "--out", str(tmp_path / "r")])
