@@ -44,6 +44,9 @@ from learn.names import POLICY_NAMES as POLICIES
 @click.option("--planner-noise", "planner_noise", type=click.FloatRange(min=0.0, min_open=True),
               default=None, help="PI-Net's planner sampling noise std [input units] (pinet "
                                  "only; default: the task's, 1.25 cart-pole, 0.25 quadcopter).")
+@click.option("--planner-temperature", "planner_temperature",
+              type=click.FloatRange(min=0.0, min_open=True), default=None,
+              help="PI-Net's MPPI temperature lambda (pinet only; default 1).")
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
@@ -59,8 +62,8 @@ from learn.names import POLICY_NAMES as POLICIES
 def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
-    rollout_dtype: str | None, planner_noise: float | None, collect_noise: float | None,
-    collect_x0_offset: float | None,
+    rollout_dtype: str | None, planner_noise: float | None, planner_temperature: float | None,
+    collect_noise: float | None, collect_x0_offset: float | None,
     device: str, seed: int, out: str, resume: bool, quiet: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
@@ -81,7 +84,8 @@ def imitate(
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
     for flag, value in (("--samples (PI-Net's K)", samples), ("--rollout-dtype", rollout_dtype),
-                        ("--planner-noise", planner_noise)):
+                        ("--planner-noise", planner_noise),
+                        ("--planner-temperature", planner_temperature)):
         if value is not None and policy != "pinet":
             raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
     if device == "cuda":
@@ -93,6 +97,7 @@ def imitate(
                      episodes=episodes, samples=samples, collect_noise_std=collect_noise,
                      collect_x0_offset=collect_x0_offset,
                      rollout_dtype=rollout_dtype, planner_noise_std=planner_noise,
+                     planner_temperature=planner_temperature,
                      seed=seed, device=device)
     start = time.perf_counter()
     try:

@@ -108,6 +108,7 @@ def resolve(
     collect_noise_std: float | None = None,
     rollout_dtype: str | None = None,
     planner_noise_std: float | None = None,
+    planner_temperature: float | None = None,
     collect_x0_offset: float | None = None,
     seed: int = 0,
     device: str = "cpu",
@@ -121,6 +122,7 @@ def resolve(
     precision (``"float32"``, the default, or ``"bfloat16"``, see
     :class:`learn.policies.PolicyConfig`); ``planner_noise_std`` PI-Net's
     sampling noise [input units] (default: the task's, ``_PINET_NOISE``);
+    ``planner_temperature`` PI-Net's MPPI temperature ``lambda`` (default 1);
     ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets.
     """
     if preset not in PRESETS:
@@ -135,11 +137,13 @@ def resolve(
     if samples is not None and not pinet:
         raise ValueError(f"samples (PI-Net's K) applies to policy 'pinet' only; got {policy!r}")
     for name, value in (("rollout_dtype", rollout_dtype),
-                        ("planner_noise_std", planner_noise_std)):
+                        ("planner_noise_std", planner_noise_std),
+                        ("planner_temperature", planner_temperature)):
         if value is not None and not pinet:
             raise ValueError(f"{name} applies to policy 'pinet' only; got {policy!r}")
     noise = planner_noise_std if planner_noise_std is not None else _PINET_NOISE.get(task)
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
+                         temperature=planner_temperature or 1.0,
                          rollout_dtype=rollout_dtype or "float32")
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch

@@ -22,6 +22,7 @@ from cli.imitate import imitate
     (["--policy", "fnn", "--planner-noise", "0.3"], "--planner-noise applies to --policy pinet"),
     (["--policy", "pinet", "--planner-noise", "0"], "0.0 is not in the range x>0"),
     (["--policy", "fnn", "--collect-x0-offset", "-0.5"], "-0.5 is not in the range x>=0"),
+    (["--policy", "fnn", "--planner-temperature", "0.1"], "--planner-temperature applies to"),
 ])
 def test_usage_errors(tmp_path, args, message):
     result = CliRunner().invoke(imitate, [*args, "--out", str(tmp_path / "r")])
