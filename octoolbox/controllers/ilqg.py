@@ -78,7 +78,7 @@ import numpy as np
 from octoolbox.compile import MODES, compile_function
 from octoolbox.controllers.base import Plan
 from octoolbox.costs import Cost
-from octoolbox.errors import as_matrix, as_vector, check_choice, check_positive
+from octoolbox.errors import as_matrix, as_vector, check_choice, check_int, check_positive
 from octoolbox.plant import DiscreteModel
 
 _TINY = 1e-300  # floor under Cholesky pivots; a non-positive pivot is flagged, never rooted
@@ -126,8 +126,8 @@ class ILQGConfig:
     ``"jit"``: native code or an error; ``"none"``: the CasADi VM."""
 
     def __post_init__(self) -> None:
-        _check_int(self.max_iterations, "max_iterations", 1)
-        _check_int(self.qp_iterations, "qp_iterations", 1)
+        check_int(self.max_iterations, "max_iterations", 1)
+        check_int(self.qp_iterations, "qp_iterations", 1)
         check_positive(self.tolerance, "tolerance", allow_zero=True)
         check_positive(self.regularization_init, "regularization_init", allow_zero=True)
         check_positive(self.regularization_min, "regularization_min")
@@ -159,12 +159,6 @@ class ILQGConfig:
             raise ValueError(f"second_order must be True or False; got {self.second_order!r}")
         check_choice(self.compile, "compile mode", MODES)
         check_choice(self.qp_method, "qp_method", QP_METHODS)
-
-
-def _check_int(value: Any, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
-    return int(value)
 
 
 # ------------------------------------------------------------------ symbolic linear algebra
@@ -627,7 +621,7 @@ class ILQG:
             raise TypeError(f"config must be an ILQGConfig; got {type(config).__name__}")
         self.model = model
         self.cost = cost
-        self.horizon = _check_int(horizon, "horizon", 1)
+        self.horizon = check_int(horizon, "horizon", 1)
         self.config = config
         self.nx, self.nu = model.nx, model.nu
         self.function, result = _built_iteration(model, cost, self.horizon, config)

@@ -107,7 +107,7 @@ except ImportError as exc:  # the core installs without torch; MPPI is in the `l
 
 from octoolbox.controllers.base import Plan, shift_and_pad
 from octoolbox.costs import Cost, input_references
-from octoolbox.errors import as_matrix, check_choice, check_positive
+from octoolbox.errors import as_matrix, check_choice, check_int, check_positive
 from octoolbox.evaluation import run_trials, score
 from octoolbox.lowering import lower
 from octoolbox.native import NativeFunction
@@ -169,9 +169,9 @@ class MPPIConfig:
     notice, where no C compiler is found), torch otherwise."""
 
     def __post_init__(self) -> None:
-        _check_int(self.samples, "samples", 1)
+        check_int(self.samples, "samples", 1)
         if self.horizon is not None:
-            _check_int(self.horizon, "horizon", 1)
+            check_int(self.horizon, "horizon", 1)
         object.__setattr__(self, "lambda_", check_positive(self.lambda_, "lambda_"))
         nu = check_positive(self.nu_scale, "nu_scale")
         if nu < 1.0:
@@ -189,8 +189,8 @@ class MPPIConfig:
             torch.device(self.device)
         except (RuntimeError, TypeError) as exc:
             raise ValueError(f"device must be a torch device string; got {self.device!r}") from exc
-        _check_int(self.iterations, "iterations", 1)
-        _check_int(self.zero_noise_samples, "zero_noise_samples", 0)
+        check_int(self.iterations, "iterations", 1)
+        check_int(self.zero_noise_samples, "zero_noise_samples", 0)
         if self.zero_noise_samples >= self.samples:
             raise ValueError(
                 f"zero_noise_samples must be < samples={self.samples};"
@@ -235,12 +235,6 @@ class MPPIConfig:
                 raise ValueError(f"noise_std must be a scalar or ({nu},); got shape {std.shape}")
             cov = np.diag(std**2)
         return cov / self.dt if self.dt is not None else cov.copy()
-
-
-def _check_int(value: Any, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
-    return int(value)
 
 
 def _normalize_noise(value: Any) -> float | tuple:
@@ -616,8 +610,8 @@ class MPPI:
             raise ValueError("give horizon, or set config.horizon")
         if horizon is not None and config.horizon is not None and horizon != config.horizon:
             raise ValueError(f"horizon={horizon!r} disagrees with config.horizon={config.horizon}")
-        self.horizon = _check_int(horizon if horizon is not None else config.horizon, "horizon", 1)
-        self.experts = _check_int(experts, "experts", 1)
+        self.horizon = check_int(horizon if horizon is not None else config.horizon, "horizon", 1)
+        self.experts = check_int(experts, "experts", 1)
         self.config = config
         self.model = model
         self.cost = cost
@@ -1044,7 +1038,7 @@ def evaluate_mppi(
         ``success (trials,)``, ``failures`` (expert calls with all-infinite costs),
         ``seconds``, ``batch``, and ``cell`` (the :class:`~octoolbox.evaluation.CellResult`).
     """
-    trials = _check_int(trials, "trials", 1)
+    trials = check_int(trials, "trials", 1)
     if mppi is None:
         mppi = mppi_expert(task, experts=trials, **expert_kwargs)
     elif mppi.experts != trials:
