@@ -40,6 +40,7 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/expert.py
 	$(PY) bench/mppi.py
 	$(PY) bench/pinet.py --iterations 1 10 50 --naive --threads 1 2
+	$(PY) bench/pinet_plan.py --repeats 2
 	$(PY) bench/envs.py
 
 # The API reference and the gallery need every optional module: torch (learn), gymnasium (envs).
