@@ -907,8 +907,8 @@ def lower(fn: casadi.Function, backend: str = "numpy") -> BatchedFunction:
     if not isinstance(fn, casadi.Function):
         raise TypeError(f"lower() expects a casadi.Function, got {type(fn).__name__}")
     if backend in ("c", "auto"):
-        from octoolbox import compile as _compile
-        from octoolbox import native
+        import octoolbox.compile as _compile
+        import octoolbox.native as native
 
         if not native.available():
             if backend == "c":

@@ -48,7 +48,7 @@ from typing import Any
 import casadi
 import numpy as np
 
-from octoolbox import compile as _compile
+import octoolbox.compile as _compile
 
 __all__ = ["NativeFunction", "available", "notice"]
 

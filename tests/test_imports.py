@@ -118,16 +118,11 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
-def _is_package_edge(a: str, b: str) -> bool:
-    """A package's ``__init__`` importing its own submodule is how packages are built; a
-    submodule importing its parent package (which imports it) is a circle and is kept."""
-    return b.startswith(a + ".")
-
-
 def test_no_import_circles_in_a_static_read_of_all_imports():
     graph = _import_graph()
-    pruned = {a: {b for b in bs if not _is_package_edge(a, b)} for a, bs in graph.items()}
-    assert _cycle(pruned) is None, " -> ".join(_cycle(pruned))
+    # every edge counts, a package's __init__ importing its own submodules included: a
+    # submodule that imports its package (``from octoolbox import compile``) closes a circle
+    assert _cycle(graph) is None, " -> ".join(_cycle(graph))
     for name, targets in graph.items():
         if name.startswith("octoolbox"):
             assert not any(t.split(".")[0] in ("learn", "cli") for t in targets), name
