@@ -11,6 +11,7 @@ against the expert's RMS gap [input units] and PI-Net's effective sample size.
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import sys
@@ -40,7 +41,7 @@ def main() -> None:
     for name in ("config.json", "policy.pt"):
         if not (args.run / name).exists():
             ap.error(f"{str(args.run / name)!r} does not exist; pass a run directory")
-    config = RunConfig.from_dict(_current(json.loads((args.run / "config.json").read_text())))
+    config = RunConfig.from_dict(json.loads((args.run / "config.json").read_text()))
     policy = load_policy(args.run / "policy.pt").eval()
     noises = args.noise_std or [None]
     print(f"{args.run}: {policy.config.name}, trained noise_std "
@@ -54,9 +55,9 @@ def main() -> None:
         data = collect_records(config, policy, beta, args.episodes, args.seed)
         for noise in noises:
             p = policy
-            if noise is not None:
-                p = load_policy(args.run / "policy.pt").eval()
-                p.config = dataclasses.replace(p.config, noise_std=noise)
+            if noise is not None:  # the same weights, another planner noise
+                p = copy.copy(policy)
+                p.config = dataclasses.replace(policy.config, noise_std=noise)
             r = reach(p, data, seed=args.seed)
             rows.append({"beta": beta, "noise_std": p.config.noise_std, **dataclasses.asdict(r)})
             ess = "-" if r.ess is None else f"{r.ess:6.1f}"
@@ -65,12 +66,6 @@ def main() -> None:
                   f"{time.perf_counter() - t0:5.0f}", flush=True)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
-
-
-def _current(config: dict) -> dict:
-    """A config.json of the first format: PI-Net's noise was in control scales (dropped)."""
-    config["policy"] = {**config["policy"], "noise_std": None}
-    return config
 
 
 if __name__ == "__main__":

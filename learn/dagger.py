@@ -186,12 +186,10 @@ class DaggerConfig:
         v = self.normalizer_relative_floor
         if not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
             raise ValueError(f"DaggerConfig.normalizer_relative_floor must be in [0, 1]; got {v!r}")
-        v = self.collect_noise_std
-        if not isinstance(v, (int, float)) or not 0.0 <= v < np.inf:
-            raise ValueError(f"DaggerConfig.collect_noise_std must be a number >= 0; got {v!r}")
-        v = self.collect_x0_offset
-        if not isinstance(v, (int, float)) or not 0.0 <= v < np.inf:
-            raise ValueError(f"DaggerConfig.collect_x0_offset must be a number >= 0; got {v!r}")
+        for name in ("collect_noise_std", "collect_x0_offset"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not 0.0 <= v < np.inf:
+                raise ValueError(f"DaggerConfig.{name} must be a number >= 0; got {v!r}")
         v = self.state_bound
         if v is not None and (not isinstance(v, (int, float)) or not v > 0 or not np.isfinite(v)):
             raise ValueError(f"DaggerConfig.state_bound must be None or a number > 0; got {v!r}")

@@ -68,11 +68,8 @@ def pinet_ess(policy: Policy, x: torch.Tensor, U: torch.Tensor, generator: torch
     from octoolbox.controllers.mppi import softmin_weights
 
     nz = policy.normalizer
-    Un = nz.control(U)
-    K = samples or policy.config.samples
-    eps = torch.randn((*Un.shape[:1], K, *Un.shape[1:]), generator=generator,
-                      dtype=Un.dtype).mul_(policy.noise_scale())
-    S = policy.path_costs(policy.abstract_state(nz.state(x)), Un.unsqueeze(1) + eps)
+    _, S = policy.sample_costs(policy.abstract_state(nz.state(x)), nz.control(U),
+                               samples or policy.config.samples, generator)
     w, _ = softmin_weights(S, policy.config.temperature)
     return effective_sample_size(w)
 

@@ -42,9 +42,14 @@ def write_torch(path: str | os.PathLike, obj: Any) -> None:
     atomic_write(path, lambda tmp: torch.save(obj, tmp))
 
 
+def first_line(exc: BaseException) -> str:
+    """The first line of ``exc``'s message (at most 300 characters), or its type's name."""
+    text = str(exc).strip()
+    return text.splitlines()[0][:300] if text else type(exc).__name__
+
+
 def _damaged(path: Path, what: str, exc: BaseException) -> RunFileError:
-    reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    return RunFileError(f"{str(path)!r} is damaged or not {what}: {reason[:300]}")
+    return RunFileError(f"{str(path)!r} is damaged or not {what}: {first_line(exc)}")
 
 
 def _existing(path: str | os.PathLike, hint: str) -> Path:

@@ -67,7 +67,7 @@ def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy
     first format (before :data:`learn.policies.base.CHECKPOINT_FORMAT` 2) held
     PI-Net's ``noise_std`` in control scales; it is converted to input units.
     """
-    from learn.runfiles import RunFileError, read_torch
+    from learn.runfiles import RunFileError, first_line, read_torch
 
     ckpt, where = source, "not a policy checkpoint"
     if not isinstance(source, dict):
@@ -90,8 +90,8 @@ def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy
         policy = policy_class(config["name"])(spec, PolicyConfig(**config))
         policy.load_state_dict(ckpt["state_dict"])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-        reason = str(exc).strip().splitlines()[0][:300]
-        raise RunFileError(f"{where}: its contents do not fit together ({reason})") from None
+        raise RunFileError(f"{where}: its contents do not fit together ({first_line(exc)})"
+                           ) from None
     return policy.to(map_location)
 
 

@@ -308,18 +308,26 @@ class PINet(Policy):
             )
         update = _mppi_update()
         h0 = self.abstract_state(xn)
-        B, H, nu = Un.shape
-        sigma = self.noise_scale().to(Un.dtype)
         for i in range(iters):
-            if noise is None:
-                eps = torch.randn(
-                    (B, K, H, nu), generator=generator, dtype=Un.dtype, device=Un.device
-                ).mul_(sigma)
-            else:
-                eps = noise[i]
-            S = self.path_costs(h0, Un.unsqueeze(1) + eps)
+            eps, S = self.sample_costs(h0, Un, K, generator, None if noise is None else noise[i])
             Un = update(Un, eps, S, self.config.temperature)
         return Un
+
+    def sample_costs(
+        self,
+        h0: torch.Tensor,
+        Un: torch.Tensor,
+        samples: int,
+        generator: torch.Generator | None = None,
+        eps: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One iteration's perturbations ``eps (B, K, H, nu)`` (drawn unless given) of
+        ``Un (B, H, nu)`` [normalized units] and their path costs ``S (B, K)`` from ``h0``."""
+        if eps is None:
+            B, H, nu = Un.shape
+            eps = torch.randn((B, samples, H, nu), generator=generator, dtype=Un.dtype,
+                              device=Un.device).mul_(self.noise_scale().to(Un.dtype))
+        return eps, self.path_costs(h0, Un.unsqueeze(1) + eps)
 
     def forward(
         self,
