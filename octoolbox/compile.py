@@ -40,6 +40,7 @@ from pathlib import Path
 import casadi as ca
 
 from octoolbox.errors import check_choice
+from octoolbox.files import atomic_write
 
 MODES = ("auto", "jit", "none")
 DEFAULT_FLAGS: tuple[str, ...] = ("-O3", "-march=native")
@@ -235,18 +236,14 @@ def _compile_shared(
 ) -> None:
     """Compile the C file ``source`` to the shared library ``target``, written under a
     temporary name and renamed into place; ``RuntimeError`` with the compiler's message."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, partial = tempfile.mkstemp(dir=target.parent, prefix=target.stem, suffix=".tmp.so")
-    os.close(fd)
-    try:
+
+    def build(partial: str) -> None:
         cmd = [compiler, *flags, "-fPIC", "-shared", source, "-o", partial, *libs]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S)
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr.strip()[-2000:] or f"exit status {proc.returncode}")
-        os.replace(partial, target)
-    finally:
-        if os.path.exists(partial):
-            os.remove(partial)
+
+    atomic_write(target, build, suffix=".tmp.so")
 
 
 def source_library(

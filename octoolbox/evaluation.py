@@ -72,12 +72,20 @@ def trial_initial_states(
     ``x0z+R`` keep the same draws' horizontal or vertical part, rescaled to ``R``.
     """
     X0, t0 = task.sample_initial_states(trials, rng=np.random.default_rng([int(seed), 0]))
-    if perturbation is not None and perturbation.x0_offset > 0:
-        X0 = X0.copy()
-        X0[:, :3] += position_offsets(trials, perturbation.x0_offset,
-                                      np.random.default_rng([int(seed), 1]),
-                                      perturbation.x0_axes)
+    if perturbation is not None:
+        X0 = offset_initial_states(X0, perturbation, np.random.default_rng([int(seed), 1]))
     return X0, t0
+
+
+def offset_initial_states(X0: np.ndarray, perturbation: Perturbation,
+                          rng: np.random.Generator) -> np.ndarray:
+    """``X0 (n, nx)`` with the positions moved by ``perturbation``'s ``x0`` offsets (drawn from
+    ``rng``; a copy), or ``X0`` itself when it has none."""
+    if perturbation.x0_offset <= 0:
+        return X0
+    X0 = np.array(X0, float)
+    X0[:, :3] += position_offsets(len(X0), perturbation.x0_offset, rng, perturbation.x0_axes)
+    return X0
 
 
 def position_offsets(

@@ -629,9 +629,9 @@ class MPPI:
         self._backend = config.rollout_backend
         self._cost_fn = horizon_cost_function(model, cost, self.horizon)
         self._kernel = lower(self._cost_fn, self._backend)
-        self._native = isinstance(self._kernel, NativeFunction)
-        if self._native:  # compile now (or load from the disk cache), not in the first solve
-            self._native = self._kernel.kernel(config.dtype) is not None
+        # compile now (or load from the disk cache), not in the first solve
+        self._native = (isinstance(self._kernel, NativeFunction)
+                        and self._kernel.kernel(config.dtype) is not None)
         self._S_out = np.empty((self.experts, config.samples, 1), config.dtype)
         self._torch_rollout: Callable[..., torch.Tensor] | None = None
         if self._backend == "torch":

@@ -43,7 +43,7 @@ import numpy as np
 
 from octoolbox.costs import Cost
 from octoolbox.errors import as_matrix, as_vector, check_positive
-from octoolbox.evaluation import position_offsets
+from octoolbox.evaluation import offset_initial_states
 from octoolbox.metrics import wrap_angle
 from octoolbox.perturbations import Perturbation, parse_perturbation
 from octoolbox.plant import Plant
@@ -427,10 +427,8 @@ class EpisodeBatch:
         opts = self.options
         for i in rows:
             x0, t0 = self.spec.sampler(rngs[i], 1)
-            x0 = np.array(x0, float)
-            pert = opts.perturbation
-            if pert.x0_offset > 0:  # the evaluations' offsets, drawn after the sampler's
-                x0[:, :3] += position_offsets(1, pert.x0_offset, rngs[i], pert.x0_axes)
+            # the evaluations' offsets, drawn after the sampler's
+            x0 = offset_initial_states(np.asarray(x0, float), opts.perturbation, rngs[i])
             self.X[i] = x0[0] if opts.x0 is None else opts.x0[i]
             self.t0[i] = t0[0] if opts.t0 is None else opts.t0[i]
             self.k[i] = 0
