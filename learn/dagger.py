@@ -26,17 +26,10 @@ accept: ``mpc-dagger`` trains sequence policies, ``dagger`` reactive and
 recurrent ones, ``supervised`` any policy with ``beta = 1`` throughout
 (expert-visited states only).
 
-Run directory (``out``)::
-
-    config.json       the resolved RunConfig
-    dataset.npz       the aggregated dataset (tagged by iteration)
-    state.pt          the commit record: last completed iteration, policy,
-                      optimizer, metrics, best iteration
-    policies/iter_NNN.pt, policy.pt (the best)
-    metrics.jsonl     one JSON line per completed iteration
-
-Every file is written to a temporary name and renamed, and ``state.pt`` is
-written last, so a run killed at any moment resumes from its last completed
+The run directory (``config.json``, ``dataset.npz``, ``state.pt``,
+``policies/``, ``policy.pt``, ``metrics.jsonl``) is :class:`learn.rundir.RunDir`:
+:func:`run` opens it, resumes from its last commit, and commits each iteration
+atomically, so a run killed at any moment resumes from its last completed
 iteration: data of a half-finished iteration is dropped (by its tag) and
 recollected identically, because every random draw of iteration ``i`` comes
 from a seed derived from ``(seed, i)``.
@@ -45,7 +38,6 @@ from a seed derived from ``(seed, i)``.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import time
 from collections.abc import Callable
@@ -61,7 +53,7 @@ from learn.datasets import Dataset
 from learn.experts import ExpertConfig, SequenceExpert, make_expert
 from learn.names import ALGORITHMS
 from learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
-from learn.runfiles import read_json, read_torch, write_text, write_torch
+from learn.rundir import RunDir, RunDirError  # noqa: F401 - run raises RunDirError
 from learn.training import TrainConfig, make_optimizer, train
 from octoolbox.controllers import shift_and_pad
 from octoolbox.evaluation import CellResult, evaluate, position_offsets, score
@@ -74,10 +66,6 @@ PROTOCOL_BETAS = (
 )
 _VALIDATION_STREAM = 10**6  # seed-sequence key of the validation episodes
 _NORMALIZER_STREAM = 10**6 + 1  # ... of the initial states the normalizer is fitted on
-
-
-class RunDirError(ValueError):
-    """The run directory cannot be used with the requested configuration."""
 
 
 # ============================================================================ configuration
@@ -369,18 +357,6 @@ def _int_seed(ss: np.random.SeedSequence) -> int:
     return int(ss.generate_state(1)[0] % 2**31)
 
 
-# ============================================================================ files
-def _config_diff(saved: dict[str, Any], wanted: dict[str, Any], prefix: str = "") -> list[str]:
-    out = []
-    for key in sorted(set(saved) | set(wanted)):
-        a, b = saved.get(key), wanted.get(key)
-        if isinstance(a, dict) and isinstance(b, dict):
-            out += _config_diff(a, b, f"{prefix}{key}.")
-        elif a != b and not (isinstance(a, list) and tuple(a) == b):
-            out.append(f"{prefix}{key}: run dir has {a!r}, requested {b!r}")
-    return out
-
-
 # ============================================================================ the run
 @dataclasses.dataclass(frozen=True)
 class RunResult:
@@ -390,19 +366,6 @@ class RunResult:
     best_iteration: int
     metrics: list[dict[str, Any]]
     out: Path
-
-
-def _fit_normalizer(policy: Policy, data: Dataset, config: RunConfig, task: Any) -> None:
-    """Fit the policy's normalizer on the first collected data (and initial states)."""
-    steps = data.steps()
-    states = steps["states"].numpy()
-    n_init = config.dagger.normalizer_initial_states
-    if n_init:
-        rng = np.random.default_rng(np.random.SeedSequence([config.seed, _NORMALIZER_STREAM]))
-        X0, _ = task.sample_initial_states(n_init, rng)
-        states = np.concatenate([states, np.asarray(X0, states.dtype)])
-    policy.normalizer.fit(states, steps["expert"].reshape(-1, policy.spec.nu).numpy(),
-                          relative_floor=config.dagger.normalizer_relative_floor)
 
 
 def spec_for(config: RunConfig, task: Any) -> PolicySpec:
@@ -426,8 +389,9 @@ def run(
     ----------
     config : RunConfig
     out : path
-        Run directory. A directory holding a run needs ``resume=True``, and
-        then the same configuration (``device`` aside).
+        Run directory (:mod:`learn.rundir`). A directory holding a run needs
+        ``resume=True``, and then the same configuration (``device`` aside);
+        :class:`RunDirError` otherwise.
     resume : bool
         Continue from the last completed iteration.
     task, expert : optional
@@ -443,156 +407,198 @@ def run(
         Receives one human-readable line per event (default: ``tqdm.write``).
     """
     log = log or tqdm.write
-    out = Path(out)
+    hook = hook or (lambda stage, i: None)
     task = task or make_task(config.plant, config.task)
-    wanted = config.to_dict()
-    state_path, config_path = out / "state.pt", out / "config.json"
-    device = torch.device(config.device)
-
-    if not config_path.exists():
-        if resume:
-            raise RunDirError(
-                f"nothing to resume: {str(out)!r} holds no run (no config.json); "
-                f"drop --resume to start one there"
-            )
-        foreign = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
-        if foreign:
-            raise RunDirError(
-                f"{str(out)!r} is not empty and holds no run ({', '.join(foreign[:5])}"
-                f"{', ...' if len(foreign) > 5 else ''}); choose a new or empty --out"
-            )
-    if state_path.exists() or config_path.exists():
-        if not resume:
-            raise RunDirError(
-                f"run directory {str(out)!r} already holds a run; pass --resume to continue "
-                f"it or choose another --out"
-            )
-        saved = read_json(config_path)
-        try:  # options added since the run was started take their defaults, as the run did
-            saved = RunConfig.from_dict(saved).to_dict()
-        except (KeyError, TypeError, ValueError):
-            pass  # a foreign or damaged config: the raw difference says what is wrong
-        diff = [d for d in _config_diff(saved, wanted) if not d.startswith("device:")]
-        if diff:
-            raise RunDirError(
-                f"cannot resume {str(out)!r}: its configuration differs from the requested one:\n  "
-                + "\n  ".join(diff)
-            )
-    out.mkdir(parents=True, exist_ok=True)
-    write_text(config_path, json.dumps(wanted, indent=2) + "\n")
-
-    spec = spec_for(config, task)
-    policy = build_policy(spec, config.policy, seed=config.seed).to(device)
-    optimizer = make_optimizer(policy, config.train)
-    log(f"policy {config.policy.name}: {policy.parameter_count} parameters")
-    metrics: list[dict[str, Any]] = []
-    best: dict[str, Any] | None = None
-    start_iteration = 0
-    data = Dataset.empty(task.train_steps, spec.nx, spec.horizon, spec.nu)
-    if resume and state_path.exists():
-        state = read_torch(state_path, map_location=device)
-        policy.load_state_dict(state["policy"]["state_dict"])
-        optimizer.load_state_dict(state["optimizer"])
-        metrics, best = list(state["metrics"]), state["best"]
-        start_iteration = int(state["iteration"]) + 1
-        data = Dataset.load(out / "dataset.npz").upto(start_iteration - 1)
-        _write_outputs(out, metrics, best)
-        log(f"resuming {str(out)!r} after iteration {start_iteration - 1}: {data.size} samples")
-
+    run_dir = RunDir(out)
+    run_dir.open(config, resume)
+    loop = _Loop(config, task, progress)
+    log(f"policy {config.policy.name}: {loop.policy.parameter_count} parameters")
+    start = _resume(run_dir, loop, log) if resume else 0
     if expert is None:
         expert = make_expert(task, config.expert, config.dagger.episodes, config.device)
-    betas = config.dagger.betas
-    val_seed = _int_seed(np.random.SeedSequence([config.seed, _VALIDATION_STREAM]))
-    _hook = hook or (lambda stage, i: None)
 
-    def collect_iteration(i: int) -> tuple[Dataset, Any]:
-        with tqdm(total=task.train_steps, desc=f"iter {i} collect (beta={betas[i]:.2f})",
-                  disable=not progress, leave=False) as bar:
-            return collect(task, expert, PolicyController(policy, device=device), betas[i],
-                           config.dagger.episodes, i, config.seed, bar.update,
-                           config.dagger.collect_noise_std, config.dagger.collect_x0_offset)
+    for i in range(start, config.dagger.iterations):
+        clock = _Clock()
+        new, collected = loop.collect(i, expert)
+        loop.data = loop.data.concat(new)
+        hook("collected", i)
+        clock.lap("collect")
+        losses = loop.train(i)
+        hook("trained", i)
+        clock.lap("train")
+        val = loop.validate()
+        hook("validated", i)
+        row = loop.record(i, losses, val, collected, clock)
+        run_dir.save_dataset(loop.data)
+        hook("dataset-saved", i)
+        run_dir.commit(i, loop.policy.checkpoint(), loop.optimizer.state_dict(), loop.metrics,
+                       loop.best)
+        hook("committed", i)
+        log(_summary(row, val))
+    return loop.result(run_dir)
 
-    for i in range(start_iteration, config.dagger.iterations):
-        t_start = time.perf_counter()
-        fitted = bool(policy.normalizer.fitted)
-        new, expert_score = collect_iteration(i)
+
+def _resume(run_dir: RunDir, loop: _Loop, log: Callable[[str], None]) -> int:
+    """Restore ``loop`` from the run's last commit; the first iteration still to run."""
+    state = run_dir.load_state(loop.device)
+    if state is None:  # killed before its first commit: start afresh
+        return 0
+    last = int(state["iteration"])
+    loop.restore(state, run_dir.load_dataset(last))
+    run_dir.write_outputs(loop.metrics, loop.best)
+    log(f"resuming {str(run_dir.path)!r} after iteration {last}: {loop.data.size} samples")
+    return last + 1
+
+
+class _Clock:
+    """Seconds since an iteration started, and of its collection and training laps."""
+
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        self.laps[name] = self.elapsed() - sum(self.laps.values())
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+
+class _Loop:
+    """What the DAgger loop carries across iterations (policy, optimizer, dataset, metrics,
+    best iteration) and its steps: collect, train, validate, record.
+
+    Every random draw of iteration ``i`` comes from a seed derived from ``(seed, i)``, so an
+    iteration recollected after a resume is the same.
+    """
+
+    def __init__(self, config: RunConfig, task: Any, progress: bool) -> None:
+        self.config, self.task, self.progress = config, task, progress
+        self.device = torch.device(config.device)
+        self.spec = spec_for(config, task)
+        self.policy = build_policy(self.spec, config.policy, seed=config.seed).to(self.device)
+        self.optimizer = make_optimizer(self.policy, config.train)
+        self.data = Dataset.empty(task.train_steps, self.spec.nx, self.spec.horizon,
+                                  self.spec.nu)
+        self.metrics: list[dict[str, Any]] = []
+        self.best: dict[str, Any] | None = None
+        self.betas = config.dagger.betas
+        self.val_seed = _int_seed(np.random.SeedSequence([config.seed, _VALIDATION_STREAM]))
+
+    def restore(self, state: dict[str, Any], data: Dataset) -> None:
+        """Continue from a commit (``state.pt``) and its dataset."""
+        self.policy.load_state_dict(state["policy"]["state_dict"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.metrics, self.best = list(state["metrics"]), state["best"]
+        self.data = data
+
+    def collect(self, i: int, expert: SequenceExpert) -> tuple[Dataset, CellResult]:
+        """Iteration ``i``'s new episodes and the score of their closed loop.
+
+        The first collection fits the normalizer; later ones are cut at
+        ``DaggerConfig.state_bound``.
+        """
+        fitted = bool(self.policy.normalizer.fitted)
+        new, collected = self._collect(i, expert)
         if not fitted:
-            _fit_normalizer(policy, new, config, task)
-            if policy.kind == "sequence" and betas[i] == 1.0:
+            _fit_normalizer(self.policy, new, self.config, self.task)
+            if self.policy.kind == "sequence" and self.betas[i] == 1.0:
                 # The learner's sequences were recorded with an unfitted normalizer (PI-Net:
                 # perturbations of 0.5 input units instead of 0.5 control scales, 0.5 N
                 # against the quadcopter expert's 0.1 N). At beta = 1 the learner never
                 # acts, so the same seeds give the same episodes: record them again.
-                new, expert_score = collect_iteration(i)
-        if config.dagger.state_bound is not None and fitted:
-            new = new.truncated(in_bounds(policy.normalizer, new.states, config.dagger.state_bound))
-        data = data.concat(new)
-        _hook("collected", i)
-        t_collect = time.perf_counter() - t_start
+                new, collected = self._collect(i, expert)
+        bound = self.config.dagger.state_bound
+        if bound is not None and fitted:
+            new = new.truncated(in_bounds(self.policy.normalizer, new.states, bound))
+        return new, collected
 
-        examples = {k: v.to(device) for k, v in policy.examples(data).items()}
-        shuffle = torch.Generator().manual_seed(_int_seed(_iteration_seeds(config.seed, i)))
-        n_epochs = config.train.epochs_for(len(next(iter(examples.values()))))
+    def _collect(self, i: int, expert: SequenceExpert) -> tuple[Dataset, CellResult]:
+        d = self.config.dagger
+        with tqdm(total=self.task.train_steps, desc=f"iter {i} collect (beta={self.betas[i]:.2f})",
+                  disable=not self.progress, leave=False) as bar:
+            return collect(self.task, expert, PolicyController(self.policy, device=self.device),
+                           self.betas[i], d.episodes, i, self.config.seed, bar.update,
+                           d.collect_noise_std, d.collect_x0_offset)
+
+    def train(self, i: int) -> list[float]:
+        """Train on the whole dataset (iteration ``i``'s seeds); each epoch's mean loss."""
+        examples = {k: v.to(self.device) for k, v in self.policy.examples(self.data).items()}
+        seed = self.config.seed
+        shuffle = torch.Generator().manual_seed(_int_seed(_iteration_seeds(seed, i)))
+        n_epochs = self.config.train.epochs_for(len(next(iter(examples.values()))))
         with torch.random.fork_rng(devices=[]), tqdm(
-            total=n_epochs, desc=f"iter {i} train", disable=not progress, leave=False
+            total=n_epochs, desc=f"iter {i} train", disable=not self.progress, leave=False
         ) as bar:
-            torch.manual_seed(_int_seed(_iteration_seeds(config.seed, i + 7919)))
-            losses = train(policy, examples, optimizer, config.train, shuffle, bar.update)
-        _hook("trained", i)
-        t_train = time.perf_counter() - t_start - t_collect
+            torch.manual_seed(_int_seed(_iteration_seeds(seed, i + 7919)))
+            return train(self.policy, examples, self.optimizer, self.config.train, shuffle,
+                         bar.update)
 
-        val = evaluate(task, PolicyController(policy, device=device), None,
-                       config.dagger.val_episodes, val_seed)
+    def validate(self) -> CellResult:
+        """The policy alone on the fixed validation episodes."""
+        return evaluate(self.task, PolicyController(self.policy, device=self.device), None,
+                        self.config.dagger.val_episodes, self.val_seed)
+
+    def record(
+        self, i: int, losses: list[float], val: CellResult, collected: CellResult, clock: _Clock
+    ) -> dict[str, Any]:
+        """Append iteration ``i``'s metrics row (returned) and update the best iteration."""
         val_success = val.success_rate / 100.0  # metrics keep fractions
-        _hook("validated", i)
         row = {
             "iteration": i,
-            "beta": betas[i],
+            "beta": self.betas[i],
             "loss": losses[-1],
-            "samples": data.size,
+            "samples": self.data.size,
             "val_success": val_success,
             "val_cost": _finite_or_none(val.cost_mean),
-            "collect_success": expert_score.success_rate / 100.0,
-            "seconds": time.perf_counter() - t_start,
-            "collect_seconds": t_collect,
-            "train_seconds": t_train,
+            "collect_success": collected.success_rate / 100.0,
+            "seconds": clock.elapsed(),
+            "collect_seconds": clock.laps["collect"],
+            "train_seconds": clock.laps["train"],
         }
-        key = (val_success, -(val.cost_mean if np.isfinite(val.cost_mean) else np.inf))
-        if best is None or key > (best["val_success"], -(best["val_cost"] or np.inf)):
-            best = {"iteration": i, "val_success": val_success,
-                    "val_cost": _finite_or_none(val.cost_mean)}
-        metrics.append(row)
+        if _better(row, self.best):
+            self.best = {"iteration": i, "val_success": val_success, "val_cost": row["val_cost"]}
+        self.metrics.append(row)
+        return row
 
-        data.save(out / "dataset.npz")
-        _hook("dataset-saved", i)
-        ckpt = policy.checkpoint()
-        write_torch(out / "policies" / f"iter_{i:03d}.pt", ckpt)
-        write_torch(state_path, {"iteration": i, "policy": ckpt,
-                                 "optimizer": optimizer.state_dict(), "metrics": metrics,
-                                 "best": best})
-        _write_outputs(out, metrics, best)
-        _hook("committed", i)
-        log(
-            f"iteration {i}: beta {betas[i]:.2f}  loss {row['loss']:.4g}  val success "
-            f"{val_success:.0%}  cost {val.cost_mean:.1f}  samples {data.size}  "
-            f"{row['seconds']:.0f}s (collect {t_collect:.0f}s, train {t_train:.0f}s)"
-        )
+    def result(self, run_dir: RunDir) -> RunResult:
+        """The best iteration's policy, reloaded from ``policy.pt``."""
+        final = run_dir.load_best(self.device)
+        best_policy = build_policy(self.spec, self.config.policy).to(self.device)
+        best_policy.load_state_dict(final["state_dict"])
+        return RunResult(best_policy.eval(), int(final["iteration"]), self.metrics, run_dir.path)
 
-    final = read_torch(out / "policy.pt", map_location=device)
-    best_policy = build_policy(spec, config.policy).to(device)
-    best_policy.load_state_dict(final["state_dict"])
-    return RunResult(best_policy.eval(), int(final["iteration"]), metrics, out)
+
+def _fit_normalizer(policy: Policy, data: Dataset, config: RunConfig, task: Any) -> None:
+    """Fit the policy's normalizer on the first collected data (and initial states)."""
+    steps = data.steps()
+    states = steps["states"].numpy()
+    n_init = config.dagger.normalizer_initial_states
+    if n_init:
+        rng = np.random.default_rng(np.random.SeedSequence([config.seed, _NORMALIZER_STREAM]))
+        X0, _ = task.sample_initial_states(n_init, rng)
+        states = np.concatenate([states, np.asarray(X0, states.dtype)])
+    policy.normalizer.fit(states, steps["expert"].reshape(-1, policy.spec.nu).numpy(),
+                          relative_floor=config.dagger.normalizer_relative_floor)
+
+
+def _better(row: dict[str, Any], best: dict[str, Any] | None) -> bool:
+    """Whether ``row`` beats ``best``: higher validation success, then lower cost."""
+    if best is None:
+        return True
+    cost = row["val_cost"] if row["val_cost"] is not None else np.inf
+    return (row["val_success"], -cost) > (best["val_success"], -(best["val_cost"] or np.inf))
+
+
+def _summary(row: dict[str, Any], val: CellResult) -> str:
+    """The log line of a committed iteration."""
+    return (
+        f"iteration {row['iteration']}: beta {row['beta']:.2f}  loss {row['loss']:.4g}  val "
+        f"success {row['val_success']:.0%}  cost {val.cost_mean:.1f}  samples {row['samples']}  "
+        f"{row['seconds']:.0f}s (collect {row['collect_seconds']:.0f}s, train "
+        f"{row['train_seconds']:.0f}s)"
+    )
 
 
 def _finite_or_none(v: float) -> float | None:
     return float(v) if np.isfinite(v) else None
-
-
-def _write_outputs(out: Path, metrics: list[dict[str, Any]], best: dict[str, Any] | None) -> None:
-    """``metrics.jsonl`` and ``policy.pt`` (the best iteration) from the committed state."""
-    write_text(out / "metrics.jsonl", "".join(json.dumps(r) + "\n" for r in metrics))
-    if best is not None:
-        ckpt = read_torch(out / "policies" / f"iter_{best['iteration']:03d}.pt")
-        ckpt.update(iteration=int(best["iteration"]), val_success=float(best["val_success"]),
-                    val_cost=best["val_cost"])
-        write_torch(out / "policy.pt", ckpt)
