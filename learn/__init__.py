@@ -9,13 +9,15 @@ experts      the ``SequenceExpert`` protocol and adapters for the toolbox's plan
 controllers  trained policies as (batched) controllers for ``octoolbox.simulation``
 datasets     the aggregated DAgger dataset (episodes of states and control sequences)
 training     minibatch Adam over a dataset
-dagger       vanilla DAgger, MPC-DAgger and the supervised baseline, resumable
+dagger       the imitation loop: vanilla DAgger, MPC-DAgger and the supervised baseline
+rundir       a run's directory: its checks, resume state and atomic commits
 presets      the ``paper`` and ``quick`` configurations
 runfiles     atomic writes and reads of run files that name a damaged file
 sources      a trained run or an expert, evaluated over perturbations (resumable by cell)
 reproduce    the whole Table 1 reproduction
 report       Table 1, the sweeps and Figure 6 from evaluation files
 reach        how far a sequence policy can move its input toward the expert's plan
+paper        the paper's published numbers (Table 1 and the sweeps)
 
 torch is imported here (``learn`` is the torch half of the project); the
 toolbox is used only through its public modules (protocol trials and their

@@ -1,7 +1,9 @@
-"""Vanilla DAgger (Alg. 1), MPC-DAgger (Alg. 2) and the supervised baseline, resumable.
+"""The imitation loop: vanilla DAgger (Alg. 1), MPC-DAgger (Alg. 2) and the supervised baseline.
 
-One loop serves every algorithm, expert and policy. Iteration ``i`` with
-mixing probability ``beta_i``:
+:func:`run` trains one policy as a :class:`RunConfig` says, resumably;
+:func:`collect` rolls out one iteration's episodes. One loop serves every
+algorithm, expert and policy. Iteration ``i`` with mixing probability
+``beta_i``:
 
 1. Roll out ``episodes`` training episodes as one batch: at each step and
    in each episode, query the expert (warm-started with its own previous

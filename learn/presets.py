@@ -1,54 +1,41 @@
 """Run configurations: the ``paper`` protocol and a CPU-sized ``quick`` version.
 
-``paper`` is ``docs/protocol.md`` exactly: 23 MPC-DAgger / DAgger
-iterations with the paper's beta schedule, 64 episodes per iteration, 500
-epochs per iteration (PI-Net: 100, with ``K = 100``, ``U = 1``), ``H = 20``,
-Adam at a constant ``lr = 1e-3``. It is meant for a GPU.
+:func:`resolve` builds the :class:`learn.dagger.RunConfig` of one (plant, task, policy,
+preset) with the user's overrides. What each preset sets, and why:
 
-``quick`` is the same algorithm, smaller: 10 iterations on the protocol
-schedule resampled to 10 values (``1.0 0.7 0.45 0.35 0.2 0.16 0.1 0.06 0.0 0.0``),
-64 episodes per iteration and fewer epochs, set per policy:
+``paper``: ``docs/protocol.md`` exactly, meant for a GPU.
 
-- ``mpc-fnn``: 300 epochs per iteration, Adam ``lr`` annealed by a cosine from
-  ``3e-3`` to ``1e-5`` within every iteration (restarting on the grown
-  dataset). Cart-pole, seed 0, 128 protocol trials: 100 % / cost 1.0 +- 1.2
-  (expert 1.1), 8 min on a 2-core CPU. (Also fitting the normalizer on 6400
-  initial-state draws, ``DaggerConfig.normalizer_initial_states``, gave
-  1.2 +- 0.8: not adopted, default 0.)
-- ``mpc-rnn``: 100 epochs at ``lr = 1e-3``, capped at 5000 minibatch updates
-  per iteration (the RNN over ``H`` steps costs ~25 ms an update on one CPU
-  core; uncapped, the late iterations alone exceed 30 min). Quadcopter circle:
-  100 % / cost 32.6 +- 10.9 (paper 9 +- 1) in 23 min on a 2-core CPU.
-- ``pinet``: 3 epochs; on the quadcopter at most 1500 minibatch updates per
-  iteration (uncapped, ~1.7 h per task on one core); the others (``fnn``,
-  ``rnn``): 100 epochs at ``1e-3``.
+- ``DaggerConfig``: 23 iterations on the protocol's beta schedule, 64 episodes each.
+- ``TrainConfig``: 500 epochs per iteration (PI-Net 100), Adam at a constant ``lr = 1e-3``.
 
-PI-Net's planner noise (``PolicyConfig.noise_std``, input units, both presets,
-``_PINET_NOISE``): 1.25 N on the cart-pole (what its committed run used, 0.5
-of its fitted control scale of 2.47 N), 0.25 N per rotor on the quadcopter
-(5 % of the rotor's range; the former 0.5 control scales were 0.05 N there, and
-the reach diagnostic, ``bench/pinet_reach.py``, showed the planner then moving
-its input by 0.02-0.05 N where the expert's plans asked for 0.13-2 N).
+``quick``: the same algorithm, sized for a CPU.
 
-Quadcopter tasks (``circle``, ``fig8``), data collection, all policies: the
-expert tracks its curve so exactly that the protocol's data hardly vary in
-altitude, yaw or attitude; the normalizer then scaled those features by its
-1e-3 floor, and every learned policy flipped over within a second under any
-perturbation (circle FNN, 128 trials: baseline 100 %, sigma+0.9 / x0+0.5 /
-m+0.3 0 %). So for these tasks ``quick`` (1) injects Gaussian noise of
-0.5 N per rotor into the applied controls while collecting (DART, Laskey et
-al. 2017; the expert labels the visited states as usual), (2) floors every
-normalizer scale at 0.1 times the largest, and (3) ends a collected episode
-at the first state more than 20 scales out (a learner that has flown off;
-those labels made the loss explode at beta = 0). Circle FNN with all three:
-100 % in every cell (cost 3.4 baseline, 36 at x0+0.5, 53 at m+0.3); with (2)
-and (3) only: baseline 100 % / 0.9, the perturbations still 0 %. The
-cart-pole data (random initial states over the whole state space, a
-stochastic expert) need none of it, and ``quick`` leaves them as in the paper.
+- ``DaggerConfig.iterations = 10``: the protocol schedule resampled to 10 values
+  (``1.0 0.7 0.45 0.35 0.2 0.16 0.1 0.06 0.0 0.0``), 64 episodes each.
+- ``TrainConfig.epochs``: 100 at ``lr = 1e-3`` (``fnn``, ``rnn``, ``mpc-rnn``), 3 for
+  ``pinet``; ``mpc-fnn`` 300 with ``lr`` annealed by a cosine from 3e-3 to 1e-5 within every
+  iteration (``_QUICK_TRAIN``: tuned on the cart-pole).
+- ``TrainConfig.max_steps``: 5000 minibatch updates per iteration for ``mpc-rnn``, 1500 for
+  ``pinet`` on the quadcopter (``_MAX_STEPS``): an iteration's training time stays bounded as
+  the dataset grows.
+- Quadcopter tasks (``_QUICK_DAGGER``): ``collect_noise_std = 0.5`` N per rotor (DART),
+  ``normalizer_relative_floor = 0.1`` and ``state_bound = 20``: the expert's noise-free data
+  hardly vary in altitude, yaw or attitude, and policies trained on them flip over under any
+  perturbation. The cart-pole's collection stays the protocol's.
+- Figure-of-8 ``mpc-rnn`` (``_QUICK_X0_OFFSET``): ``collect_x0_offset = 0.5`` m, so that
+  its data show recoveries from starts off the curve.
 
-Everything else (policy sizes, horizon, experts, validation) is unchanged.
-Every policy sees periodic states (the cart-pole's angle) as ``(sin, cos)``
-(:mod:`learn.policies.base`), in both presets.
+Both presets:
+
+- ``PolicyConfig.noise_std`` (PI-Net's planner noise, input units, ``_PINET_NOISE``): 1.25 N on
+  the cart-pole, 0.25 N per rotor on the quadcopter, so that one planner call can reach the
+  expert's corrections; PI-Net trains with ``K = 100`` samples and one planning iteration.
+- ``TrainConfig.batch_size``: 512 samples (PI-Net 64, its rollouts being ``B K`` rows;
+  recurrent policies 16 episodes).
+- ``ExpertConfig``: the task's expert (``EXPERT_FOR_TASK``) with ``H = 20``.
+
+Everything else (policy sizes, validation) is the protocol's. The measurements behind the
+``quick`` settings are in ``docs/reproduction.md`` (*What differs from the protocol*).
 """
 
 from __future__ import annotations
@@ -70,27 +57,19 @@ _EPOCHS = {  # (preset, is_pinet) -> epochs per iteration
 }
 _ITERATIONS = {"paper": 23, "quick": 10}
 _BATCH = {False: 512, True: 64}  # minibatch size: others, PI-Net (its rollouts are B x K)
-# quick: cap on minibatch updates per iteration, by policy (the RNN over H steps costs
-# ~25 ms per update on one CPU core; uncapped, its late iterations dominate the run)
-# (preset, policy, plant or None for every plant) -> cap. PI-Net on the quadcopter: 3 epochs
-# over its 9,600 new samples per iteration would be 24,750 updates (~0.25 s each on one core:
-# ~1.7 h a task); capped at 400 per iteration
+# quick: cap on minibatch updates per iteration, (preset, policy, plant or None for every
+# plant) -> cap; uncapped, the growing dataset makes the late iterations dominate the run
 _MAX_STEPS = {("quick", "mpc-rnn", None): 5000, ("quick", "pinet", "quad"): 1500}
 # PI-Net's planner noise [input units] by task (see the module docstring)
 _PINET_NOISE = {"swingup": 1.25, "circle": 0.25, "fig8": 0.25}
-# quick: optimizer overrides by policy, measured on cart-pole (seed 0, 128 trials):
-# 300 epochs, Adam lr 3e-3 annealed by a cosine to 1e-5 within every iteration
-# (restarting at 3e-3 on the grown dataset) gave cost 1.0 +- 1.2 against 1.9 +- 2.3 for
-# 100 epochs at a constant 1e-3
+# quick: optimizer overrides by policy (tuned on the cart-pole; docs/reproduction.md)
 _QUICK_TRAIN = {"mpc-fnn": {"epochs": 300, "lr": 3e-3, "lr_min": 1e-5}}
-# quick: data-collection settings by task (see the module docstring for the measurements)
+# quick: data-collection settings by task (see the module docstring)
 _QUAD_COLLECTION = {"collect_noise_std": 0.5, "normalizer_relative_floor": 0.1,
                     "state_bound": 20.0}
 _QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
-# quick, figure-of-8, MPC-RNN: collected episodes start up to 0.5 m off the curve (uniform in
-# the ball, DaggerConfig.collect_x0_offset): x0+0.5 8.6 -> 87.5 %, m+0.3 0 -> 100 %, baseline
-# 100 -> 97.7 %. Not on the circle (MPC-RNN sigma+0.9 100 -> 37 %, x0+0.5 25 -> 27 %) nor for
-# the fig-8 MPC-FNN (validation 0 % through iteration 4); docs/reproduction.md
+# quick: (policy, task) -> radius [m] of the collected episodes' initial-position offsets
+# (helped the fig-8 MPC-RNN only; docs/reproduction.md, "Failed variants")
 _QUICK_X0_OFFSET = {("mpc-rnn", "fig8"): 0.5}
 
 

@@ -1,4 +1,4 @@
-"""Turn ``evaluation.json`` files into the paper's Table 1 and sweep figures.
+"""The reproduction report: Table 1, the sweep figures, Figure 6 and wall times from evaluations.
 
 Each evaluation (``octool evaluate``) holds one policy (or the expert) on one
 task: a cell per perturbation and optionally a sweep. :func:`collect` indexes

@@ -1,4 +1,4 @@
-"""The learned policies of the protocol and a registry to build them by name.
+"""The learned policies of the protocol: build one by name, load one from a checkpoint.
 
 ================  ==========  =============================================
 name              kind        input -> output

@@ -1,4 +1,4 @@
-"""Small building blocks shared by the policies."""
+"""The one-hidden-layer tanh network (``mlp``) that the policies are built from."""
 
 from __future__ import annotations
 

@@ -17,9 +17,9 @@ and applies the toolbox's MPPI update ``U <- U + sum_k softmax(-S / lambda)_k ep
 
 ``sigma`` is ``PolicyConfig.noise_std``, in the plant's input units, as in the
 paper's update ``u + sum_k w_k eps_k / sqrt(dt)`` (a step in physical units);
-in normalized units it is ``sigma / u_scale`` per input. (It was once 0.5
-*control scales*: on the quadcopter, whose fitted scale is ~0.1 N per rotor,
-0.05 N, far below the corrections the data ask for; docs/reproduction.md.)
+in normalized units it is ``sigma / u_scale`` per input. (It was once in
+multiples of the fitted control scale; docs/reproduction.md, *PI-Net's reach*,
+says why it changed.)
 
 Implementation
 --------------
@@ -36,14 +36,14 @@ one small product per step for the weight gradient), checked against autograd
 by ``torch.autograd.gradcheck`` in the tests. Buffers are per step (a few MB)
 rather than one ``(H, N, .)`` block: blocks above glibc's 32 MB mmap threshold
 are returned to the system when freed and page-faulted in again on every
-training step, which cost ~20 ms a step here. The function is mathematically
+training step (docs/benchmarks.md, *PI-Net training step*). The function is mathematically
 the tanh network above, exactly.
 
 ``PolicyConfig.rollout_dtype = "bfloat16"`` runs the rollout's matrix products
 and stored activations in bfloat16 (mixed precision: parameters, the summed
 costs, the weight gradient's sum over steps and everything outside the
-rollout stay float32). On CPUs with AMX or AVX512-BF16 the products run ~3x
-faster; elsewhere bfloat16 is emulated and slower than float32. The tests
+rollout stay float32). It is faster only on CPUs with AMX or AVX512-BF16;
+elsewhere bfloat16 is emulated and slower than float32 (docs/benchmarks.md). The tests
 bound the difference where it matters: the softmin weights stay within 5 % of
 float32's and the parameter gradients keep a cosine similarity above 0.99.
 """
