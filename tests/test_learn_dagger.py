@@ -110,6 +110,34 @@ def test_kill_and_resume_equals_uninterrupted_run(tmp_path, stage):
     assert [json.loads(line)["iteration"] for line in lines] == [0, 1, 2]
 
 
+def test_a_kill_inside_the_commit_resumes_from_the_previous_iteration(tmp_path, monkeypatch):
+    """Killed after iteration 1's checkpoint, before its state.pt: iteration 1 is redone."""
+    import learn.rundir
+
+    cfg = tiny()
+    ref = go(cfg, tmp_path / "ref")
+    write_torch = learn.rundir.write_torch
+
+    def dying(path, obj):
+        if path.name == "state.pt" and obj["iteration"] == 1:
+            raise Killed
+        write_torch(path, obj)
+
+    monkeypatch.setattr(learn.rundir, "write_torch", dying)
+    with pytest.raises(Killed):
+        go(cfg, tmp_path / "run")
+    monkeypatch.undo()
+    assert (tmp_path / "run" / "policies" / "iter_001.pt").exists()
+    assert torch.load(tmp_path / "run" / "state.pt", weights_only=True)["iteration"] == 0
+    res = go(cfg, tmp_path / "run", resume=True)
+    assert [m["loss"] for m in res.metrics] == [m["loss"] for m in ref.metrics]
+    assert res.best_iteration == ref.best_iteration
+    for name in ("iter_000.pt", "iter_001.pt", "iter_002.pt"):
+        a, b = (torch.load(d / "policies" / name, weights_only=True)["state_dict"]
+                for d in (tmp_path / "ref", tmp_path / "run"))
+        assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_resume_refuses_a_different_config(tmp_path):
     go(tiny(iterations=1), tmp_path / "r")
     with pytest.raises(RunDirError, match="dagger.iterations: run dir has 1, requested 2"):
