@@ -371,6 +371,7 @@ class RunResult:
 
 
 def spec_for(config: RunConfig, task: Any) -> PolicySpec:
+    """The policy's signature for ``task`` at the expert's horizon."""
     return PolicySpec.from_task(task, config.expert.horizon)
 
 
@@ -421,8 +422,7 @@ def run(
 
     for i in range(start, config.dagger.iterations):
         clock = _Clock()
-        new, collected = loop.collect(i, expert)
-        loop.data = loop.data.concat(new)
+        collected = loop.collect(i, expert)
         hook("collected", i)
         clock.lap("collect")
         losses = loop.train(i)
@@ -494,8 +494,8 @@ class _Loop:
         self.metrics, self.best = list(state["metrics"]), state["best"]
         self.data = data
 
-    def collect(self, i: int, expert: SequenceExpert) -> tuple[Dataset, CellResult]:
-        """Iteration ``i``'s new episodes and the score of their closed loop.
+    def collect(self, i: int, expert: SequenceExpert) -> CellResult:
+        """Add iteration ``i``'s episodes to the dataset; the score of their closed loop.
 
         The first collection fits the normalizer; later ones are cut at
         ``DaggerConfig.state_bound``.
@@ -513,7 +513,8 @@ class _Loop:
         bound = self.config.dagger.state_bound
         if bound is not None and fitted:
             new = new.truncated(in_bounds(self.policy.normalizer, new.states, bound))
-        return new, collected
+        self.data = self.data.concat(new)
+        return collected
 
     def _collect(self, i: int, expert: SequenceExpert) -> tuple[Dataset, CellResult]:
         d = self.config.dagger
