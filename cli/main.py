@@ -50,8 +50,8 @@ class _Group(click.Group):
 @click.version_option(package_name="octoolbox")
 @click.option("--threads", type=click.IntRange(min=1), default=None, envvar="OCTOOL_THREADS",
               help="torch intra-op threads per process (default 1, or $OMP_NUM_THREADS when "
-                   "set): on these 2-core machines a PI-Net training step took 4-6x longer "
-                   "with 2 threads once another process ran (docs/benchmarks.md).")
+                   "set). More than one pays only on an otherwise idle machine with cores "
+                   "to spare; measurements in docs/benchmarks.md.")
 @click.option("--module", "modules", multiple=True, metavar="MODULE", envvar="OCTOOL_MODULES",
               help="Import MODULE first (repeatable; the current directory is searched): a "
                    "module that registers plants and tasks (octoolbox.plants.register_plant, "
