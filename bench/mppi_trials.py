@@ -18,7 +18,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from octoolbox.controllers.mppi import SWINGUP_CONFIG, evaluate_mppi  # noqa: E402
+from octoolbox.evaluation import evaluate_mppi  # noqa: E402
+from octoolbox.experts import SWINGUP_CONFIG  # noqa: E402
 from octoolbox.tasks import make_task  # noqa: E402
 
 

@@ -53,7 +53,7 @@ def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
     U = torch.randn(batch, horizon, 1, device=device)
     T = torch.randn(batch, horizon, 1, device=device)
     if naive:
-        from octoolbox.controllers.mppi import mppi_update
+        from octoolbox.controllers.path_integral import mppi_update
 
         cell = torch.nn.RNNCell(1, 64).to(device)
         cost = torch.nn.Sequential(torch.nn.Linear(65, 64), torch.nn.Tanh(),

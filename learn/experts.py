@@ -175,7 +175,7 @@ class ExpertConfig:
 def make_expert(task: Any, config: ExpertConfig, batch: int, device: str = "cpu") -> SequenceExpert:
     """Build the expert named by ``config`` for ``batch`` parallel trials of ``task``."""
     if config.name == "mppi":
-        from octoolbox.controllers.mppi import mppi_expert
+        from octoolbox.experts import mppi_expert
 
         planner = mppi_expert(
             task, horizon=config.horizon, samples=config.samples, experts=batch, device=device

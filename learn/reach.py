@@ -65,7 +65,7 @@ def effective_sample_size(weights: torch.Tensor) -> torch.Tensor:
 def pinet_ess(policy: Policy, x: torch.Tensor, U: torch.Tensor, generator: torch.Generator,
               samples: int | None = None) -> torch.Tensor:
     """``(B,)``: effective sample size of PI-Net's first planning iteration at ``x``, ``U``."""
-    from octoolbox.controllers.mppi import softmin_weights
+    from octoolbox.controllers.path_integral import softmin_weights
 
     nz = policy.normalizer
     _, S = policy.sample_costs(policy.abstract_state(nz.state(x)), nz.control(U),

@@ -4,16 +4,19 @@ Every trial has its own seed (derived from the evaluation seed), its own
 initial state from the task's distribution and, under ``x0+R``, its own
 offset, so the same call gives the same numbers. Trials run as one batch:
 a batch controller is stepped once per time step for all trials; otherwise
-one controller per trial is built by a factory.
+one controller per trial is built by a factory. :func:`evaluate_mppi` runs the MPPI
+expert's trials as one batch of experts (it imports torch; the rest of the module does not).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any
 
 import numpy as np
 
+from octoolbox.errors import check_int
 from octoolbox.perturbations import Perturbation
 from octoolbox.simulation import TrajectoryBatch, simulate_batch
 from octoolbox.tasks import Task
@@ -197,3 +200,81 @@ def evaluate(
     """Run :func:`run_trials` and summarize it with the task's metric and threshold."""
     batch = run_trials(task, controller, perturbation, trials, seed, steps, progress)
     return score(task, batch, perturbation.label if perturbation else "baseline")
+
+
+def evaluate_mppi(
+    task: Any,
+    trials: int = 128,
+    seed: int = 0,
+    params: dict[str, float] | None = None,
+    noise_std: Any = 0.0,
+    mppi: Any = None,
+    threads: int | None = 1,
+    **expert_kwargs: Any,
+) -> dict[str, Any]:
+    """Protocol trials of the MPPI expert, all run as one batch of experts.
+
+    A thin wrapper of :func:`run_trials` and :func:`score` (needs torch): trial ``i``
+    has the initial state, control noise and seed of any other controller's trial ``i``, and expert
+    ``i`` is seeded with that trial seed.
+
+    Parameters
+    ----------
+    task : Task
+    trials : int
+        Number of trials (one expert each).
+    seed : int
+        The evaluation seed (see :func:`octoolbox.evaluation.trial_seeds`).
+    params : dict, optional
+        Parameter values of the simulated plant only (e.g. ``{"cart_mass": 1.2}``);
+        the expert keeps the nominal model.
+    noise_std : float or array_like (nu,)
+        Std of the noise added to every applied control [input units].
+    mppi : MPPI, optional
+        A ready expert with ``experts == trials``; default
+        :func:`~octoolbox.experts.mppi_expert`.
+    threads : int or None
+        torch intra-op threads during the run (restored after); ``None`` leaves them.
+    **expert_kwargs
+        Passed to :func:`~octoolbox.experts.mppi_expert`.
+
+    Returns
+    -------
+    dict
+        ``success_rate`` (fraction), ``cost_mean`` and ``cost_std`` over successful
+        trials (NaN if none), ``costs (trials,)`` (``inf`` if diverged),
+        ``success (trials,)``, ``failures`` (expert calls with all-infinite costs),
+        ``seconds``, ``batch``, and ``cell`` (the :class:`~octoolbox.evaluation.CellResult`).
+    """
+    from octoolbox.controllers.mppi import torch_threads
+    from octoolbox.experts import mppi_expert
+
+    trials = check_int(trials, "trials", 1)
+    if mppi is None:
+        mppi = mppi_expert(task, experts=trials, **expert_kwargs)
+    elif mppi.experts != trials:
+        raise ValueError(f"mppi has {mppi.experts} experts; need {trials} (one per trial)")
+    parts = [f"{k}={v}" for k, v in (params or {}).items()]
+    if np.any(np.asarray(noise_std) != 0):
+        parts.append(f"sigma+{noise_std}")
+    perturbation = Perturbation(
+        ",".join(parts) or "baseline", params=dict(params or {}), noise_std=noise_std
+    )
+    ctrl = mppi.controller(task.reference if task.cost.nr else None)
+    start = time.perf_counter()
+    with torch_threads(threads):
+        batch = run_trials(task, ctrl, perturbation, trials, seed)
+    seconds = time.perf_counter() - start
+    cell = score(task, batch, perturbation.label)
+    costs = np.asarray(cell.costs)
+    return {
+        "success_rate": cell.success_rate / 100.0,
+        "cost_mean": cell.cost_mean,
+        "cost_std": cell.cost_std,
+        "costs": costs,
+        "success": np.array([task.success(c) for c in costs], bool),
+        "failures": int(mppi.failures),
+        "seconds": seconds,
+        "batch": batch,
+        "cell": cell,
+    }

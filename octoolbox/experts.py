@@ -13,13 +13,17 @@ plant and controller are in :data:`EXPERT_DEFAULTS`:
   equilibrium every derivative of the swing-up cost vanishes, so a plan of
   zeros would stay there;
 - MPPI (the cart-pole expert of the paper): ``H = 20``, one iteration,
-  :func:`octoolbox.controllers.mppi.mppi_expert`'s tuned settings.
+  :func:`mppi_expert` with the tuned :data:`SWINGUP_CONFIG` (how it was chosen:
+  docs/reproduction.md, "The swing-up expert").
+
+This module imports neither torch nor the MPPI module until an MPPI expert is built.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,9 +31,34 @@ from octoolbox.controllers.base import MPC
 from octoolbox.errors import check_choice
 from octoolbox.tasks import Task
 
+if TYPE_CHECKING:
+    from octoolbox.controllers.mppi import MPPI, MPPIConfig
+
 CONTROLLERS = ("ilqg", "mppi")
 DEFAULT_CONTROLLER = {"quadcopter": "ilqg", "cartpole": "mppi"}
 SWINGUP_PUSH = 0.1  # N, the cart-pole iLQG expert's first warm start
+SWINGUP_SAMPLES = 4000
+"""``K`` of the MPPI swing-up expert."""
+SWINGUP_SETTINGS: dict[str, Any] = {
+    "samples": SWINGUP_SAMPLES, "lambda_": 1.0, "nu_scale": 1.0, "noise_std": 3.0,
+    "zero_noise_samples": 1,
+}
+"""The :class:`~octoolbox.controllers.mppi.MPPIConfig` fields of the MPPI swing-up expert
+(``SWINGUP_CONFIG`` builds the config; it needs torch). The noise implies the control cost
+``lambda / sigma^2 = 0.11 u^2`` per step."""
+
+
+def swingup_config() -> MPPIConfig:
+    """The MPPI swing-up expert's settings, :data:`SWINGUP_SETTINGS` as an ``MPPIConfig``."""
+    from octoolbox.controllers.mppi import MPPIConfig
+
+    return MPPIConfig(**SWINGUP_SETTINGS)
+
+
+def __getattr__(name: str) -> Any:
+    if name == "SWINGUP_CONFIG":  # built on use: MPPIConfig needs torch
+        return swingup_config()
+    raise AttributeError(f"module 'octoolbox.experts' has no attribute {name!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,7 +140,7 @@ def build_expert(
             )
     else:
         try:
-            from octoolbox.controllers.mppi import mppi_expert
+            import octoolbox.controllers.mppi  # noqa: F401  (torch, or the error below)
         except ImportError as exc:
             raise ValueError(
                 f"controller 'mppi' is not available ({exc}); allowed now: 'ilqg'"
@@ -142,8 +171,6 @@ def build_trial_controllers(
     check_choice(controller, "controller", CONTROLLERS)
     if controller == "ilqg":
         return lambda i: build_expert(task, "ilqg", horizon, iterations, seed, compile)
-    from octoolbox.controllers.mppi import mppi_expert
-
     defaults = expert_defaults(task, controller)
     planner = mppi_expert(
         task,
@@ -155,13 +182,59 @@ def build_trial_controllers(
     return planner.controller(task.reference if task.cost.nr else None)
 
 
+def mppi_expert(
+    task: Task,
+    horizon: int = 20,
+    samples: int | None = None,
+    experts: int = 1,
+    seed: int | Sequence[int] = 0,
+    device: str = "cpu",
+    **overrides: Any,
+) -> MPPI:
+    """The project's MPPI expert for a task (tuned for the cart-pole swing-up).
+
+    Uses the task's nominal model (RK4 at ``task.dt``) and cost with
+    :data:`SWINGUP_CONFIG`.
+
+    Parameters
+    ----------
+    task : Task
+    horizon : int
+        ``H`` (protocol: 20).
+    samples : int, optional
+        ``K``; default :data:`SWINGUP_SAMPLES`.
+    experts : int
+        Number of parallel experts ``E``.
+    seed : int or sequence of E ints
+    device : str
+    **overrides
+        Further :class:`~octoolbox.controllers.mppi.MPPIConfig` fields.
+
+    Raises
+    ------
+    ImportError
+        torch is not installed (the message names ``pip install 'octoolbox[learn]'``).
+    """
+    from octoolbox.controllers.mppi import MPPI
+
+    changes = dict(overrides, device=device)
+    if samples is not None:
+        changes["samples"] = samples
+    config = swingup_config().replace(**changes)
+    return MPPI(task.model(), task.cost, horizon, config, experts=experts, seed=seed)
+
+
 __all__ = [
     "CONTROLLERS",
     "DEFAULT_CONTROLLER",
     "EXPERT_DEFAULTS",
     "ExpertDefaults",
+    "SWINGUP_SAMPLES",
+    "SWINGUP_SETTINGS",
     "build_expert",
     "build_trial_controllers",
     "default_controller",
     "expert_defaults",
+    "mppi_expert",
+    "swingup_config",
 ]

@@ -218,7 +218,7 @@ def swingup_cost_function(
     the cost has no seam at ``theta = pi``. No reference (``nr = 0``).
 
     The defaults were tuned for the MPPI expert (H = 20, see
-    :data:`octoolbox.controllers.mppi.SWINGUP_CONFIG`) on the protocol metric:
+    :data:`octoolbox.experts.SWINGUP_CONFIG`) on the protocol metric:
     a position weight of 5 (against 1) brings the cart from up to 5 m away to
     the centre within the first half of the episode, the velocity weight of
     0.5 (against 0.1) damps the cart-and-pole oscillation at the top, and the

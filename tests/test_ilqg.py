@@ -11,7 +11,8 @@ import pytest
 
 from octoolbox.compile import find_compiler
 from octoolbox.controllers.base import MPC
-from octoolbox.controllers.ilqg import ILQG, Box, ILQGConfig, box_qp
+from octoolbox.controllers.boxqp import Box, box_qp
+from octoolbox.controllers.ilqg import ILQG, ILQGConfig
 from octoolbox.costs import QuadraticCost
 from octoolbox.plant import Plant
 from octoolbox.simulation import simulate

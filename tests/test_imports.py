@@ -36,8 +36,9 @@ def test_toolbox_imports_do_not_load_torch_learn_or_cli():
 
 def test_torch_modules_of_the_toolbox_do_not_load_learn_or_cli():
     loaded = _loaded_after(
-        "import octoolbox.controllers.mppi, octoolbox.lowering\n"
-        "import octoolbox.controllers as c\nc.MPPI, c.mppi_expert"
+        "import octoolbox.controllers.mppi, octoolbox.lowering, octoolbox.evaluation\n"
+        "import octoolbox.controllers as c, octoolbox.experts as x\n"
+        "c.MPPI, c.mppi_update, x.mppi_expert, x.SWINGUP_CONFIG"
     )
     assert "torch" in loaded  # sanity: this probe does see torch
     assert "learn" not in loaded and "cli" not in loaded

@@ -10,7 +10,7 @@ from learn.controllers import PolicyController
 from learn.policies import POLICY_NAMES, PolicyConfig, PolicySpec, build_policy, load_policy
 from learn.policies.pinet import PINet, _Rollout
 from octoolbox.controllers import shift_and_pad
-from octoolbox.controllers.mppi import mppi_iteration, mppi_update
+from octoolbox.controllers.path_integral import mppi_iteration, mppi_update
 
 SPEC = PolicySpec(nx=4, nu=1, horizon=20, u_min=(-20.0,), u_max=(20.0,))
 QUAD_SPEC = PolicySpec(nx=12, nu=4, horizon=20, u_min=(0.0,) * 4, u_max=(4.905,) * 4)

@@ -17,9 +17,9 @@ from octoolbox.controllers.mppi import (
     MPPI,
     STATUS_ALL_INFINITE,
     MPPIConfig,
-    evaluate_mppi,
     horizon_cost_function,
-    mppi_expert,
+)
+from octoolbox.controllers.path_integral import (
     mppi_iteration,
     mppi_update,
     path_cost_adjustment,
@@ -27,6 +27,8 @@ from octoolbox.controllers.mppi import (
     sample_noise,
 )
 from octoolbox.costs import Cost, QuadraticCost
+from octoolbox.evaluation import evaluate_mppi
+from octoolbox.experts import mppi_expert
 from octoolbox.lowering import lower
 from octoolbox.simulation import simulate
 from octoolbox.tasks import make_task

@@ -17,9 +17,8 @@ from test_lowering import many_ops, sparse_and_const, special_values
 
 from octoolbox import compile as octo_compile
 from octoolbox import native
-from octoolbox.controllers.mppi import (
-    MPPI,
-    MPPIConfig,
+from octoolbox.controllers.mppi import MPPI, MPPIConfig
+from octoolbox.controllers.path_integral import (
     mppi_update,
     path_cost_adjustment,
     rollout_path_costs,

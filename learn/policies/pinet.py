@@ -12,7 +12,7 @@ iteration draws ``K`` perturbations ``eps_k ~ N(0, sigma^2)`` and rolls
     S_k = sum_j q_j
 
 and applies the toolbox's MPPI update ``U <- U + sum_k softmax(-S / lambda)_k eps_k``
-(:func:`octoolbox.controllers.mppi.mppi_update`, the paper's eq. ``finalcontrol``),
+(:func:`octoolbox.controllers.path_integral.mppi_update`, the paper's eq. ``finalcontrol``),
 ``U`` times. The result is denormalized to input units.
 
 ``sigma`` is ``PolicyConfig.noise_std``, in the plant's input units, as in the
@@ -63,7 +63,7 @@ DEFAULT_NOISE_FRACTION = 0.05  # noise_std=None: this fraction of each input's r
 
 
 def _mppi_update():
-    from octoolbox.controllers.mppi import mppi_update
+    from octoolbox.controllers.path_integral import mppi_update
 
     return mppi_update
 
@@ -265,7 +265,7 @@ class PINet(Policy):
 
     def reference_path_costs(self, h0: torch.Tensor, V: torch.Tensor) -> torch.Tensor:
         """Same as :meth:`path_costs`, through the toolbox's generic MPPI rollout."""
-        from octoolbox.controllers.mppi import rollout_path_costs
+        from octoolbox.controllers.path_integral import rollout_path_costs
 
         return rollout_path_costs(
             lambda h, v: self.dynamics(h, v),

@@ -1,5 +1,11 @@
 """Controllers: LQR, iLQG, MPPI and the receding-horizon MPC shell.
 
+One job per module: ``base`` (the ``Plan`` result and the MPC shell), ``lqr``, ``ilqg``
+(its box QP's symbolic linear algebra in ``boxqp``), ``mppi`` (the controller and its batch
+shell; its pure sampling and update maths in ``path_integral``). The protocol's expert
+settings are in :mod:`octoolbox.experts`, the MPPI evaluation driver in
+:mod:`octoolbox.evaluation`.
+
 Submodules are imported on first use, so ``import octoolbox.controllers``
 stays light and never imports torch; ``dir()``, ``help()`` and tab completion
 still list every controller (MPPI's names only where torch is installed, since
@@ -21,8 +27,7 @@ _LAZY = {
     "MPPI": "octoolbox.controllers.mppi",
     "MPPIConfig": "octoolbox.controllers.mppi",
     "MPPIBatchController": "octoolbox.controllers.mppi",
-    "mppi_expert": "octoolbox.controllers.mppi",
-    "mppi_update": "octoolbox.controllers.mppi",
+    "mppi_update": "octoolbox.controllers.path_integral",
 }
 
 
@@ -33,7 +38,7 @@ def __getattr__(name: str) -> Any:
 
 
 # Lazy submodules that need a package beyond the core install.
-_REQUIRES = {"octoolbox.controllers.mppi": "torch"}
+_REQUIRES = {"octoolbox.controllers.mppi": "torch", "octoolbox.controllers.path_integral": "torch"}
 
 
 def _available(module: str) -> bool:

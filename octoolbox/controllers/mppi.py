@@ -55,10 +55,10 @@ of feasible sequences, so the plan respects the bounds.
 
 Implementation
 --------------
-The pure torch functions :func:`sample_noise`, :func:`path_cost_adjustment`,
-:func:`softmin_weights`, :func:`mppi_update`, :func:`rollout_path_costs` and
-:func:`mppi_iteration` work with arbitrary torch dynamics and costs and are
-differentiable (PI-Net uses them with learned networks). :class:`MPPI` runs
+The maths are the pure torch functions of :mod:`octoolbox.controllers.path_integral`
+(sampling, cost adjustment, weights, update), which work with arbitrary torch dynamics
+and costs and are differentiable (PI-Net uses them with learned networks). This module
+holds the controller around them: :class:`MPPI` runs
 ``E`` independent controllers as one tensor program over ``(E, K, H, nu)``
 samples, stored expert-major as ``(E, H, nu, K)``. Its rollout is a single
 CasADi function of ``(x_0, V, references)`` that unrolls the model and cost
@@ -75,13 +75,11 @@ convex combination ``sum_k w_k V_k``, so ``du`` is never formed. All
 randomness comes from one ``torch.Generator`` per expert, so expert ``e`` of a
 batch seeded ``s_1 .. s_E`` plans exactly like a single controller seeded ``s_e``.
 
-Threads: on the 2-core CPU machines of this project one torch intra-op thread
-is the choice (:func:`torch_threads`, used by :func:`evaluate_mppi`): the
-compiled and numpy rollouts run on one thread, and with two threads the many small
-torch operations of pytorch-mppi and of a single controller ran several times
-slower whenever another process was busy (``bench/mppi.py`` measures both).
+Threads: :func:`torch_threads` runs a block with a given number of torch intra-op
+threads; the toolbox's MPPI evaluations use one (measurements in docs/benchmarks.md).
 
-torch is imported by this module only; ``import octoolbox`` does not load it. Without
+torch is imported by this module and :mod:`~octoolbox.controllers.path_integral` only;
+``import octoolbox`` does not load it. Without
 torch installed, importing this module raises an ``ImportError`` that says
 ``pip install 'octoolbox[learn]'``.
 """
@@ -106,22 +104,23 @@ except ImportError as exc:  # the core installs without torch; MPPI is in the `l
     raise missing_torch("MPPI (octoolbox.controllers.mppi)") from exc
 
 from octoolbox.controllers.base import Plan, shift_and_pad
+from octoolbox.controllers.path_integral import (
+    color_noise,
+    mppi_update,
+    path_cost_adjustment,
+    smooth_noise,
+    softmin_weights,
+)
 from octoolbox.costs import Cost, input_references
 from octoolbox.errors import as_matrix, check_choice, check_int, check_positive
-from octoolbox.evaluation import run_trials, score
 from octoolbox.lowering import lower
 from octoolbox.native import NativeFunction
-from octoolbox.perturbations import Perturbation
 from octoolbox.plant import DiscreteModel
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 ROLLOUTS = ("auto", "c", "numpy", "torch")
 STATUS_OK = "max_iterations"
 STATUS_ALL_INFINITE = "kept last good plan: all sample costs non-finite"
-
-Dynamics = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
-RunningCost = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
-TerminalCost = Callable[[torch.Tensor], torch.Tensor]
 
 
 # ============================================================================ configuration
@@ -262,9 +261,8 @@ def _normalize_noise(value: Any) -> float | tuple:
 def torch_threads(n: int | None) -> Iterator[None]:
     """Run a block with ``torch.set_num_threads(n)`` and restore the setting after.
 
-    ``None`` leaves the setting alone. One thread is this module's choice for
-    CPU MPPI: its many small operations ran several times slower with two
-    intra-op threads on a busy 2-core machine (see ``bench/mppi.py``).
+    ``None`` leaves the setting alone. The toolbox's MPPI evaluations run with one
+    thread (why: docs/benchmarks.md, "Thread setting").
     """
     if n is None:
         yield
@@ -275,251 +273,6 @@ def torch_threads(n: int | None) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(old)
-
-
-# ============================================================================ pure functions
-def sample_noise(
-    shape: Sequence[int],
-    chol: torch.Tensor,
-    *,
-    generator: torch.Generator | None = None,
-    smoothing: float = 0.0,
-    time_dim: int = -2,
-) -> torch.Tensor:
-    """Gaussian control perturbations ``du = z L'`` with covariance ``L L'``.
-
-    Parameters
-    ----------
-    shape : sequence of int
-        Shape of the result, last axis ``nu`` (e.g. ``(K, H, nu)``).
-    chol : Tensor, shape (nu, nu)
-        Lower Cholesky factor ``L`` of the covariance (``sqrt(nu_scale) Sigma^(1/2)``);
-        its dtype and device are used.
-    generator : torch.Generator, optional
-    smoothing : float in [0, 1)
-        First-order low-pass filter along ``time_dim`` that keeps the marginal covariance.
-    time_dim : int
-        The time axis of ``shape`` (for ``smoothing``).
-
-    Returns
-    -------
-    Tensor, shape ``shape``
-    """
-    z = torch.randn(tuple(shape), generator=generator, dtype=chol.dtype, device=chol.device)
-    z = _smooth(z, smoothing, time_dim)
-    return _color(z, chol, -1)
-
-
-def _smooth(z: torch.Tensor, a: float, dim: int) -> torch.Tensor:
-    if a == 0.0:
-        return z
-    steps = list(torch.unbind(z, dim))
-    b = math.sqrt(1.0 - a * a)
-    for j in range(1, len(steps)):
-        steps[j] = a * steps[j - 1] + b * steps[j]
-    return torch.stack(steps, dim)
-
-
-def _color(z: torch.Tensor, chol: torch.Tensor, dim: int, inplace: bool = False) -> torch.Tensor:
-    """``z`` with its axis ``dim`` (size nu) multiplied by ``chol`` (in place if diagonal
-    and ``inplace``)."""
-    if chol.shape[0] == 1:
-        c = float(chol[0, 0])
-        return z.mul_(c) if inplace else z * c
-    diag = torch.diagonal(chol)
-    if torch.equal(chol, torch.diag(diag)):
-        shape = [1] * z.dim()
-        shape[dim] = -1
-        return z.mul_(diag.reshape(shape)) if inplace else z * diag.reshape(shape)
-    return torch.movedim(torch.tensordot(chol, z, dims=([1], [dim % z.dim()])), 0, dim)
-
-
-def path_cost_adjustment(
-    U: torch.Tensor,
-    eps: torch.Tensor,
-    lambda_: float,
-    nu_scale: float,
-    sigma_inv: torch.Tensor,
-    u_ref: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """Control-cost terms of the adjusted path cost (paper, eq. ``cost``).
-
-    ``lambda sum_j [(u_j - u_ref_j)' Sigma^-1 du_j + (1 - 1/nu)/2 du_j' Sigma^-1 du_j]``
-    per sample.
-
-    Parameters
-    ----------
-    U : Tensor, shape (..., H, nu)
-        Baseline controls.
-    eps : Tensor, shape (..., K, H, nu)
-        Control perturbations ``du`` (after clamping) [input units].
-    lambda_ : float
-        Temperature.
-    nu_scale : float
-        Exploration scale ``nu >= 1``.
-    sigma_inv : Tensor, shape (nu, nu)
-        ``Sigma^-1`` of the unscaled noise.
-    u_ref : Tensor, shape (..., H, nu), optional
-        The input the control cost is centred on (the cost's reference input);
-        ``None`` for zero.
-
-    Returns
-    -------
-    Tensor, shape (..., K)
-    """
-    Uw = (U if u_ref is None else U - u_ref) @ sigma_inv  # (..., H, nu)
-    linear = torch.einsum("...hn,...khn->...k", Uw, eps)
-    if nu_scale == 1.0:
-        return lambda_ * linear
-    quad = torch.einsum("...khn,...khn->...k", eps @ sigma_inv, eps)
-    return lambda_ * (linear + 0.5 * (1.0 - 1.0 / nu_scale) * quad)
-
-
-def softmin_weights(S: torch.Tensor, lambda_: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Normalized weights ``exp(-S_k / lambda) / sum_k exp(-S_k / lambda)`` over the last axis.
-
-    Computed as a softmax of ``-(S - min S) / lambda``, so huge costs stay finite.
-    Non-finite costs (a diverged rollout) get weight 0.
-
-    Parameters
-    ----------
-    S : Tensor, shape (..., K)
-    lambda_ : float
-
-    Returns
-    -------
-    weights : Tensor, shape (..., K)
-        Zero for every sample of a row whose costs are all non-finite.
-    valid : Tensor of bool, shape (...)
-        ``False`` where a row has no finite cost.
-    """
-    finite = torch.isfinite(S)
-    valid = finite.any(dim=-1)
-    logits = torch.where(finite, -S / lambda_, torch.full_like(S, -math.inf))
-    logits = torch.where(valid.unsqueeze(-1), logits, torch.zeros_like(S))
-    w = torch.softmax(logits, dim=-1)
-    return torch.where(valid.unsqueeze(-1), w, torch.zeros_like(w)), valid
-
-
-def mppi_update(
-    U: torch.Tensor, eps: torch.Tensor, S: torch.Tensor, lambda_: float
-) -> torch.Tensor:
-    """The MPPI control update (paper, eq. ``finalcontrol``).
-
-    ``U_new = U + sum_k w_k eps_k`` with ``w = softmax(-S / lambda)``.
-
-    Parameters
-    ----------
-    U : Tensor, shape (..., H, nu)
-        Baseline controls the samples were drawn around.
-    eps : Tensor, shape (..., K, H, nu)
-        Control perturbations ``du_k = V_k - U`` (the paper's ``eps / sqrt(dt)``).
-    S : Tensor, shape (..., K)
-        Adjusted path costs.
-    lambda_ : float
-
-    Returns
-    -------
-    Tensor, shape (..., H, nu)
-        Where a row has no finite cost, ``U`` unchanged (never NaN).
-    """
-    w, _ = softmin_weights(S, lambda_)
-    return U + torch.einsum("...k,...khn->...hn", w, eps)
-
-
-def rollout_path_costs(
-    dynamics: Dynamics,
-    running_cost: RunningCost,
-    x0: torch.Tensor,
-    V: torch.Tensor,
-    terminal_cost: TerminalCost | None = None,
-    *,
-    return_states: bool = False,
-) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
-    """State cost ``sum_j l(x_j, v_j) + lf(x_H)`` of sampled sequences, any torch model.
-
-    Parameters
-    ----------
-    dynamics : callable
-        ``(N, n), (N, nu) -> (N, n)``: one step of a batch of (possibly abstract) states.
-    running_cost : callable
-        ``(N, n), (N, nu) -> (N,)`` (or ``(N, 1)``): per-step cost ``l(x_j, v_j)``.
-    x0 : Tensor, shape (..., n)
-        Initial state per batch row, shared by its ``K`` samples.
-    V : Tensor, shape (..., K, H, nu)
-        Sampled control sequences.
-    terminal_cost : callable, optional
-        ``(N, n) -> (N,)``: ``lf(x_H)``.
-    return_states : bool
-        Also return the states.
-
-    Returns
-    -------
-    S : Tensor, shape (..., K)
-    X : Tensor, shape (..., K, H+1, n)
-        Only with ``return_states``.
-    """
-    *lead, K, H, nu = V.shape
-    N = int(np.prod(lead, dtype=int)) * K
-    x = x0.unsqueeze(-2).expand(*lead, K, x0.shape[-1]).reshape(N, x0.shape[-1])
-    Vf = V.reshape(N, H, nu)
-    total = torch.zeros(N, dtype=V.dtype, device=V.device)
-    states = [x]
-    for j in range(H):
-        v = Vf[:, j]
-        total = total + running_cost(x, v).reshape(N)
-        x = dynamics(x, v)
-        states.append(x)
-    if terminal_cost is not None:
-        total = total + terminal_cost(x).reshape(N)
-    S = total.reshape(*lead, K)
-    if return_states:
-        return S, torch.stack(states, 1).reshape(*lead, K, H + 1, x.shape[-1])
-    return S
-
-
-def mppi_iteration(
-    dynamics: Dynamics,
-    running_cost: RunningCost,
-    x0: torch.Tensor,
-    U: torch.Tensor,
-    eps: torch.Tensor,
-    *,
-    lambda_: float,
-    nu_scale: float = 1.0,
-    sigma_inv: torch.Tensor | None = None,
-    terminal_cost: TerminalCost | None = None,
-    u_min: torch.Tensor | None = None,
-    u_max: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """One differentiable MPPI pass with arbitrary torch dynamics and cost.
-
-    Samples ``V = clip(U + eps)``, recomputes ``eps = V - U``, scores with
-    :func:`rollout_path_costs` plus :func:`path_cost_adjustment` (skipped when
-    ``sigma_inv`` is ``None``, e.g. when a learned cost models it), and applies
-    :func:`mppi_update`. Gradients flow through dynamics, cost and ``U``.
-
-    Parameters
-    ----------
-    x0 : Tensor, shape (..., n)
-    U : Tensor, shape (..., H, nu)
-    eps : Tensor, shape (..., K, H, nu)
-        Unclamped perturbations (e.g. from :func:`sample_noise`).
-    u_min, u_max : Tensor, shape (nu,), optional
-        Bounds of the sampled controls.
-
-    Returns
-    -------
-    Tensor, shape (..., H, nu)
-    """
-    V = U.unsqueeze(-3) + eps
-    if u_min is not None or u_max is not None:
-        V = torch.clamp(V, u_min, u_max)
-        eps = V - U.unsqueeze(-3)
-    S = rollout_path_costs(dynamics, running_cost, x0, V, terminal_cost)
-    if sigma_inv is not None:
-        S = S + path_cost_adjustment(U, eps, lambda_, nu_scale, sigma_inv)
-    return mppi_update(U, eps, S, lambda_)
 
 
 # ============================================================================ fused rollout
@@ -834,9 +587,10 @@ class MPPI:
         # contiguous (K,) vector, which the compiled rollout reads in place.
         # V is built in place in the noise buffer: V = clip(U + L z).
         if nu == 1:  # L is a scalar: drawn at its scale
-            V = _smooth(self._noise(float(self._chol[0, 0])), cfg.smoothing, 1)
+            V = smooth_noise(self._noise(float(self._chol[0, 0])), cfg.smoothing, 1)
         else:
-            V = _color(_smooth(self._noise(), cfg.smoothing, 1), self._chol, 2, inplace=True)
+            Z = smooth_noise(self._noise(), cfg.smoothing, 1)
+            V = color_noise(Z, self._chol, 2, inplace=True)
         Ut = U.unsqueeze(-1)  # (E, H, nu, 1)
         V.add_(Ut)
         if self._bounded:
@@ -944,144 +698,10 @@ class MPPIBatchController:
         return plan[:, 0].copy()
 
 
-# ============================================================================ project expert
-# The cart-pole swing-up expert (protocol: MPPI, H = 20, a batch of 64 experts).
-# Chosen on 32-trial sweeps of the protocol (seed 0) with the swing-up cost's defaults:
-#   K = 1000, lambda = 1, sigma = 8 N:                       mean cost 7.2 (all succeed)
-#   + one zero-noise sample (the warm start kept):           5.5
-#   sigma 8 -> 4, K 1000 -> 4000:                            1.4
-#   sigma 3, K = 4000:                                       1.0 +- 0.4
-# lambda in {5, 20} or smoothing 0.7 were worse; lambda = 2 with sigma 5 was as good
-# as sigma 4. The noise implies the control cost lambda / sigma^2 = 0.11 u^2 per step.
-SWINGUP_SAMPLES = 4000
-SWINGUP_CONFIG = MPPIConfig(
-    samples=SWINGUP_SAMPLES, lambda_=1.0, nu_scale=1.0, noise_std=3.0, zero_noise_samples=1
-)
-
-
-def mppi_expert(
-    task: Any,
-    horizon: int = 20,
-    samples: int | None = None,
-    experts: int = 1,
-    seed: int | Sequence[int] = 0,
-    device: str = "cpu",
-    **overrides: Any,
-) -> MPPI:
-    """The project's MPPI expert for a task (tuned for the cart-pole swing-up).
-
-    Uses the task's nominal model (RK4 at ``task.dt``) and cost with
-    :data:`SWINGUP_CONFIG`; see ``docs`` / the report for how it was chosen.
-
-    Parameters
-    ----------
-    task : Task
-    horizon : int
-        ``H`` (protocol: 20).
-    samples : int, optional
-        ``K``; default :data:`SWINGUP_SAMPLES`.
-    experts : int
-        Number of parallel experts ``E``.
-    seed : int or sequence of E ints
-    device : str
-    **overrides
-        Further :class:`MPPIConfig` fields.
-    """
-    changes = dict(overrides, device=device)
-    if samples is not None:
-        changes["samples"] = samples
-    config = SWINGUP_CONFIG.replace(**changes)
-    return MPPI(task.model(), task.cost, horizon, config, experts=experts, seed=seed)
-
-
-def evaluate_mppi(
-    task: Any,
-    trials: int = 128,
-    seed: int = 0,
-    params: dict[str, float] | None = None,
-    noise_std: Any = 0.0,
-    mppi: MPPI | None = None,
-    threads: int | None = 1,
-    **expert_kwargs: Any,
-) -> dict[str, Any]:
-    """Protocol trials of the MPPI expert, all run as one batch of experts.
-
-    A thin wrapper of :func:`octoolbox.evaluation.run_trials` and
-    :func:`octoolbox.evaluation.score`: trial ``i`` has the initial state,
-    control noise and seed of any other controller's trial ``i``, and expert
-    ``i`` is seeded with that trial seed.
-
-    Parameters
-    ----------
-    task : Task
-    trials : int
-        Number of trials (one expert each).
-    seed : int
-        The evaluation seed (see :func:`octoolbox.evaluation.trial_seeds`).
-    params : dict, optional
-        Parameter values of the simulated plant only (e.g. ``{"cart_mass": 1.2}``);
-        the expert keeps the nominal model.
-    noise_std : float or array_like (nu,)
-        Std of the noise added to every applied control [input units].
-    mppi : MPPI, optional
-        A ready expert with ``experts == trials``; default :func:`mppi_expert`.
-    threads : int or None
-        torch intra-op threads during the run (restored after); ``None`` leaves them.
-    **expert_kwargs
-        Passed to :func:`mppi_expert`.
-
-    Returns
-    -------
-    dict
-        ``success_rate`` (fraction), ``cost_mean`` and ``cost_std`` over successful
-        trials (NaN if none), ``costs (trials,)`` (``inf`` if diverged),
-        ``success (trials,)``, ``failures`` (expert calls with all-infinite costs),
-        ``seconds``, ``batch``, and ``cell`` (the :class:`~octoolbox.evaluation.CellResult`).
-    """
-    trials = check_int(trials, "trials", 1)
-    if mppi is None:
-        mppi = mppi_expert(task, experts=trials, **expert_kwargs)
-    elif mppi.experts != trials:
-        raise ValueError(f"mppi has {mppi.experts} experts; need {trials} (one per trial)")
-    parts = [f"{k}={v}" for k, v in (params or {}).items()]
-    if np.any(np.asarray(noise_std) != 0):
-        parts.append(f"sigma+{noise_std}")
-    perturbation = Perturbation(
-        ",".join(parts) or "baseline", params=dict(params or {}), noise_std=noise_std
-    )
-    ctrl = mppi.controller(task.reference if task.cost.nr else None)
-    start = time.perf_counter()
-    with torch_threads(threads):
-        batch = run_trials(task, ctrl, perturbation, trials, seed)
-    seconds = time.perf_counter() - start
-    cell = score(task, batch, perturbation.label)
-    costs = np.asarray(cell.costs)
-    return {
-        "success_rate": cell.success_rate / 100.0,
-        "cost_mean": cell.cost_mean,
-        "cost_std": cell.cost_std,
-        "costs": costs,
-        "success": np.array([task.success(c) for c in costs], bool),
-        "failures": int(mppi.failures),
-        "seconds": seconds,
-        "batch": batch,
-        "cell": cell,
-    }
-
-
 __all__ = [
     "MPPI",
     "MPPIBatchController",
     "MPPIConfig",
-    "SWINGUP_CONFIG",
-    "evaluate_mppi",
     "horizon_cost_function",
-    "mppi_expert",
-    "mppi_iteration",
-    "mppi_update",
-    "path_cost_adjustment",
-    "rollout_path_costs",
-    "sample_noise",
-    "softmin_weights",
     "torch_threads",
 ]
