@@ -12,6 +12,15 @@ A :class:`SequenceExpert` plans for a batch of states at once::
 reference)``, e.g. ``E`` MPPI experts stepped at once). :class:`FeedbackExpert`
 is a cheap stand-in for tests: the nominal model rolled out under a linear
 state feedback.
+
+The experts' settings have one source, the task (:class:`octoolbox.tasks.ExpertSettings`,
+read through :func:`octoolbox.experts.expert_defaults`, as ``octool expert`` does): which
+expert a task uses (``Task.expert``) and how many solver iterations label a state
+(``ExpertSettings.label_iterations``; ``None``, every built-in task: iLQG's own
+``ILQGConfig()`` default of up to 10, as in the committed runs). Labelling solves further
+than the receding-horizon expert's one iteration per step on purpose: a label is the plan
+the learner copies, not a real-time step. The horizon is the run's (``ExpertConfig.horizon``,
+shared with the MPC-type policies).
 """
 
 from __future__ import annotations
@@ -173,16 +182,23 @@ class ExpertConfig:
 
 
 def make_expert(task: Any, config: ExpertConfig, batch: int, device: str = "cpu") -> SequenceExpert:
-    """Build the expert named by ``config`` for ``batch`` parallel trials of ``task``."""
+    """Build the expert named by ``config`` for ``batch`` parallel trials of ``task``.
+
+    Solver iterations per label: the task's ``label_iterations`` (module docstring).
+    """
+    if config.name == "lqr":
+        return FeedbackExpert(task, config.horizon)
+    from octoolbox.experts import expert_defaults
+
+    label_iterations = expert_defaults(task, config.name).label_iterations
     if config.name == "mppi":
         from octoolbox.experts import mppi_expert
 
-        planner = mppi_expert(
-            task, horizon=config.horizon, samples=config.samples, experts=batch, device=device
-        )
+        extra = {} if label_iterations is None else {"iterations": label_iterations}
+        planner = mppi_expert(task, horizon=config.horizon, samples=config.samples,
+                              experts=batch, device=device, **extra)
         return BatchPlannerExpert(planner, task)
-    if config.name == "ilqg":
-        from octoolbox.controllers.ilqg import ILQG, ILQGConfig
+    from octoolbox.controllers.ilqg import ILQG, ILQGConfig
 
-        return PlannerExpert(ILQG(task.model(), task.cost, config.horizon, ILQGConfig()), task)
-    return FeedbackExpert(task, config.horizon)
+    ilqg = ILQGConfig() if label_iterations is None else ILQGConfig(max_iterations=label_iterations)
+    return PlannerExpert(ILQG(task.model(), task.cost, config.horizon, ilqg), task)

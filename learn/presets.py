@@ -49,8 +49,6 @@ from learn.names import ALGORITHMS, POLICY_NAMES, PRESETS
 from learn.policies import PolicyConfig, policy_kind
 from learn.training import TrainConfig
 
-EXPERT_FOR_TASK = {"swingup": "mppi", "circle": "ilqg", "fig8": "ilqg"}
-
 _EPOCHS = {  # (preset, is_pinet) -> epochs per iteration
     ("paper", False): 500, ("paper", True): 100,
     ("quick", False): 100, ("quick", True): 3,
@@ -144,13 +142,23 @@ def resolve(
         seed=seed,
         device=device,
         policy=pconf,
-        expert=ExpertConfig(name=expert or EXPERT_FOR_TASK.get(task, "lqr"), horizon=20),
+        expert=ExpertConfig(name=expert or _task_expert(plant, task), horizon=20),
         dagger=DaggerConfig(algo=algo, iterations=n_iter, episodes=episodes or 64, **collection),
         train=TrainConfig(epochs=epochs or tuned.get("epochs", _EPOCHS[(preset, pinet)]),
                           batch_size=batch, lr=tuned.get("lr", 1e-3),
                           lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS.get(
                               (preset, policy, plant), _MAX_STEPS.get((preset, policy, None)))),
     )
+
+
+def _task_expert(plant: str, task: str) -> str:
+    """The task's own expert (``Task.expert``; the one source, :mod:`octoolbox.experts`), or
+    the ``"lqr"`` stand-in for a name no registered task has."""
+    from octoolbox.tasks import make_task, task_names, task_plant_names
+
+    if plant not in task_plant_names() or task not in task_names(plant):
+        return "lqr"
+    return make_task(plant, task).expert
 
 
 def describe(config: RunConfig) -> dict[str, Any]:

@@ -1,27 +1,32 @@
-"""The experts of the protocol as receding-horizon controllers.
+"""The experts of the protocol: which one a task uses, its settings, and its builders.
 
 :func:`build_expert` returns an :class:`~octoolbox.controllers.base.MPC`
 around an iLQG or MPPI planner built on the task's *nominal* model (RK4 at
-``task.dt``) and cost; simulate it on any (perturbed) plant. Defaults per
-plant and controller are in :data:`EXPERT_DEFAULTS`:
+``task.dt``) and cost; simulate it on any (perturbed) plant. Which expert a task uses
+(:attr:`Task.expert <octoolbox.tasks.Task>`) and how it is run
+(:class:`~octoolbox.tasks.ExpertSettings`, :meth:`Task.settings_of
+<octoolbox.tasks.Task.settings_of>`) are the task's; this module and the imitation
+learner's experts (``learn.experts``) both read them there, so there is one source:
 
 - quadcopter, iLQG: ``H = 20`` (the learners' horizon), one iteration per
   MPC step, warm-started by shifting (protocol);
 - cart-pole, iLQG: ``H = 40`` (2 s; a longer horizon than the protocol's 20
   is allowed and reported as such), two iterations per step. The first
-  warm start is a constant push of :data:`SWINGUP_PUSH` N: at the hanging
-  equilibrium every derivative of the swing-up cost vanishes, so a plan of
-  zeros would stay there;
+  warm start is a constant push of ``SWINGUP_PUSH`` N
+  (``ExpertSettings.warm_start_offset``): at the hanging equilibrium every derivative of
+  the swing-up cost vanishes, so a plan of zeros would stay there;
 - MPPI (the cart-pole expert of the paper): ``H = 20``, one iteration,
   :func:`mppi_expert` with the tuned :data:`SWINGUP_CONFIG` (how it was chosen:
   docs/reproduction.md, "The swing-up expert").
+
+- imitation labels (``learn.experts``): the same planners, iLQG solved to convergence (up
+  to 10 iterations) per labelled state, see ``ExpertSettings.label_iterations``.
 
 This module imports neither torch nor the MPPI module until an MPPI expert is built.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -29,14 +34,13 @@ import numpy as np
 
 from octoolbox.controllers.base import MPC
 from octoolbox.errors import check_choice
-from octoolbox.tasks import Task
+from octoolbox.tasks import EXPERT_CONTROLLERS, SWINGUP_PUSH, ExpertSettings, Task
 
 if TYPE_CHECKING:
     from octoolbox.controllers.mppi import MPPI, MPPIConfig
 
-CONTROLLERS = ("ilqg", "mppi")
-DEFAULT_CONTROLLER = {"quadcopter": "ilqg", "cartpole": "mppi"}
-SWINGUP_PUSH = 0.1  # N, the cart-pole iLQG expert's first warm start
+CONTROLLERS = EXPERT_CONTROLLERS
+ExpertDefaults = ExpertSettings  # the former name, kept for callers
 SWINGUP_SAMPLES = 4000
 """``K`` of the MPPI swing-up expert."""
 SWINGUP_SETTINGS: dict[str, Any] = {
@@ -61,33 +65,16 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'octoolbox.experts' has no attribute {name!r}")
 
 
-@dataclasses.dataclass(frozen=True)
-class ExpertDefaults:
-    """Default settings of one expert."""
-
-    horizon: int
-    """Planning horizon ``H`` [steps]."""
-    iterations: int
-    """Solver iterations per MPC step."""
-
-
-EXPERT_DEFAULTS = {
-    ("quadcopter", "ilqg"): ExpertDefaults(horizon=20, iterations=1),
-    ("cartpole", "ilqg"): ExpertDefaults(horizon=40, iterations=2),
-    ("quadcopter", "mppi"): ExpertDefaults(horizon=20, iterations=1),
-    ("cartpole", "mppi"): ExpertDefaults(horizon=20, iterations=1),
-}
-
-
 def default_controller(task: Task) -> str:
-    """The protocol's expert for the task's plant: ``"ilqg"`` (quadcopter), ``"mppi"``."""
-    return DEFAULT_CONTROLLER.get(task.plant.name, "ilqg")
+    """The task's expert controller (:attr:`Task.expert`): ``"ilqg"`` or ``"mppi"``."""
+    return task.expert
 
 
-def expert_defaults(task: Task, controller: str) -> ExpertDefaults:
-    """Default horizon and iterations of ``controller`` on ``task``."""
+def expert_defaults(task: Task, controller: str) -> ExpertSettings:
+    """The settings (horizon, iterations, ...) of ``controller`` on ``task``
+    (:meth:`Task.settings_of <octoolbox.tasks.Task.settings_of>`)."""
     check_choice(controller, "controller", CONTROLLERS)
-    return EXPERT_DEFAULTS.get((task.plant.name, controller), ExpertDefaults(20, 1))
+    return task.settings_of(controller)
 
 
 def build_expert(
@@ -107,7 +94,7 @@ def build_expert(
     controller : {"ilqg", "mppi"}, optional
         Default: :func:`default_controller`.
     horizon, iterations : int, optional
-        Default: :data:`EXPERT_DEFAULTS`.
+        Default: the task's settings (:func:`expert_defaults`).
     seed : int, optional
         Seed of the planner's randomness (MPPI; iLQG is deterministic).
     compile : {"auto", "jit", "none"}
@@ -134,10 +121,9 @@ def build_expert(
 
         config = ILQGConfig(max_iterations=iterations, compile=compile)
         planner = ILQG(task.model(), task.cost, horizon, config)
-        if task.plant.name == "cartpole":
-            U_init = np.clip(
-                planner.default_inputs() + SWINGUP_PUSH, task.plant.u_min, task.plant.u_max
-            )
+        if defaults.warm_start_offset:
+            U_init = np.clip(planner.default_inputs() + defaults.warm_start_offset,
+                             task.plant.u_min, task.plant.u_max)
     else:
         try:
             import octoolbox.controllers.mppi  # noqa: F401  (torch, or the error below)
@@ -226,9 +212,9 @@ def mppi_expert(
 
 __all__ = [
     "CONTROLLERS",
-    "DEFAULT_CONTROLLER",
-    "EXPERT_DEFAULTS",
+    "SWINGUP_PUSH",
     "ExpertDefaults",
+    "ExpertSettings",
     "SWINGUP_SAMPLES",
     "SWINGUP_SETTINGS",
     "build_expert",

@@ -13,14 +13,14 @@ phase at which a quadcopter starts on its curve); the reference at step
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from octoolbox.costs import Cost
-from octoolbox.errors import as_vector, check_choice, check_positive
+from octoolbox.errors import as_vector, check_choice, check_int, check_positive
 from octoolbox.metrics import (
     FAILURE_THRESHOLD,
     swingup_cost,
@@ -32,6 +32,43 @@ from octoolbox.metrics import (
 from octoolbox.plant import Plant
 from octoolbox.plants import CartPole, Quadcopter
 from octoolbox.trajectories import Curve
+
+EXPERT_CONTROLLERS = ("ilqg", "mppi")
+"""The expert controllers a task can name (:mod:`octoolbox.experts` builds them)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertSettings:
+    """How a task's expert of one controller kind is run (validated on construction).
+
+    One source for both users of an expert: the receding-horizon controller of
+    :func:`octoolbox.experts.build_expert` (``iterations`` per MPC step) and the labelling
+    expert of imitation learning (``learn.experts.make_expert``: ``label_iterations`` per
+    labelled state).
+    """
+
+    horizon: int = 20
+    """Planning horizon ``H`` [steps] of the receding-horizon expert, >= 1."""
+    iterations: int = 1
+    """Solver iterations per MPC step, >= 1 (one, warm-started by shifting: the protocol)."""
+    label_iterations: int | None = None
+    """Solver iterations per state an imitation learner is taught; ``None``: the planner's
+    own default (iLQG: ``ILQGConfig().max_iterations``, up to 10, stopping early when
+    converged; MPPI: the swing-up settings' one). This is intended, and what the committed
+    runs used: a label is a plan the learner copies, solved from its warm start to
+    convergence, while the receding-horizon expert takes ``iterations`` (one) per step, in
+    real time, and converges over the steps (real-time iteration)."""
+    warm_start_offset: float = 0.0
+    """Constant [input units] added to the receding-horizon iLQG expert's first warm start
+    (clipped to the input bounds); 0 keeps the planner's default inputs."""
+
+    def __post_init__(self) -> None:
+        check_int(self.horizon, "horizon", 1)
+        check_int(self.iterations, "iterations", 1)
+        if self.label_iterations is not None:
+            check_int(self.label_iterations, "label_iterations", 1)
+        if not np.isfinite(self.warm_start_offset):
+            raise ValueError(f"warm_start_offset must be finite; got {self.warm_start_offset!r}")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -68,6 +105,19 @@ class Task:
         ``(states (B, nx), k (B,), steps) -> (B,)``: the metric's term for each state
         that is the ``k``-th (1..steps) of an episode of ``steps`` steps; over an episode
         the terms sum to :meth:`metric` (the environments' rewards, :mod:`octoolbox.envs`).
+    expert : str
+        The protocol's expert controller, one of :data:`EXPERT_CONTROLLERS`.
+    expert_settings : mapping
+        Controller name -> :class:`ExpertSettings` where this task differs from
+        ``ExpertSettings()`` (see :meth:`settings_of`).
+    perturbation_symbols : mapping
+        The protocol's one-letter symbols of plant parameters (``{"m": "mass"}``: the spec
+        ``m+0.3`` adds 0.3 to ``mass``); see :mod:`octoolbox.perturbations`.
+    protocol_perturbations : tuple of str
+        The perturbation specs of the protocol's table for this task.
+    position_indices : tuple of int
+        The state indices of the position ``(x, y, z)`` [m], or ``()`` when the state has
+        none: ``x0+R`` offsets move them and :meth:`tracking_errors` measures them.
     """
 
     name: str
@@ -83,6 +133,35 @@ class Task:
     curve: Curve | None = None
     failure_threshold: float = FAILURE_THRESHOLD
     step_cost_fn: Callable[[np.ndarray, np.ndarray, int], np.ndarray] | None = None
+    expert: str = "ilqg"
+    expert_settings: Mapping[str, ExpertSettings] = dataclasses.field(default_factory=dict)
+    perturbation_symbols: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    protocol_perturbations: tuple[str, ...] = ("baseline", "sigma+0.9")
+    position_indices: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        check_choice(self.expert, "expert", EXPERT_CONTROLLERS)
+        for name, settings in self.expert_settings.items():
+            check_choice(name, "expert_settings key", EXPERT_CONTROLLERS)
+            if not isinstance(settings, ExpertSettings):
+                raise TypeError(f"expert_settings[{name!r}] must be an ExpertSettings; got "
+                                f"{type(settings).__name__}")
+        names = self.plant.params.field_names()
+        for symbol, name in self.perturbation_symbols.items():
+            if name not in names:
+                raise ValueError(f"perturbation symbol {symbol!r} names {name!r}, not a "
+                                 f"parameter of {self.plant.name}; allowed: {', '.join(names)}")
+        positions = tuple(int(i) for i in self.position_indices)
+        if len(positions) not in (0, 3) or any(not 0 <= i < self.plant.nx for i in positions):
+            raise ValueError(f"position_indices must be () or 3 state indices in [0, "
+                             f"{self.plant.nx}); got {self.position_indices!r}")
+        object.__setattr__(self, "position_indices", positions)
+
+    def settings_of(self, controller: str) -> ExpertSettings:
+        """The settings of this task's ``controller`` expert (``ExpertSettings()`` unless
+        ``expert_settings`` names them)."""
+        check_choice(controller, "controller", EXPERT_CONTROLLERS)
+        return self.expert_settings.get(controller, ExpertSettings())
 
     @property
     def duration(self) -> float:
@@ -113,6 +192,31 @@ class Task:
         """Finite cost at most the failure threshold (100)."""
         return bool(np.isfinite(cost) and cost <= self.failure_threshold)
 
+    def tracking_errors(self, states: Any, t0: float = 0.0) -> np.ndarray:
+        """Distances ``(T+1,)`` [m] from the positions of ``states (T+1, nx)`` to the
+        reference positions of the same times (an episode starting at ``t0`` [s]).
+
+        Raises
+        ------
+        ValueError
+            The task has no ``position_indices`` (its state has no position).
+        """
+        if not self.position_indices:
+            raise ValueError(f"task {self.name!r} has no position_indices: no tracking error")
+        X = np.asarray(states, float)
+        pos = list(self.position_indices)
+        ref = self.reference(float(t0), X.shape[0] - 1)[:, pos]
+        return np.linalg.norm(X[:, pos] - ref, axis=1)
+
+    def tracking_rms(self, states: Any, t0: float = 0.0) -> float | None:
+        """RMS of :meth:`tracking_errors` [m]; ``None`` when a state is not finite."""
+        X = np.asarray(states, float)
+        if not np.all(np.isfinite(X)):
+            return None
+        return float(np.sqrt(np.mean(self.tracking_errors(X, t0) ** 2)))
+
+
+SWINGUP_PUSH = 0.1  # N, the cart-pole iLQG expert's first warm start
 
 # --------------------------------------------------------------------- quadcopter
 QUAD_DT = 0.02
@@ -196,6 +300,10 @@ def quad_task(kind: str = "circle", plant: Plant | None = None) -> Task:
         nominal_x0=x0,
         curve=curve,
         step_cost_fn=lambda states, k, steps: tracking_step_cost(states, curve),
+        expert="ilqg",
+        perturbation_symbols={"m": "mass", "l": "arm_length"},
+        protocol_perturbations=("baseline", "sigma+0.9", "x0+0.5", "l/2", "m+0.3"),
+        position_indices=(0, 1, 2),
     )
 
 
@@ -263,6 +371,13 @@ def swingup_task(plant: Plant | None = None) -> Task:
         metric_fn=swingup_cost,
         nominal_x0=np.array([0.0, np.pi, 0.0, 0.0]),
         step_cost_fn=swingup_step_cost,
+        expert="mppi",
+        # iLQG needs a longer horizon than the protocol's 20 (2 s, reported as such) and a
+        # push off the hanging equilibrium, where every derivative of the cost vanishes
+        expert_settings={"ilqg": ExpertSettings(horizon=40, iterations=2,
+                                                warm_start_offset=SWINGUP_PUSH)},
+        perturbation_symbols={"M": "cart_mass", "l": "pole_length", "m": "pole_mass"},
+        protocol_perturbations=("baseline", "sigma+0.9", "M+0.2", "l+0.2"),
     )
 
 
@@ -415,6 +530,8 @@ def make_task(plant: str, task: str | None = None) -> Task:
 
 
 __all__ = [
+    "EXPERT_CONTROLLERS",
+    "ExpertSettings",
     "Task",
     "make_task",
     "quad_task",
