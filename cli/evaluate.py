@@ -43,7 +43,7 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
     from learn.runfiles import write_json
     from learn.sources import evaluate_source, expert_source, run_source
-    from octoolbox.perturbations import PROTOCOL_PERTURBATIONS, parse_perturbations, parse_sweep
+    from octoolbox.perturbations import parse_perturbations, parse_sweep
     from octoolbox.tasks import task_names
 
     if expert == bool(run_dirs) or len(run_dirs) > 1:
@@ -66,9 +66,9 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
             raise click.UsageError(str(exc)) from None
         out = out or run_dirs[0]
     try:
-        specs = perturb or ",".join(PROTOCOL_PERTURBATIONS[task.plant.name])
-        perturbations = parse_perturbations(specs, task.plant)
-        sweep_spec = parse_sweep(sweep, task.plant) if sweep else None
+        specs = perturb or ",".join(task.protocol_perturbations)
+        perturbations = parse_perturbations(specs, task)
+        sweep_spec = parse_sweep(sweep, task) if sweep else None
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="'--perturb' / '--sweep'") from None
     log = None if quiet else (lambda line: click.echo(line, err=True))

@@ -88,22 +88,12 @@ def _summary(task, traj, mpc, options: dict[str, Any]) -> dict[str, Any]:
     # compile time for a planner that compiles (iLQG).
     if traj.diverged:
         summary["diverged_reason"] = traj.diverged_reason
-    if task.curve is not None:
-        summary["tracking_rms"] = _tracking_rms(task, traj)
+    if task.curve is not None and task.position_indices:
+        summary["tracking_rms"] = task.tracking_rms(traj.states, float(traj.times[0]))
     if hasattr(planner, "compile_seconds"):
         summary["compile_seconds"] = float(planner.compile_seconds)
         summary["native"] = bool(getattr(planner, "native", False))
     return summary
-
-
-def _tracking_rms(task, traj) -> float | None:
-    """RMS distance [m] to the reference point of the same time (a tracking task)."""
-    X = traj.states
-    if not np.all(np.isfinite(X)):
-        return None
-    ref = task.reference(float(traj.times[0]), traj.steps)[:, :3]
-    err = np.linalg.norm(X[:, :3] - ref, axis=1)
-    return float(np.sqrt(np.mean(err**2)))
 
 
 def success_rule(threshold: float) -> str:

@@ -82,12 +82,14 @@ def trial_initial_states(
 
 def offset_initial_states(X0: np.ndarray, perturbation: Perturbation,
                           rng: np.random.Generator) -> np.ndarray:
-    """``X0 (n, nx)`` with the positions moved by ``perturbation``'s ``x0`` offsets (drawn from
-    ``rng``; a copy), or ``X0`` itself when it has none."""
+    """``X0 (n, nx)`` with the positions (the states ``perturbation.positions``) moved by
+    ``perturbation``'s ``x0`` offsets (drawn from ``rng``; a copy), or ``X0`` itself when it
+    has none."""
     if perturbation.x0_offset <= 0:
         return X0
     X0 = np.array(X0, float)
-    X0[:, :3] += position_offsets(len(X0), perturbation.x0_offset, rng, perturbation.x0_axes)
+    offsets = position_offsets(len(X0), perturbation.x0_offset, rng, perturbation.x0_axes)
+    X0[:, list(perturbation.positions)] += offsets
     return X0
 
 

@@ -19,26 +19,25 @@ spec           plant        meaning
 =============  ===========  ==============================================
 
 Sweeps are ``NAME=START:STOP:STEP`` with ``STOP`` included (``mass=1.0:1.5:0.05``).
+
+The symbols, which states the ``x0`` offsets move and the protocol's list are the task's
+(:attr:`Task.perturbation_symbols <octoolbox.tasks.Task>`, ``position_indices``,
+``protocol_perturbations``). Given a plant instead of a task, the parsers use the plant's
+default registered task (a plant without one takes ``baseline``, ``sigma+S`` and
+``NAME=V`` only).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import re
+from typing import Any
 
 import numpy as np
 
 from octoolbox.plant import Plant
+from octoolbox.tasks import Task, make_task, task_plant_names
 
-# Short symbols of the protocol, per plant family, mapped to parameter names.
-SYMBOLS = {
-    "quadcopter": {"m": "mass", "l": "arm_length"},
-    "cartpole": {"M": "cart_mass", "l": "pole_length", "m": "pole_mass"},
-}
-PROTOCOL_PERTURBATIONS = {
-    "quadcopter": ("baseline", "sigma+0.9", "x0+0.5", "l/2", "m+0.3"),
-    "cartpole": ("baseline", "sigma+0.9", "M+0.2", "l+0.2"),
-}
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
 
@@ -59,6 +58,9 @@ class Perturbation:
     x0_axes : tuple of int
         Position axes the offset moves along (``(0, 1, 2)``: the protocol's sphere;
         ``(0, 1)``: horizontal; ``(2,)``: vertical).
+    positions : tuple of int
+        The state indices of the position ``(x, y, z)`` the offset moves (the task's
+        ``position_indices``); needed when ``x0_offset > 0``.
     """
 
     label: str
@@ -66,40 +68,65 @@ class Perturbation:
     noise_std: float = 0.0
     x0_offset: float = 0.0
     x0_axes: tuple = (0, 1, 2)
+    positions: tuple = ()
+
+    def __post_init__(self) -> None:
+        if self.x0_offset > 0 and len(self.positions) != 3:
+            raise ValueError(f"perturbation {self.label!r} offsets the initial position, so it "
+                             f"needs the 3 state indices of the position; got positions="
+                             f"{self.positions!r}")
 
     def apply(self, plant: Plant) -> Plant:
         """The simulated plant: ``plant`` with this perturbation's parameters."""
         return plant.with_params(**self.params) if self.params else plant
 
 
-def plant_family(plant: Plant) -> str:
-    """``"quadcopter"`` or ``"cartpole"`` for the registered plants, else the plant's name."""
-    return plant.name
+def task_of(target: Task | Plant) -> Task | None:
+    """The task whose perturbation knowledge applies: ``target`` itself, or a plant's default
+    registered task with that plant, or ``None`` for a plant without a task."""
+    if isinstance(target, Task):
+        return target
+    if not isinstance(target, Plant):
+        raise TypeError(f"expected a Task or a Plant; got {type(target).__name__}")
+    if target.name not in task_plant_names():
+        return None
+    return dataclasses.replace(make_task(target.name), plant=target)
 
 
-def _allowed(plant: Plant) -> str:
-    family = plant_family(plant)
-    shorts = ", ".join(PROTOCOL_PERTURBATIONS.get(family, ("baseline", "sigma+S")))
+def _allowed(target: Task | Plant) -> str:
+    task = task_of(target)
+    plant = target if task is None else task.plant
+    shorts = ", ".join(("baseline", "sigma+S") if task is None else task.protocol_perturbations)
     names = ", ".join(plant.params.field_names())
     return f"{shorts}, NAME=VALUE with NAME in ({names})"
 
 
-def parse_perturbation(spec: str, plant: Plant) -> Perturbation:
-    """Parse one perturbation spec for ``plant`` (see the module table).
+def parse_perturbation(spec: str, task: Task | Plant) -> Perturbation:
+    """Parse one perturbation spec for ``task`` (see the module table).
+
+    Parameters
+    ----------
+    spec : str
+    task : Task or Plant
+        The task whose symbols and position indices apply (a plant: see the module
+        docstring); the parameter values are its plant's.
 
     Raises
     ------
     ValueError
-        Naming the spec and listing what is allowed for this plant.
+        Naming the spec and listing what is allowed for this task.
     """
     spec = spec.strip()
-    family = plant_family(plant)
-    symbols = SYMBOLS.get(family, {})
+    known = task_of(task)
+    plant = task if known is None else known.plant
+    symbols: dict[str, str] = {} if known is None else dict(known.perturbation_symbols)
+    positions: tuple[int, ...] = () if known is None else known.position_indices
     nominal = plant.params
 
     def fail(why: str) -> ValueError:
-        allowed = _allowed(plant)
-        return ValueError(f"bad perturbation {spec!r} for {family}: {why}; allowed: {allowed}")
+        allowed = _allowed(task)
+        return ValueError(f"bad perturbation {spec!r} for {plant.name}: {why}; allowed: "
+                          f"{allowed}")
 
     if spec == "baseline":
         return Perturbation(spec)
@@ -109,10 +136,11 @@ def parse_perturbation(spec: str, plant: Plant) -> Perturbation:
             raise fail("noise std must be >= 0")
         return Perturbation(spec, noise_std=std)
     if m := re.fullmatch(rf"x0(|xy|z)\+({_NUMBER})", spec):
-        if family != "quadcopter":
-            raise fail("x0 offsets are defined for the quadcopter only")
+        if not positions:
+            raise fail("x0 offsets need a task whose state has a position (position_indices)")
         axes = {"": (0, 1, 2), "xy": (0, 1), "z": (2,)}[m.group(1)]
-        return Perturbation(spec, x0_offset=float(m.group(2)), x0_axes=axes)
+        return Perturbation(spec, x0_offset=float(m.group(2)), x0_axes=axes,
+                            positions=positions)
     if m := re.fullmatch(rf"([A-Za-z])([+\-*/])({_NUMBER})", spec):
         sym, op, value = m.group(1), m.group(2), float(m.group(3))
         if sym not in symbols:
@@ -138,7 +166,7 @@ def parse_perturbation(spec: str, plant: Plant) -> Perturbation:
     raise fail("unrecognized form")
 
 
-def _checked(spec: str, plant: Plant, params: dict, fail) -> Perturbation:
+def _checked(spec: str, plant: Plant, params: dict, fail: Any) -> Perturbation:
     try:
         plant.with_params(**params)
     except ValueError as exc:
@@ -146,16 +174,19 @@ def _checked(spec: str, plant: Plant, params: dict, fail) -> Perturbation:
     return Perturbation(spec, params=params)
 
 
-def parse_perturbations(specs: str, plant: Plant) -> list[Perturbation]:
-    """Parse a comma-separated list of specs."""
+def parse_perturbations(specs: str, task: Task | Plant) -> list[Perturbation]:
+    """Parse a comma-separated list of specs for ``task`` (see :func:`parse_perturbation`)."""
+    known = task_of(task) or task  # looked up once for all specs
     parts = [s for s in specs.split(",") if s.strip()]
     if not parts:
-        raise ValueError(f"no perturbation given; allowed: {_allowed(plant)}")
-    return [parse_perturbation(s, plant) for s in parts]
+        raise ValueError(f"no perturbation given; allowed: {_allowed(known)}")
+    return [parse_perturbation(s, known) for s in parts]
 
 
-def parse_sweep(spec: str, plant: Plant) -> tuple[str, np.ndarray]:
-    """Parse ``NAME=START:STOP:STEP`` into the parameter name and its values (STOP included)."""
+def parse_sweep(spec: str, task: Task | Plant) -> tuple[str, np.ndarray]:
+    """Parse ``NAME=START:STOP:STEP`` into the parameter name and its values (STOP included)
+    for the plant of ``task`` (or the plant itself)."""
+    plant = task.plant if isinstance(task, Task) else task
     names = plant.params.field_names()
     m = re.fullmatch(rf"\s*(\w+)\s*=\s*({_NUMBER}):({_NUMBER}):({_NUMBER})\s*", spec)
     if not m:

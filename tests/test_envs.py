@@ -269,7 +269,7 @@ def test_bad_input_gives_clear_errors():
         env.reset(options={"params": {"pole_length": -1.0}})
     with pytest.raises(ValueError, match=r"unknown reset option 'noise'; allowed: params"):
         env.reset(options={"noise": 0.1})
-    with pytest.raises(ValueError, match=r"perturbation 'x0\+0.5' for cartpole.*quadcopter only"):
+    with pytest.raises(ValueError, match=r"perturbation 'x0\+0.5' for cartpole.*position_indices"):
         env.reset(options={"perturbation": "x0+0.5"})
     with pytest.raises(ValueError, match=r"action must have shape \(1,\).*force.*got shape \(2,\)"):
         env.step(np.zeros(2))

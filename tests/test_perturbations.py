@@ -6,7 +6,6 @@ import pytest
 from octoolbox import CartPole, Quadcopter
 from octoolbox.evaluation import evaluate, summarize, trial_initial_states
 from octoolbox.perturbations import (
-    PROTOCOL_PERTURBATIONS,
     parse_perturbation,
     parse_perturbations,
     parse_sweep,
@@ -24,10 +23,12 @@ def test_protocol_perturbations_parse_to_their_meanings():
     assert parse_perturbation("M+0.2", cart).params == {"cart_mass": pytest.approx(1.2)}
     assert parse_perturbation("l+0.2", cart).params == {"pole_length": pytest.approx(0.7)}
     assert parse_perturbation("mass=1.25", quad).params == {"mass": 1.25}
-    for family, plant in (("quadcopter", quad), ("cartpole", cart)):
-        labels = [p.label for p in parse_perturbations(",".join(PROTOCOL_PERTURBATIONS[family]),
-                                                       plant)]
-        assert labels == list(PROTOCOL_PERTURBATIONS[family])
+    for task in (make_task("quad", "circle"), make_task("cartpole")):
+        specs = task.protocol_perturbations
+        for target in (task, task.plant):  # a plant stands for its default task
+            labels = [p.label for p in parse_perturbations(",".join(specs), target)]
+            assert labels == list(specs)
+    assert parse_perturbation("x0+0.5", make_task("quad", "fig8")).positions == (0, 1, 2)
     assert parse_perturbation("l+0.2", cart).apply(cart).params.pole_length == pytest.approx(0.7)
 
 

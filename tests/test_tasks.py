@@ -117,3 +117,21 @@ def test_task_registry_errors():
         make_task("quad", "swingup")
     with pytest.raises(ValueError, match="rocket"):
         make_task("rocket")
+
+
+def test_tracking_errors_are_distances_to_the_reference_at_the_same_time():
+    """States on the reference have zero error; moved by a vector d, every error is |d|."""
+    task = make_task("quad", "fig8")
+    t0, steps = 1.3, 40
+    ref = task.reference(t0, steps)
+    states = np.zeros((steps + 1, 12))
+    states[:, :3] = ref[:, :3]
+    np.testing.assert_allclose(task.tracking_errors(states, t0), 0.0, atol=1e-12)
+    d = np.array([0.3, -0.4, 1.2])  # |d| = 1.3
+    states[:, :3] += d
+    np.testing.assert_allclose(task.tracking_errors(states, t0), 1.3, rtol=1e-12)
+    assert task.tracking_rms(states, t0) == pytest.approx(1.3, rel=1e-12)
+    states[5, 0] = np.nan
+    assert task.tracking_rms(states, t0) is None
+    with pytest.raises(ValueError, match="no position_indices"):
+        make_task("cartpole").tracking_errors(np.zeros((3, 4)))
