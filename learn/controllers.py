@@ -18,10 +18,10 @@ import numpy as np
 import torch
 
 from learn.policies import Policy
-from octoolbox.controllers import shift_and_pad
+from octoolbox.controllers import RecedingHorizon
 
 
-class PolicyController:
+class PolicyController(RecedingHorizon):
     """Closed-loop controller of a trained policy (see module docstring).
 
     Parameters
@@ -77,7 +77,7 @@ class PolicyController:
         else:
             seed = int(np.random.SeedSequence([int(s) for s in seeds]).generate_state(1)[0])
         self._generator = torch.Generator(device=self.device).manual_seed(seed)
-        self._U: torch.Tensor | None = None
+        self.U: np.ndarray | None = None  # float32, the warm start (sequence policies)
         self._h: torch.Tensor | None = None
         self.last_input: np.ndarray | None = None
         self.last_output: np.ndarray | None = None
@@ -96,7 +96,7 @@ class PolicyController:
             raise ValueError(
                 f"warm start must have shape (B, {shape[0]}, {shape[1]}); got {U.shape}"
             )
-        self._U = torch.as_tensor(U, dtype=torch.float32, device=self.device)
+        self.U = U.astype(np.float32)
 
     @torch.no_grad()
     def __call__(self, X: Any, t: Any = None) -> np.ndarray:
@@ -111,15 +111,10 @@ class PolicyController:
             )
         x = torch.as_tensor(np.atleast_2d(X), dtype=torch.float32, device=self.device)
         if self.kind == "sequence":
-            if self._U is None or self._U.shape[0] != x.shape[0]:
-                self._U = self.policy.initial_sequence(x.shape[0]).to(self.device)
-            self.last_input = self._U.cpu().numpy()
-            extra = dict(self._kwargs, generator=self._generator) if self._is_pinet else {}
-            out = self._clamp(self.policy(x, self._U, **extra))
-            self._U = torch.as_tensor(
-                shift_and_pad(out.cpu().numpy()), dtype=torch.float32, device=self.device
-            )
-        elif self.kind == "recurrent":
+            self.step(x, t)  # sets last_output
+            u = self.last_output[:, 0]
+            return u[0] if single else u
+        if self.kind == "recurrent":
             seq, self._h = self.policy(x[:, None], self._h)
             out = self._clamp(seq)
         else:
@@ -127,6 +122,18 @@ class PolicyController:
         self.last_output = out.cpu().numpy().astype(float)
         u = self.last_output[:, 0]
         return u[0] if single else u
+
+    def first_warm_start(self, X: torch.Tensor) -> np.ndarray:
+        return self.policy.initial_sequence(X.shape[0]).cpu().numpy()
+
+    def solve(self, X: torch.Tensor, U: np.ndarray, t: Any) -> np.ndarray:
+        """The sequence policy's output ``(B, H, nu)`` from warm start ``U``, clamped."""
+        self.last_input = U
+        extra = dict(self._kwargs, generator=self._generator) if self._is_pinet else {}
+        Ut = torch.as_tensor(U, dtype=torch.float32, device=self.device)
+        out = self._clamp(self.policy(X, Ut, **extra)).cpu().numpy()
+        self.last_output = out.astype(float)
+        return out
 
     @property
     def _is_pinet(self) -> bool:

@@ -57,7 +57,7 @@ from learn.names import ALGORITHMS
 from learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
 from learn.rundir import RunDir, RunDirError  # noqa: F401 - run raises RunDirError
 from learn.training import TrainConfig, make_optimizer, train
-from octoolbox.controllers import shift_and_pad
+from octoolbox.controllers import RecedingHorizon
 from octoolbox.evaluation import CellResult, evaluate, position_offsets, score
 from octoolbox.simulation import simulate_batch
 from octoolbox.tasks import make_task
@@ -221,8 +221,11 @@ class RunConfig:
 
 
 # ============================================================================ collection
-class MixingController:
+class MixingController(RecedingHorizon):
     """Batch controller that mixes expert and learner and records the labels (Alg. 1/2).
+
+    The expert runs receding-horizon (:class:`~octoolbox.controllers.base.RecedingHorizon`,
+    warm-started with its own previous plan); the learner keeps its own warm start.
 
     Parameters
     ----------
@@ -252,31 +255,37 @@ class MixingController:
         self.rng = rng
         self.progress = progress
         self.records: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
-        self._U: np.ndarray | None = None
+        self.U = None
+        self._plan: np.ndarray | None = None
 
     def reset(self, seeds: Any = None) -> None:
         self.records = []
-        self._U = None
+        self.U = None
         self.learner.reset(seeds)
 
+    def first_warm_start(self, X: np.ndarray) -> np.ndarray:
+        U = self.expert.initial_sequence(X.shape[0])
+        if self.learner.kind == "sequence":
+            # Alg. 2: learner and expert start from the same initial guess. (The
+            # learner's own default, the fitted mean control, is 0 before the
+            # normalizer is fitted: 0 N of thrust on the quadcopter, 23 control scales
+            # from hover, which a PI-Net update, a reweighting of small perturbations
+            # of its input, cannot leave.)
+            self.learner.warm_start(U)
+        return U
+
+    def solve(self, X: np.ndarray, U: np.ndarray, t: Any) -> np.ndarray:
+        self._plan = self.expert.plan_batch(X, U, t)
+        return self._plan
+
     def __call__(self, X: np.ndarray, t: np.ndarray) -> np.ndarray:
-        if self._U is None:
-            self._U = self.expert.initial_sequence(X.shape[0])
-            if self.learner.kind == "sequence":
-                # Alg. 2: learner and expert start from the same initial guess. (The
-                # learner's own default, the fitted mean control, is 0 before the
-                # normalizer is fitted: 0 N of thrust on the quadcopter, 23 control scales
-                # from hover, which a PI-Net update, a reweighting of small perturbations
-                # of its input, cannot leave.)
-                self.learner.warm_start(self._U)
-        plan = self.expert.plan_batch(X, self._U, t)
-        self._U = shift_and_pad(plan)
+        u_expert = self.step(X, t)
         u_learner = self.learner(X, t)
-        self.records.append((X.copy(), plan, self.learner.last_input))
+        self.records.append((X.copy(), self._plan, self.learner.last_input))
         use_expert = self.rng.random(X.shape[0]) < self.beta
         if self.progress is not None:
             self.progress(1)
-        return np.where(use_expert[:, None], plan[:, 0], u_learner)
+        return np.where(use_expert[:, None], u_expert, u_learner)
 
 
 def collect(

@@ -18,7 +18,13 @@ import importlib
 import importlib.util
 from typing import Any
 
-from octoolbox.controllers.base import MPC, Plan, SequenceController, shift_and_pad
+from octoolbox.controllers.base import (
+    MPC,
+    Plan,
+    RecedingHorizon,
+    SequenceController,
+    shift_and_pad,
+)
 
 _LAZY = {
     "LQR": "octoolbox.controllers.lqr",
@@ -49,6 +55,7 @@ def _available(module: str) -> bool:
 __all__ = [
     "MPC",
     "Plan",
+    "RecedingHorizon",
     "SequenceController",
     "shift_and_pad",
     *(name for name, module in _LAZY.items() if _available(module)),

@@ -5,9 +5,11 @@ current state and an initial control sequence to a new sequence::
 
     plan = planner.plan(x (nx,), U_init (H, nu), reference (H+1, nr) or None)
 
-:class:`MPC` turns it into a receding-horizon controller: it applies the first
-control, then warm-starts the next solve with the plan shifted by one step
-and padded with its last control (Alg. 2 of the paper).
+:class:`RecedingHorizon` is that receding-horizon step, written once: it applies the
+first control, then warm-starts the next solve with the plan shifted by one step and
+padded with its last control (Alg. 2 of the paper). :class:`MPC` is it around one
+sequence controller; the MPPI batch controller, the imitation learner's policy
+controller and its expert/learner mixer are it too.
 """
 
 from __future__ import annotations
@@ -84,7 +86,44 @@ def shift_and_pad(U: np.ndarray, steps: int = 1) -> np.ndarray:
     return np.concatenate([U[..., steps:, :], tail], axis=-2)
 
 
-class MPC:
+class RecedingHorizon:
+    """The receding-horizon step of Alg. 2, shared by every controller that plans sequences.
+
+    A subclass supplies :meth:`first_warm_start` and :meth:`solve`; :meth:`step` keeps the
+    warm start ``U``, asks :meth:`solve` for the plan from it, keeps that plan shifted by one
+    step and padded with its last control, and returns the plan's first control. Shapes
+    are a single trial's (``x (nx,)``, ``U (H, nu)``) or a batch's (``X (B, nx)``,
+    ``U (B, H, nu)``).
+
+    Attributes
+    ----------
+    U : ndarray, shape (..., H, nu), or None
+        The next call's warm start; ``None`` (or a batch of another size) makes
+        :meth:`step` start from :meth:`first_warm_start`.
+    """
+
+    U: np.ndarray | None = None
+
+    def first_warm_start(self, X: np.ndarray) -> np.ndarray:
+        """The warm start ``(..., H, nu)`` of an episode's first step from states ``X``."""
+        raise NotImplementedError
+
+    def solve(self, X: np.ndarray, U: np.ndarray, t: Any) -> np.ndarray:
+        """The plan ``(..., H, nu)`` from states ``X (..., nx)`` and warm start ``U`` at
+        times ``t`` [s]."""
+        raise NotImplementedError
+
+    def step(self, X: np.ndarray, t: Any) -> np.ndarray:
+        """One receding-horizon step: the first controls ``(..., nu)`` of the new plan."""
+        batch = tuple(X.shape[:-1]) if hasattr(X, "shape") else np.shape(X)[:-1]
+        if self.U is None or tuple(self.U.shape[:-2]) != batch:
+            self.U = self.first_warm_start(X)
+        plan = self.solve(X, self.U, t)
+        self.U = shift_and_pad(plan)
+        return plan[..., 0, :].copy()
+
+
+class MPC(RecedingHorizon):
     """Receding-horizon shell around a sequence controller (Controller protocol).
 
     Parameters
@@ -148,14 +187,20 @@ class MPC:
         if callable(reset):
             reset(seed)
 
-    def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
-        """Plan from state ``x (nx,)`` at time ``t`` [s] and return the first control."""
+    def first_warm_start(self, X: np.ndarray) -> np.ndarray:
+        return self._initial_sequence()
+
+    def solve(self, X: np.ndarray, U: np.ndarray, t: Any) -> np.ndarray:
+        """The planner's plan from ``x (nx,)`` at time ``t`` [s]; timed and kept."""
         ref = None if self.reference is None else self.reference(t, self.horizon)
         start = time.perf_counter()
-        plan = self.planner.plan(x, self.U, ref)
+        plan = self.planner.plan(X, U, ref)
         self.solve_times.append(time.perf_counter() - start)
         self.last_plan = plan
         if self.keep_plans:
             self.plans.append(plan)
-        self.U = shift_and_pad(plan.inputs)
-        return plan.inputs[0].copy()
+        return plan.inputs
+
+    def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
+        """Plan from state ``x (nx,)`` at time ``t`` [s] and return the first control."""
+        return self.step(x, t)

@@ -103,7 +103,7 @@ except ImportError as exc:  # the core installs without torch; MPPI is in the `l
 
     raise missing_torch("MPPI (octoolbox.controllers.mppi)") from exc
 
-from octoolbox.controllers.base import Plan, shift_and_pad
+from octoolbox.controllers.base import Plan, RecedingHorizon
 from octoolbox.controllers.path_integral import (
     color_noise,
     mppi_update,
@@ -647,12 +647,13 @@ class MPPI:
         return torch.where(torch.isnan(S), torch.full_like(S, math.inf), S)
 
 
-class MPPIBatchController:
+class MPPIBatchController(RecedingHorizon):
     """Receding-horizon batch controller over an :class:`MPPI`'s ``E`` experts.
 
     ``batched = True``; ``controller(X (E, nx), t (E,)) -> U (E, nu)`` applies each
     expert's first planned control and warm-starts it with its plan shifted by
-    one step and padded with its last control (Alg. 2 of the paper).
+    one step and padded with its last control (Alg. 2 of the paper,
+    :class:`~octoolbox.controllers.base.RecedingHorizon`).
 
     Parameters
     ----------
@@ -680,22 +681,26 @@ class MPPIBatchController:
 
     def reset(self, seeds: int | Sequence[int] | None = None) -> None:
         """Restart the warm starts and reseed the experts (see :meth:`MPPI.reset`)."""
-        m = self.mppi
-        self.U = np.tile(m.default_inputs(), (m.experts, 1, 1))
+        self.U = self.first_warm_start(None)
         self.last_plan: np.ndarray | None = None
-        m.reset(seeds)
+        self.mppi.reset(seeds)
 
-    def __call__(self, X: np.ndarray, t: Any) -> np.ndarray:
-        """First controls ``(E, nu)`` for states ``X (E, nx)`` at times ``t (E,)`` [s]."""
+    def first_warm_start(self, X: np.ndarray) -> np.ndarray:
+        return np.tile(self.mppi.default_inputs(), (self.mppi.experts, 1, 1))
+
+    def solve(self, X: np.ndarray, U: np.ndarray, t: Any) -> np.ndarray:
+        """The experts' plans ``(E, H, nu)`` from ``X (E, nx)`` at times ``t (E,)`` [s]."""
         m = self.mppi
         ref = None
         if self.reference is not None and m.nr > 0:
             times = np.broadcast_to(np.asarray(t, float), (m.experts,))
             ref = np.stack([self.reference(float(ti), m.horizon) for ti in times])
-        plan = m.plan_batch(X, self.U, ref)
-        self.last_plan = plan
-        self.U = shift_and_pad(plan)
-        return plan[:, 0].copy()
+        self.last_plan = m.plan_batch(X, U, ref)
+        return self.last_plan
+
+    def __call__(self, X: np.ndarray, t: Any) -> np.ndarray:
+        """First controls ``(E, nu)`` for states ``X (E, nx)`` at times ``t (E,)`` [s]."""
+        return self.step(X, t)
 
 
 __all__ = [
