@@ -274,7 +274,7 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
         "plant": task.plant.name, "task": task.name, "controller": controller,
         "horizon": horizon or expert_defaults(task, controller).horizon, "steps": steps,
         "trials": trials, "seed": seed, "perturbation": label,
-        "success_rate": cell.success_rate,
+        "success_rate": cell.success_percent,
         "success_threshold": float(task.failure_threshold), "cost_mean": cell.cost_mean,
         "cost_std": cell.cost_std, "solve_ms_median": float(np.median(solve_ms)),
         "solve_ms_p95": float(np.percentile(solve_ms, 95)), "seconds": seconds,
@@ -293,7 +293,7 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
     mean = "-" if summary["cost_mean"] is None else f"{cell.cost_mean:.2f} +- {cell.cost_std:.2f}"
     click.echo(f"{task.plant.name} {task.name}, {controller}, {trials} trials ({label}), "
                f"{seconds:.1f} s")
-    click.echo(f"success rate  {cell.success_rate:.1f} %  ({cell.successes}/{trials}; success "
+    click.echo(f"success rate  {cell.success_percent:.1f} %  ({cell.successes}/{trials}; success "
                f"means {success_rule(task.failure_threshold)})")
     click.echo(f"cost          {mean}  (over successful trials)")
 

@@ -303,7 +303,7 @@ def collect(
     """Roll out ``episodes`` training episodes of iteration ``iteration`` as one batch.
 
     Returns the new episodes (tagged ``iteration``) and their protocol score
-    (:func:`octoolbox.evaluation.score`; ``success_rate`` in percent).
+    (:func:`octoolbox.evaluation.score`; ``success_rate`` a fraction).
     ``noise_std`` is added to every applied control (input units); ``x0_offset``
     [m] moves every initial position by a random offset inside that ball.
     """
@@ -555,7 +555,7 @@ class _Loop:
         self, i: int, losses: list[float], val: CellResult, collected: CellResult, clock: _Clock
     ) -> dict[str, Any]:
         """Append iteration ``i``'s metrics row (returned) and update the best iteration."""
-        val_success = val.success_rate / 100.0  # metrics keep fractions
+        val_success = val.success_rate
         row = {
             "iteration": i,
             "beta": self.betas[i],
@@ -563,7 +563,7 @@ class _Loop:
             "samples": self.data.size,
             "val_success": val_success,
             "val_cost": _finite_or_none(val.cost_mean),
-            "collect_success": collected.success_rate / 100.0,
+            "collect_success": collected.success_rate,
             "seconds": clock.elapsed(),
             "collect_seconds": clock.laps["collect"],
             "train_seconds": clock.laps["train"],

@@ -173,7 +173,7 @@ def plot_offset_paths(
             ok = cost <= task.failure_threshold
             ax.plot(xy[:, 0], xy[:, 1], lw=0.9, color="C0" if ok else "C3", alpha=0.8)
             ax.plot(*xy[0], "o", ms=3, color="C0" if ok else "C3")
-        ax.set_title(f"{POLICY_TITLES.get(policy, policy)}: {cell.success_rate:.0f} % of "
+        ax.set_title(f"{POLICY_TITLES.get(policy, policy)}: {cell.success_percent:.0f} % of "
                      f"{trials} succeed", fontsize="medium")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")

@@ -119,7 +119,7 @@ def evaluate_cells(
         if done and pert.label in done:
             cells.append(CellResult.from_dict(done[pert.label]))
             if log:
-                log(f"  {pert.label:<18} {cells[-1].success_rate:6.1f} %  (finished earlier)")
+                log(f"  {pert.label:<18} {cells[-1].success_percent:6.1f} %  (finished earlier)")
             continue
         start = time.perf_counter()
         with tqdm(total=task.steps, desc=f"{task.name} {pert.label}", disable=log is None,
@@ -128,7 +128,7 @@ def evaluate_cells(
                             progress=bar.update)
         if log:
             seconds = time.perf_counter() - start
-            log(f"  {pert.label:<18} {cell.success_rate:6.1f} %  ({seconds:.1f} s)")
+            log(f"  {pert.label:<18} {cell.success_percent:6.1f} %  ({seconds:.1f} s)")
         cells.append(cell)
         if on_cell:
             on_cell(cell)

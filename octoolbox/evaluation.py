@@ -26,9 +26,11 @@ from octoolbox.tasks import Task
 class CellResult:
     """One cell of a results table.
 
-    ``success_rate`` is in percent; ``cost_mean``/``cost_std`` are over the
-    successful trials only (NaN when none succeeded); ``costs`` per trial
-    (``inf`` for a diverged one).
+    ``success_rate`` is the fraction of successful trials in [0, 1] (:attr:`success_percent`
+    for printing); ``cost_mean``/``cost_std`` are over the successful trials only (NaN when
+    none succeeded); ``costs`` per trial (``inf`` for a diverged one). The JSON form
+    (:meth:`as_dict`, the committed ``evaluation.json`` files) keeps ``success_rate`` in
+    percent, as it always had; :meth:`from_dict` converts back.
     """
 
     label: str
@@ -39,9 +41,15 @@ class CellResult:
     cost_std: float
     costs: tuple[float, ...]
 
+    @property
+    def success_percent(self) -> float:
+        """``success_rate`` in percent (for printing)."""
+        return 100.0 * self.success_rate
+
     def as_dict(self) -> dict[str, Any]:
-        """Plain types (JSON): non-finite numbers as None."""
+        """Plain types (JSON): non-finite numbers as None, ``success_rate`` in percent."""
         d = dataclasses.asdict(self)
+        d["success_rate"] = self.success_percent
         d["costs"] = [c if np.isfinite(c) else None for c in self.costs]
         for k in ("cost_mean", "cost_std"):
             d[k] = None if not np.isfinite(d[k]) else d[k]
@@ -49,10 +57,15 @@ class CellResult:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> CellResult:
-        """The inverse of :meth:`as_dict` (None: ``inf`` for a cost, NaN for a statistic)."""
+        """The inverse of :meth:`as_dict` (None: ``inf`` for a cost, NaN for a statistic).
+
+        The fraction is ``successes / trials`` (exactly what :func:`summarize` computes, so a
+        cell read back writes the same percent again).
+        """
+        trials, successes = int(d["trials"]), int(d["successes"])
         return cls(
-            label=d["label"], trials=int(d["trials"]), successes=int(d["successes"]),
-            success_rate=float(d["success_rate"]),
+            label=d["label"], trials=trials, successes=successes,
+            success_rate=successes / trials,
             cost_mean=np.nan if d["cost_mean"] is None else float(d["cost_mean"]),
             cost_std=np.nan if d["cost_std"] is None else float(d["cost_std"]),
             costs=tuple(np.inf if c is None else float(c) for c in d["costs"]),
@@ -119,7 +132,7 @@ def summarize(label: str, costs: Any, threshold: float) -> CellResult:
         label=label,
         trials=int(costs.size),
         successes=int(ok.sum()),
-        success_rate=float(100.0 * ok.mean()),
+        success_rate=float(ok.mean()),
         cost_mean=float(good.mean()) if good.size else float("nan"),
         cost_std=float(good.std()) if good.size else float("nan"),
         costs=tuple(float(c) for c in costs),
@@ -270,7 +283,7 @@ def evaluate_mppi(
     cell = score(task, batch, perturbation.label)
     costs = np.asarray(cell.costs)
     return {
-        "success_rate": cell.success_rate / 100.0,
+        "success_rate": cell.success_rate,
         "cost_mean": cell.cost_mean,
         "cost_std": cell.cost_std,
         "costs": costs,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from octoolbox.compile import find_compiler
-from octoolbox.controllers.base import MPC
+from octoolbox.controllers.base import MPC, PlanStatus
 from octoolbox.controllers.boxqp import Box, box_qp
 from octoolbox.controllers.ilqg import ILQG, ILQGConfig
 from octoolbox.costs import QuadraticCost
@@ -177,7 +177,7 @@ def test_regularization_copes_with_indefinite_hessian(second_order):
     assert np.all(np.abs(plan.inputs) <= 1.0)
     assert plan.cost < J0 - 0.01
     assert np.allclose(np.abs(plan.inputs), 1.0)  # a concave input cost pushes to the bounds
-    assert "kept" not in plan.status
+    assert plan.success and plan.status in (PlanStatus.CONVERGED, PlanStatus.MAX_ITERATIONS)
 
 
 def test_identical_inputs_give_identical_plans():
@@ -215,10 +215,11 @@ def test_non_finite_rollouts_keep_a_finite_plan():
     cost = QuadraticCost([1.0], [1.0], x_ref=[1.0], u_ref=[1.0])
     planner = ILQG(plant.discretize(0.1), cost, 4, ILQGConfig(compile="none"))
     plan = planner.plan(np.array([1.0]), np.zeros((4, 1)))  # u = 0: division by zero
-    assert plan.status.startswith("kept last good plan") and np.all(np.isfinite(plan.states))
+    assert plan.status is PlanStatus.NON_FINITE_WARM_START and not plan.success
+    assert np.all(np.isfinite(plan.states))
     np.testing.assert_array_equal(plan.inputs, planner.default_inputs())
     plan = planner.plan(np.array([-1.0]))  # sqrt of a negative state: every rollout is NaN
-    assert plan.status.startswith("kept last good plan")
+    assert plan.status is PlanStatus.NON_FINITE_ROLLOUT and not plan.success
     assert np.all(np.isfinite(plan.inputs)) and np.all(np.isfinite(plan.states))
 
 

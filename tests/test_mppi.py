@@ -148,7 +148,7 @@ def test_all_infinite_costs_keep_the_plan_and_say_so():
     mppi = MPPI(model, nan_cost, H, MPPIConfig(samples=50))
     U0 = np.full((H, 1), 0.25)
     plan = mppi.plan(np.array([1.0, 0.0]), U0)
-    assert plan.status == STATUS_ALL_INFINITE
+    assert plan.status is STATUS_ALL_INFINITE and not plan.success
     np.testing.assert_allclose(plan.inputs, U0)
     assert mppi.failures == 1
 

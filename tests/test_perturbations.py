@@ -79,7 +79,7 @@ def test_x0_offsets_lie_on_the_sphere_and_are_seeded():
 
 def test_summarize_counts_only_successes_in_cost():
     cell = summarize("x", [1.0, 3.0, 150.0, np.inf], threshold=100)
-    assert cell.success_rate == 50.0 and cell.successes == 2
+    assert cell.success_rate == 0.5 and cell.successes == 2 and cell.success_percent == 50.0
     assert cell.cost_mean == 2.0 and cell.cost_std == 1.0
     none = summarize("y", [np.inf, 200.0], threshold=100)
     assert none.success_rate == 0 and np.isnan(none.cost_mean)

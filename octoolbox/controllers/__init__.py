@@ -21,6 +21,7 @@ from typing import Any
 from octoolbox.controllers.base import (
     MPC,
     Plan,
+    PlanStatus,
     RecedingHorizon,
     SequenceController,
     shift_and_pad,
@@ -55,6 +56,7 @@ def _available(module: str) -> bool:
 __all__ = [
     "MPC",
     "Plan",
+    "PlanStatus",
     "RecedingHorizon",
     "SequenceController",
     "shift_and_pad",

@@ -15,11 +15,37 @@ controller and its expert/learner mixer are it too.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import time
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+
+
+class PlanStatus(str, enum.Enum):
+    """How a planning call ended. A ``str`` enum: each member equals its text.
+
+    ``CONVERGED`` and ``MAX_ITERATIONS`` are successes (:attr:`Plan.success`); every other
+    status kept the last good plan (or the warm start) because of the trouble it names.
+    """
+
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max_iterations"
+    REGULARIZATION_EXCEEDED = "kept last good plan: regularization exceeded its maximum"
+    NO_DESCENT = "kept last good plan: no line-search step reduced the cost"
+    NON_FINITE_WARM_START = (
+        "kept last good plan: non-finite rollout of U_init, used default inputs"
+    )
+    NON_FINITE_ROLLOUT = (
+        "kept last good plan: non-finite model rollout from x; states are x repeated"
+    )
+    ALL_SAMPLES_NON_FINITE = "kept last good plan: all sample costs non-finite"
+
+    @property
+    def success(self) -> bool:
+        """The solve ran as intended (converged or used its iterations)."""
+        return self in (PlanStatus.CONVERGED, PlanStatus.MAX_ITERATIONS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,9 +60,9 @@ class Plan:
         Predicted states under the controller's model.
     cost : float
         Predicted cost of the plan under the controller's cost.
-    status : str
-        ``"converged"``, ``"max_iterations"``, or a description of trouble
-        (e.g. ``"kept last good plan: non-finite rollout"``).
+    status : PlanStatus
+        How the call ended (a ``str`` enum; a matching string is converted, another
+        raises ``ValueError`` listing the allowed ones).
     iterations : int
         Solver iterations done.
     solve_time : float
@@ -48,10 +74,22 @@ class Plan:
     inputs: np.ndarray
     states: np.ndarray
     cost: float
-    status: str
+    status: PlanStatus
     iterations: int
     solve_time: float
     gains: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "status", PlanStatus(self.status))
+        except ValueError:
+            allowed = ", ".join(repr(s.value) for s in PlanStatus)
+            raise ValueError(f"Plan status must be one of {allowed}; got {self.status!r}") from None
+
+    @property
+    def success(self) -> bool:
+        """``True`` unless the planner kept an old plan because of trouble (see ``status``)."""
+        return self.status.success
 
     @property
     def horizon(self) -> int:

@@ -74,7 +74,7 @@ import casadi as ca
 import numpy as np
 
 from octoolbox.compile import MODES, compile_function
-from octoolbox.controllers.base import Plan
+from octoolbox.controllers.base import Plan, PlanStatus
 from octoolbox.controllers.boxqp import (
     QP_METHODS,
     Box,
@@ -478,8 +478,9 @@ class ILQG:
         -------
         Plan
             ``inputs (H, nu)`` within the bounds, ``states (H+1, nx)``,
-            predicted ``cost``, ``status`` (``"converged"``,
-            ``"max_iterations"`` or ``"kept last good plan: ..."``),
+            predicted ``cost``, ``status`` (a
+            :class:`~octoolbox.controllers.base.PlanStatus`; ``success`` unless a
+            "kept last good plan" status),
             ``iterations``, ``solve_time`` [s] and ``gains (H, nu, nx)``.
             Never contains NaN.
         """
@@ -507,7 +508,7 @@ class ILQG:
         if not (math.isfinite(J) and np.isfinite(X).all()):
             return self._nominal_trouble(x, R)
         K = None
-        status = "max_iterations"
+        status = PlanStatus.MAX_ITERATIONS
         iterations = 0
         evaluated = True  # the call above already evaluated the first iteration
         while iterations < cfg.max_iterations:
@@ -517,7 +518,7 @@ class ILQG:
             J_nominal, dV1, dV2, bad = out[1].tolist()
             if bad != 0:  # Q_uu + mu I not positive definite: raise mu, redo the backward pass
                 if not self._increase():
-                    status = "kept last good plan: regularization exceeded its maximum"
+                    status = PlanStatus.REGULARIZATION_EXCEEDED
                     break
                 continue
             iterations += 1
@@ -525,12 +526,12 @@ class ILQG:
             expected = -(dV1 + dV2)
             if not expected >= cfg.tolerance * (1 + abs(J_nominal)):  # also catches NaN
                 self._decrease()
-                status = "converged"
+                status = PlanStatus.CONVERGED
                 break
             best = self._select_step(J_nominal, dV1, dV2)
             if best is None:
                 if not self._increase():
-                    status = "kept last good plan: no line-search step reduced the cost"
+                    status = PlanStatus.NO_DESCENT
                     break
                 continue
             U = out[4][best].copy()
@@ -540,7 +541,7 @@ class ILQG:
             J = float(out[5][best])
             self._decrease()
             if J_nominal - J < cfg.tolerance * (1 + abs(J_nominal)):
-                status = "converged"
+                status = PlanStatus.CONVERGED
                 break
         if K is None or not np.isfinite(K).all():
             K = np.zeros((self.horizon, self.nu, self.nx))
@@ -571,9 +572,9 @@ class ILQG:
         X, J = self._out[0].copy(), float(self._out[1][0])
         K = np.zeros((self.horizon, self.nu, self.nx))
         if np.isfinite(J) and np.all(np.isfinite(X)):
-            status = "kept last good plan: non-finite rollout of U_init, used default inputs"
+            status = PlanStatus.NON_FINITE_WARM_START
             return fallback, X, J, K, status, 0
-        status = "kept last good plan: non-finite model rollout from x; states are x repeated"
+        status = PlanStatus.NON_FINITE_ROLLOUT
         return fallback, np.tile(x, (self.horizon + 1, 1)), math.inf, K, status, 0
 
     def _increase(self) -> bool:

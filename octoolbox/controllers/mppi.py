@@ -103,7 +103,7 @@ except ImportError as exc:  # the core installs without torch; MPPI is in the `l
 
     raise missing_torch("MPPI (octoolbox.controllers.mppi)") from exc
 
-from octoolbox.controllers.base import Plan, RecedingHorizon
+from octoolbox.controllers.base import Plan, PlanStatus, RecedingHorizon
 from octoolbox.controllers.path_integral import (
     color_noise,
     mppi_update,
@@ -119,8 +119,8 @@ from octoolbox.plant import DiscreteModel
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 ROLLOUTS = ("auto", "c", "numpy", "torch")
-STATUS_OK = "max_iterations"
-STATUS_ALL_INFINITE = "kept last good plan: all sample costs non-finite"
+STATUS_OK = PlanStatus.MAX_ITERATIONS
+STATUS_ALL_INFINITE = PlanStatus.ALL_SAMPLES_NON_FINITE
 
 
 # ============================================================================ configuration
@@ -325,7 +325,7 @@ class MPPI:
     horizon, nu, nx, experts : int
     dt : float
         The model's sampling interval [s]; simulating at another one raises ``ValueError``.
-    last_status : tuple of str
+    last_status : tuple of PlanStatus
         Per expert, the status of the last call (``"max_iterations"`` or a trouble note).
     failures : int
         Number of (expert, call) pairs whose samples all had non-finite costs, since
@@ -397,7 +397,7 @@ class MPPI:
                 torch.compile(rollout, dynamic=False) if config.compile else rollout
             )
         self.failures = 0
-        self.last_status: tuple[str, ...] = (STATUS_OK,) * self.experts
+        self.last_status: tuple[PlanStatus, ...] = (STATUS_OK,) * self.experts
         self._generators = [torch.Generator(device=self.device) for _ in range(self.experts)]
         self.reset(seed)
 
