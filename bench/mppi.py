@@ -84,16 +84,16 @@ class Problem:
         self.X0, _ = self.task.sample_initial_states(64, rng)
 
     def ours(
-        self, samples: int, experts: int = 1, compile: bool = False, rollout: str = "auto"
+        self, samples: int, batch: int = 1, compile: bool = False, rollout: str = "auto"
     ) -> MPPI:
         config = MPPIConfig(
             samples=samples,
-            lambda_=self.lambda_,
+            temperature=self.lambda_,
             noise_std=self.noise_std,
             compile=compile,
             rollout="torch" if compile else rollout,
         )
-        return MPPI(self.model, self.task.cost, HORIZON, config, experts=experts, seed=0)
+        return MPPI(self.model, self.task.cost, HORIZON, config, batch=batch, seed=0)
 
     def theirs(self, samples: int):
         from pytorch_mppi import MPPI as TorchMPPI
@@ -135,7 +135,7 @@ def batch_case(
     t = np.zeros(experts)
     ours = {}
     for rollout in rollouts:
-        ctrl = prob.ours(samples, experts=experts, compile=compile, rollout=rollout).controller()
+        ctrl = prob.ours(samples, batch=experts, compile=compile, rollout=rollout).controller()
         ours[rollout] = median_time(lambda ctrl=ctrl: ctrl(X, t), repeats, warmup=2)
     controllers = [prob.theirs(samples) for _ in range(experts)]
     if compile:

@@ -30,10 +30,12 @@ import click
 @click.option("--trials", type=click.IntRange(min=1), default=128, show_default=True)
 @click.option("--sweep", default=None, metavar="NAME=START:STOP:STEP",
               help="Success rate over a parameter range, e.g. mass=1.0:1.5:0.05.")
-@click.option("--K", "samples", type=click.IntRange(min=1), default=None,
-              help="PI-Net rollouts at test time.")
-@click.option("--U", "iterations", type=click.IntRange(min=1), default=None,
-              help="PI-Net iterations at test time.")
+@click.option("--samples", "--K", "samples", type=click.IntRange(min=1), default=None,
+              help="PI-Net's sampled rollouts per planning iteration at test time (the "
+                   "paper's K).")
+@click.option("--iterations", "--U", "iterations", type=click.IntRange(min=1), default=None,
+              help="PI-Net's planning iterations per control step at test time (the paper's "
+                   "U).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None)
 @click.option("--json", "as_json", is_flag=True, help="Print evaluation.json's content.")

@@ -136,7 +136,7 @@ if importlib.util.find_spec("torch") is not None:
     from octoolbox.controllers import MPPI, MPPIConfig
 
     config = MPPIConfig(
-        samples=400, lambda_=0.05, noise_std=0.5, zero_noise_samples=1
+        samples=400, temperature=0.05, noise_std=0.5, zero_noise_samples=1
     )
     mppi = MPPI(model, cost, horizon, config, seed=0)
     controllers["MPPI-MPC"] = MPC(mppi, U_init=np.tile(u_hover, (horizon, 1)))

@@ -95,8 +95,8 @@ class BatchPlannerExpert(_PlannerAdapter):
     """A batched planner (``plan_batch(X (E, nx), U_init (E, H, nu), reference)``)."""
 
     def reset(self, seed: int) -> None:
-        experts = int(getattr(self.planner, "experts", 1))
-        self.planner.reset([int(seed) * 1009 + e for e in range(experts)])
+        batch = int(getattr(self.planner, "batch", 1))
+        self.planner.reset([int(seed) * 1009 + e for e in range(batch)])
 
     def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
         R = _references(self.task, t, self.horizon)
@@ -196,7 +196,7 @@ def make_expert(task: Any, config: ExpertConfig, batch: int, device: str = "cpu"
 
         extra = {} if label_iterations is None else {"iterations": label_iterations}
         planner = mppi_expert(task, horizon=config.horizon, samples=config.samples,
-                              experts=batch, device=device, **extra)
+                              batch=batch, device=device, **extra)
         return BatchPlannerExpert(planner, task)
     from octoolbox.controllers.ilqg import ILQG, ILQGConfig
 

@@ -246,7 +246,7 @@ def evaluate_mppi(
     noise_std : float or array_like (nu,)
         Std of the noise added to every applied control [input units].
     mppi : MPPI, optional
-        A ready expert with ``experts == trials``; default
+        A ready expert with ``batch == trials``; default
         :func:`~octoolbox.experts.mppi_expert`.
     threads : int or None
         torch intra-op threads during the run (restored after); ``None`` leaves them.
@@ -266,9 +266,9 @@ def evaluate_mppi(
 
     trials = check_int(trials, "trials", 1)
     if mppi is None:
-        mppi = mppi_expert(task, experts=trials, **expert_kwargs)
-    elif mppi.experts != trials:
-        raise ValueError(f"mppi has {mppi.experts} experts; need {trials} (one per trial)")
+        mppi = mppi_expert(task, batch=trials, **expert_kwargs)
+    elif mppi.batch != trials:
+        raise ValueError(f"mppi has batch={mppi.batch}; need {trials} (one per trial)")
     parts = [f"{k}={v}" for k, v in (params or {}).items()]
     if np.any(np.asarray(noise_std) != 0):
         parts.append(f"sigma+{noise_std}")

@@ -44,7 +44,7 @@ ExpertDefaults = ExpertSettings  # the former name, kept for callers
 SWINGUP_SAMPLES = 4000
 """``K`` of the MPPI swing-up expert."""
 SWINGUP_SETTINGS: dict[str, Any] = {
-    "samples": SWINGUP_SAMPLES, "lambda_": 1.0, "nu_scale": 1.0, "noise_std": 3.0,
+    "samples": SWINGUP_SAMPLES, "temperature": 1.0, "nu_scale": 1.0, "noise_std": 3.0,
     "zero_noise_samples": 1,
 }
 """The :class:`~octoolbox.controllers.mppi.MPPIConfig` fields of the MPPI swing-up expert
@@ -161,7 +161,7 @@ def build_trial_controllers(
     planner = mppi_expert(
         task,
         horizon=defaults.horizon if horizon is None else horizon,
-        experts=trials,
+        batch=trials,
         seed=seed,
         iterations=defaults.iterations if iterations is None else iterations,
     )
@@ -172,7 +172,7 @@ def mppi_expert(
     task: Task,
     horizon: int = 20,
     samples: int | None = None,
-    experts: int = 1,
+    batch: int = 1,
     seed: int | Sequence[int] = 0,
     device: str = "cpu",
     **overrides: Any,
@@ -189,8 +189,8 @@ def mppi_expert(
         ``H`` (protocol: 20).
     samples : int, optional
         ``K``; default :data:`SWINGUP_SAMPLES`.
-    experts : int
-        Number of parallel experts ``E``.
+    batch : int
+        Number ``E`` of independent controllers (the paper's parallel experts).
     seed : int or sequence of E ints
     device : str
     **overrides
@@ -207,7 +207,7 @@ def mppi_expert(
     if samples is not None:
         changes["samples"] = samples
     config = swingup_config().replace(**changes)
-    return MPPI(task.model(), task.cost, horizon, config, experts=experts, seed=seed)
+    return MPPI(task.model(), task.cost, horizon, config, batch=batch, seed=seed)
 
 
 __all__ = [

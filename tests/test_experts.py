@@ -57,3 +57,15 @@ def test_user_tasks_get_the_generic_settings_and_may_name_their_own():
     with pytest.raises(ValueError, match="not a parameter"):
         dataclasses.replace(task, perturbation_symbols={"q": "charge"})
     assert isinstance(custom, Task)
+
+
+def test_mppi_batch_keeps_its_deprecated_name():
+    from octoolbox.controllers.mppi import MPPI, MPPIConfig
+
+    task = make_task("cartpole")
+    with pytest.warns(DeprecationWarning, match="batch"):
+        old = MPPI(task.model(), task.cost, 5, MPPIConfig(samples=8), experts=3)
+    assert old.batch == old.experts == 3
+    X = np.zeros((3, 4))
+    new = MPPI(task.model(), task.cost, 5, MPPIConfig(samples=8), batch=3)
+    np.testing.assert_array_equal(old.plan_batch(X), new.plan_batch(X))  # same seeds

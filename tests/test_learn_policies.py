@@ -104,7 +104,7 @@ def test_pinet_update_is_the_toolbox_mppi_update():
         for e in eps:
             ref = mppi_iteration(
                 net.dynamics, lambda h, v: net.stage_cost(net.dynamics(h, v), v),
-                net.abstract_state(xn), ref, e, lambda_=0.5,
+                net.abstract_state(xn), ref, e, temperature=0.5,
             )
         S = net.path_costs(net.abstract_state(xn), Un[:, None] + eps[0])
         one = mppi_update(Un, eps[0], S, 0.5)

@@ -67,9 +67,10 @@ def test_first_control_approaches_lqr_as_samples_grow(nu_scale):
     errors = []
     for samples in (30, 300, 3000, 30000):
         config = MPPIConfig(
-            samples=samples, lambda_=lambda_, noise_std=sigma, nu_scale=nu_scale, dtype="float64"
+            samples=samples, temperature=lambda_, noise_std=sigma, nu_scale=nu_scale,
+            dtype="float64",
         )
-        mppi = MPPI(model, cost, H, config, experts=8, seed=0)
+        mppi = MPPI(model, cost, H, config, batch=8, seed=0)
         U = mppi.plan_batch(np.tile(x0, (8, 1)))
         errors.append(float(np.sqrt(np.mean((U[:, 0, 0] - u_lqr) ** 2))))
     assert all(a > b for a, b in zip(errors, errors[1:], strict=False)), errors
@@ -83,7 +84,7 @@ def test_batched_experts_equal_single_controllers():
     seeds = [5, 7, 11]
     X = np.array([[0.0, np.pi, 0, 0], [1.0, 0.3, 0.1, 0], [-2.0, 2.0, 0, 0.5]])
     U0 = np.random.default_rng(0).normal(size=(3, 20, 1))
-    batch = MPPI(task.model(), task.cost, 20, config, experts=3, seed=seeds).plan_batch(X, U0)
+    batch = MPPI(task.model(), task.cost, 20, config, batch=3, seed=seeds).plan_batch(X, U0)
     for e, s in enumerate(seeds):
         single = MPPI(task.model(), task.cost, 20, config, seed=s).plan(X[e], U0[e])
         np.testing.assert_allclose(batch[e], single.inputs, rtol=0, atol=1e-9)
@@ -115,7 +116,7 @@ def test_bounds_respected():
     assert np.all(np.abs(plan.inputs) <= 0.5 + 1e-6)
     assert plan.inputs[0, 0] < -0.4  # pushes back as hard as allowed
     task = make_task("cartpole")
-    big = MPPI(task.model(), task.cost, 20, MPPIConfig(samples=200, noise_std=100.0), experts=4)
+    big = MPPI(task.model(), task.cost, 20, MPPIConfig(samples=200, noise_std=100.0), batch=4)
     U = big.plan_batch(np.tile(task.nominal_x0, (4, 1)))
     assert np.all(np.abs(U) <= 20.0 + 1e-4)
 
@@ -155,7 +156,7 @@ def test_all_infinite_costs_keep_the_plan_and_say_so():
 
 def test_nan_states_raise():
     task = make_task("cartpole")
-    mppi = MPPI(task.model(), task.cost, 20, MPPIConfig(samples=20), experts=2)
+    mppi = MPPI(task.model(), task.cost, 20, MPPIConfig(samples=20), batch=2)
     X = np.tile(task.nominal_x0, (2, 1))
     X[1, 2] = np.nan
     with pytest.raises(ValueError, match="X must be finite"):
@@ -229,7 +230,7 @@ def test_noise_covariance_and_pure_iteration_is_differentiable():
         torch.ones(4, 2, dtype=A.dtype),
         U,
         eps,
-        lambda_=1.0,
+        temperature=1.0,
         sigma_inv=torch.eye(1, dtype=A.dtype),
         u_min=torch.tensor([-1.0], dtype=A.dtype),
         u_max=torch.tensor([1.0], dtype=A.dtype),
@@ -244,7 +245,7 @@ def test_noise_covariance_and_pure_iteration_is_differentiable():
     "changes, match",
     [
         ({"samples": 0}, "samples"),
-        ({"lambda_": -1.0}, "lambda_"),
+        ({"temperature": -1.0}, "temperature"),
         ({"nu_scale": 0.5}, "nu_scale"),
         ({"noise_std": -1.0}, "noise_std"),
         ({"noise_std": [[1.0, 2.0], [0.0, 1.0]]}, "symmetric"),
@@ -294,7 +295,7 @@ def test_control_cost_and_warm_start_are_centred_on_the_reference_input():
     # Old behaviour: the warm start was zero thrust and the noise's control cost
     # lambda Sigma^-1 pulled towards it; with lambda = 10 the quadcopter fell 6.6 m in 2 s.
     task = make_task("quad")
-    config = MPPIConfig(samples=200, lambda_=10.0, noise_std=1.0)
+    config = MPPIConfig(samples=200, temperature=10.0, noise_std=1.0)
     mppi = MPPI(task.model(), task.cost, 20, config, seed=0)
     hover = task.plant.params.hover_thrust
     np.testing.assert_allclose(mppi.default_inputs(), np.full((20, 4), hover))

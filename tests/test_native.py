@@ -204,7 +204,7 @@ def test_mppi_compiled_rollout_gives_the_same_update(experts):
     for rollout in ("c", "numpy", "torch"):
         config = MPPIConfig(samples=500, noise_std=3.0, dtype="float64", rollout=rollout,
                             zero_noise_samples=1)  # fmt: skip
-        mppi = MPPI(task.model(), task.cost, 20, config, experts=experts, seed=7)
+        mppi = MPPI(task.model(), task.cost, 20, config, batch=experts, seed=7)
         assert mppi._native == (rollout == "c")
         plans[rollout] = mppi.plan_batch(X, U0)
     np.testing.assert_allclose(plans["c"], plans["numpy"], rtol=0, atol=1e-9)
@@ -216,7 +216,7 @@ def test_mppi_compiled_rollout_gives_the_same_update(experts):
 def test_mppi_float32_compiled_rollout_costs_match_numpy():
     task = make_task("cartpole")
     config = MPPIConfig(samples=300, noise_std=3.0, rollout="c")
-    mppi = MPPI(task.model(), task.cost, 20, config, experts=2, seed=0)
+    mppi = MPPI(task.model(), task.cost, 20, config, batch=2, seed=0)
     V = torch.randn(2, 20, 1, 300, generator=torch.Generator().manual_seed(1)) * 3
     X = torch.tensor([[0.0, np.pi, 0, 0], [0.5, 0.2, 0.1, -0.3]], dtype=torch.float32)
     S = mppi._rollout(X, V, None).numpy()
@@ -238,7 +238,7 @@ def test_mppi_update_equals_the_pure_functions_for_the_same_noise(nu_scale):
                         nu_scale=nu_scale, zero_noise_samples=1)  # fmt: skip
     X = np.array([[0.0, np.pi, 0.0, 0.0], [0.4, 2.0, -0.5, 1.0]])
     U = np.random.default_rng(5).normal(scale=4.0, size=(2, H, 1))
-    got = MPPI(model, cost, H, config, experts=2, seed=seeds).plan_batch(X, U)
+    got = MPPI(model, cost, H, config, batch=2, seed=seeds).plan_batch(X, U)
 
     step, running = model.batch("torch"), lower(cost.running, "torch")
     terminal = lower(cost.terminal, "torch")
@@ -276,7 +276,7 @@ def test_mppi_compiled_rollout_with_per_expert_references():
     plans = {}
     for rollout in ("c", "numpy"):
         config = MPPIConfig(samples=200, noise_std=0.5, dtype="float64", rollout=rollout)
-        mppi = MPPI(task.model(), task.cost, H, config, experts=2, seed=[1, 2])
+        mppi = MPPI(task.model(), task.cost, H, config, batch=2, seed=[1, 2])
         plans[rollout] = mppi.plan_batch(X, None, ref)
     np.testing.assert_allclose(plans["c"], plans["numpy"], rtol=0, atol=1e-9)
     assert not np.allclose(plans["c"][0], plans["c"][1], atol=1e-3)

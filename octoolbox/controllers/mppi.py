@@ -90,6 +90,7 @@ import contextlib
 import dataclasses
 import math
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -129,15 +130,17 @@ class MPPIConfig:
     """Settings of an MPPI controller (validated on construction).
 
     See :mod:`octoolbox.controllers.mppi` for the exact problem and the mapping of
-    ``lambda_``, ``nu_scale``, ``noise_std`` and ``dt`` to the paper.
+    ``temperature`` (the paper's ``lambda``), ``nu_scale``, ``noise_std`` and ``dt`` to the
+    paper.
     """
 
     samples: int = 1000
     """Number ``K`` of sampled control sequences per expert and iteration, >= 1."""
     horizon: int | None = None
     """Horizon ``H`` in steps; ``None`` takes the ``horizon`` given to :class:`MPPI`."""
-    lambda_: float = 1.0
-    """Temperature ``lambda`` > 0 [cost units]: smaller averages over fewer, better samples."""
+    temperature: float = 1.0
+    """Temperature ``lambda`` > 0 [cost units] of the paper: smaller averages over fewer,
+    better samples."""
     nu_scale: float = 1.0
     """Exploration scale ``nu >= 1`` of the paper: the sampling covariance is ``nu Sigma``."""
     noise_std: Any = 1.0
@@ -171,7 +174,7 @@ class MPPIConfig:
         check_int(self.samples, "samples", 1)
         if self.horizon is not None:
             check_int(self.horizon, "horizon", 1)
-        object.__setattr__(self, "lambda_", check_positive(self.lambda_, "lambda_"))
+        object.__setattr__(self, "temperature", check_positive(self.temperature, "temperature"))
         nu = check_positive(self.nu_scale, "nu_scale")
         if nu < 1.0:
             raise ValueError(f"nu_scale must be >= 1 (the paper's nu); got {self.nu_scale!r}")
@@ -315,14 +318,17 @@ class MPPI:
     horizon : int, optional
         ``H`` in steps; may instead come from ``config.horizon``.
     config : MPPIConfig, optional
-    experts : int
-        Number ``E`` of independent controllers (batch rows of :meth:`plan_batch`).
+    batch : int
+        Number ``E`` of independent controllers (batch rows of :meth:`plan_batch`; the
+        paper's parallel experts).
     seed : int or sequence of E ints
         Initial seeds (see :meth:`reset`).
+    experts : int, optional
+        Deprecated name of ``batch``.
 
     Attributes
     ----------
-    horizon, nu, nx, experts : int
+    horizon, nu, nx, batch : int
     dt : float
         The model's sampling interval [s]; simulating at another one raises ``ValueError``.
     last_status : tuple of PlanStatus
@@ -344,9 +350,15 @@ class MPPI:
         cost: Cost,
         horizon: int | None = None,
         config: MPPIConfig | None = None,
-        experts: int = 1,
+        batch: int = 1,
         seed: int | Sequence[int] = 0,
+        *,
+        experts: int | None = None,
     ) -> None:
+        if experts is not None:
+            warnings.warn("MPPI(experts=...) is deprecated; use batch=...", DeprecationWarning,
+                          stacklevel=2)
+            batch = experts
         config = MPPIConfig() if config is None else config
         if not isinstance(config, MPPIConfig):
             raise TypeError(f"config must be an MPPIConfig; got {type(config).__name__}")
@@ -364,7 +376,7 @@ class MPPI:
         if horizon is not None and config.horizon is not None and horizon != config.horizon:
             raise ValueError(f"horizon={horizon!r} disagrees with config.horizon={config.horizon}")
         self.horizon = check_int(horizon if horizon is not None else config.horizon, "horizon", 1)
-        self.experts = check_int(experts, "experts", 1)
+        self.batch = check_int(batch, "batch", 1)
         self.config = config
         self.model = model
         self.cost = cost
@@ -385,7 +397,7 @@ class MPPI:
         # compile now (or load from the disk cache), not in the first solve
         self._native = (isinstance(self._kernel, NativeFunction)
                         and self._kernel.kernel(config.dtype) is not None)
-        self._S_out = np.empty((self.experts, config.samples, 1), config.dtype)
+        self._S_out = np.empty((self.batch, config.samples, 1), config.dtype)
         self._torch_rollout: Callable[..., torch.Tensor] | None = None
         if self._backend == "torch":
             kernel = self._kernel
@@ -397,11 +409,16 @@ class MPPI:
                 torch.compile(rollout, dynamic=False) if config.compile else rollout
             )
         self.failures = 0
-        self.last_status: tuple[PlanStatus, ...] = (STATUS_OK,) * self.experts
-        self._generators = [torch.Generator(device=self.device) for _ in range(self.experts)]
+        self.last_status: tuple[PlanStatus, ...] = (STATUS_OK,) * self.batch
+        self._generators = [torch.Generator(device=self.device) for _ in range(self.batch)]
         self.reset(seed)
 
     # ------------------------------------------------------------------ protocol
+    @property
+    def experts(self) -> int:
+        """Deprecated name of :attr:`batch`."""
+        return self.batch
+
     def default_inputs(self) -> np.ndarray:
         """Initial sequence ``(H, nu)``: the cost's reference input
         (:attr:`Cost.reference_input`, e.g. the hover thrust), else zeros, clamped to
@@ -422,11 +439,11 @@ class MPPI:
         if seed is None:
             return
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seeds = [int(seed) + e for e in range(self.experts)]
+            seeds = [int(seed) + e for e in range(self.batch)]
         else:
             seeds = [int(s) for s in seed]
-            if len(seeds) != self.experts:
-                raise ValueError(f"need {self.experts} seeds (one per expert); got {len(seeds)}")
+            if len(seeds) != self.batch:
+                raise ValueError(f"need {self.batch} seeds (one per expert); got {len(seeds)}")
         for g, s in zip(self._generators, seeds, strict=True):
             g.manual_seed(s)
         self.failures = 0
@@ -451,9 +468,9 @@ class MPPI:
             every sample's cost was non-finite, the kept ``U_init`` with status
             ``"kept last good plan: all sample costs non-finite"``.
         """
-        if self.experts != 1:
+        if self.batch != 1:
             raise ValueError(
-                f"plan() is for experts=1; this MPPI has {self.experts}: use plan_batch"
+                f"plan() is for batch=1; this MPPI has batch={self.batch}: use plan_batch"
             )
         start = time.perf_counter()
         x = self.model.plant.check_state(x, "x")
@@ -492,7 +509,7 @@ class MPPI:
             New sequences (float64). An expert whose samples all had non-finite
             costs keeps its baseline; see ``last_status``.
         """
-        E, H, nu = self.experts, self.horizon, self.nu
+        E, H, nu = self.batch, self.horizon, self.nu
         X = as_matrix(X, "X", (E, self.nx))
         if U_init is None:
             U = np.tile(self.default_inputs(), (E, 1, 1))
@@ -524,7 +541,7 @@ class MPPI:
         """
         U = torch.clamp(U, self._u_min, self._u_max) if self._bounded else U
         U_ref = self._input_references(R)
-        ok = torch.ones(self.experts, dtype=torch.bool, device=self.device)
+        ok = torch.ones(self.batch, dtype=torch.bool, device=self.device)
         for _ in range(self.config.iterations):
             U, valid = self._iteration(X, U, R, U_ref)
             ok = ok & valid
@@ -548,7 +565,7 @@ class MPPI:
     def _references(self, reference: Any) -> Any:
         if self.nr == 0:
             return None
-        H1, nr, E = self.horizon + 1, self.nr, self.experts
+        H1, nr, E = self.horizon + 1, self.nr, self.batch
         if reference is None:
             return np.tile(self.cost.default_reference, H1)
         R = np.asarray(reference, float)
@@ -571,7 +588,7 @@ class MPPI:
         """Normal draws ``(E, H, nu, K)`` of standard deviation ``std``, expert ``e`` from
         its own generator (``std * torch.randn``, bit for bit)."""
         H, nu, K = self.horizon, self.nu, self.config.samples
-        Z = torch.empty((self.experts, H, nu, K), dtype=self.dtype, device=self.device)
+        Z = torch.empty((self.batch, H, nu, K), dtype=self.dtype, device=self.device)
         for e, g in enumerate(self._generators):  # written in place: no stacking copy
             Z[e].normal_(0.0, std, generator=g)
         if self.config.zero_noise_samples:
@@ -602,7 +619,7 @@ class MPPI:
                 )
         S = self._rollout(X, V, R)
         Vk = V.permute(0, 3, 1, 2)  # (E, K, H, nu) view
-        lam = cfg.lambda_
+        lam = cfg.temperature
         if cfg.nu_scale == 1.0:
             # The adjustment is linear in du = V - U and the update is the convex combination
             # sum_k w_k V_k (mppi_update with eps = V - U), so du is never formed.
@@ -620,7 +637,7 @@ class MPPI:
     def _rollout(self, X: torch.Tensor, V: torch.Tensor, R: Any) -> torch.Tensor:
         """State path costs ``(E, K)`` of samples ``V (E, H, nu, K)`` from ``X (E, nx)``;
         NaN (a diverged rollout) becomes ``inf``."""
-        E, K, HN = self.experts, self.config.samples, self.horizon * self.nu
+        E, K, HN = self.batch, self.config.samples, self.horizon * self.nu
         if R is not None:
             R = torch.as_tensor(R, dtype=self.dtype, device=self.device)
         if self._native:
@@ -686,14 +703,14 @@ class MPPIBatchController(RecedingHorizon):
         self.mppi.reset(seeds)
 
     def first_warm_start(self, X: np.ndarray) -> np.ndarray:
-        return np.tile(self.mppi.default_inputs(), (self.mppi.experts, 1, 1))
+        return np.tile(self.mppi.default_inputs(), (self.mppi.batch, 1, 1))
 
     def solve(self, X: np.ndarray, U: np.ndarray, t: Any) -> np.ndarray:
         """The experts' plans ``(E, H, nu)`` from ``X (E, nx)`` at times ``t (E,)`` [s]."""
         m = self.mppi
         ref = None
         if self.reference is not None and m.nr > 0:
-            times = np.broadcast_to(np.asarray(t, float), (m.experts,))
+            times = np.broadcast_to(np.asarray(t, float), (m.batch,))
             ref = np.stack([self.reference(float(ti), m.horizon) for ti in times])
         self.last_plan = m.plan_batch(X, U, ref)
         return self.last_plan

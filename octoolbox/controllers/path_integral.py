@@ -98,7 +98,7 @@ def color_noise(
 def path_cost_adjustment(
     U: torch.Tensor,
     eps: torch.Tensor,
-    lambda_: float,
+    temperature: float,
     nu_scale: float,
     sigma_inv: torch.Tensor,
     u_ref: torch.Tensor | None = None,
@@ -114,7 +114,7 @@ def path_cost_adjustment(
         Baseline controls.
     eps : Tensor, shape (..., K, H, nu)
         Control perturbations ``du`` (after clamping) [input units].
-    lambda_ : float
+    temperature : float
         Temperature.
     nu_scale : float
         Exploration scale ``nu >= 1``.
@@ -131,12 +131,12 @@ def path_cost_adjustment(
     Uw = (U if u_ref is None else U - u_ref) @ sigma_inv  # (..., H, nu)
     linear = torch.einsum("...hn,...khn->...k", Uw, eps)
     if nu_scale == 1.0:
-        return lambda_ * linear
+        return temperature * linear
     quad = torch.einsum("...khn,...khn->...k", eps @ sigma_inv, eps)
-    return lambda_ * (linear + 0.5 * (1.0 - 1.0 / nu_scale) * quad)
+    return temperature * (linear + 0.5 * (1.0 - 1.0 / nu_scale) * quad)
 
 
-def softmin_weights(S: torch.Tensor, lambda_: float) -> tuple[torch.Tensor, torch.Tensor]:
+def softmin_weights(S: torch.Tensor, temperature: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Normalized weights ``exp(-S_k / lambda) / sum_k exp(-S_k / lambda)`` over the last axis.
 
     Computed as a softmax of ``-(S - min S) / lambda``, so huge costs stay finite.
@@ -145,7 +145,7 @@ def softmin_weights(S: torch.Tensor, lambda_: float) -> tuple[torch.Tensor, torc
     Parameters
     ----------
     S : Tensor, shape (..., K)
-    lambda_ : float
+    temperature : float
 
     Returns
     -------
@@ -156,14 +156,14 @@ def softmin_weights(S: torch.Tensor, lambda_: float) -> tuple[torch.Tensor, torc
     """
     finite = torch.isfinite(S)
     valid = finite.any(dim=-1)
-    logits = torch.where(finite, -S / lambda_, torch.full_like(S, -math.inf))
+    logits = torch.where(finite, -S / temperature, torch.full_like(S, -math.inf))
     logits = torch.where(valid.unsqueeze(-1), logits, torch.zeros_like(S))
     w = torch.softmax(logits, dim=-1)
     return torch.where(valid.unsqueeze(-1), w, torch.zeros_like(w)), valid
 
 
 def mppi_update(
-    U: torch.Tensor, eps: torch.Tensor, S: torch.Tensor, lambda_: float
+    U: torch.Tensor, eps: torch.Tensor, S: torch.Tensor, temperature: float
 ) -> torch.Tensor:
     """The MPPI control update (paper, eq. ``finalcontrol``).
 
@@ -177,14 +177,14 @@ def mppi_update(
         Control perturbations ``du_k = V_k - U`` (the paper's ``eps / sqrt(dt)``).
     S : Tensor, shape (..., K)
         Adjusted path costs.
-    lambda_ : float
+    temperature : float
 
     Returns
     -------
     Tensor, shape (..., H, nu)
         Where a row has no finite cost, ``U`` unchanged (never NaN).
     """
-    w, _ = softmin_weights(S, lambda_)
+    w, _ = softmin_weights(S, temperature)
     return U + torch.einsum("...k,...khn->...hn", w, eps)
 
 
@@ -246,7 +246,7 @@ def mppi_iteration(
     U: torch.Tensor,
     eps: torch.Tensor,
     *,
-    lambda_: float,
+    temperature: float,
     nu_scale: float = 1.0,
     sigma_inv: torch.Tensor | None = None,
     terminal_cost: TerminalCost | None = None,
@@ -279,8 +279,8 @@ def mppi_iteration(
         eps = V - U.unsqueeze(-3)
     S = rollout_path_costs(dynamics, running_cost, x0, V, terminal_cost)
     if sigma_inv is not None:
-        S = S + path_cost_adjustment(U, eps, lambda_, nu_scale, sigma_inv)
-    return mppi_update(U, eps, S, lambda_)
+        S = S + path_cost_adjustment(U, eps, temperature, nu_scale, sigma_inv)
+    return mppi_update(U, eps, S, temperature)
 
 
 __all__ = [
