@@ -62,10 +62,10 @@ def median_time(fn: Callable[[], object], repeats: int, warmup: int = 3) -> floa
 class Problem:
     """The shared cart-pole problem, in both controllers' terms."""
 
-    def __init__(self, lambda_: float, noise_std: float) -> None:
+    def __init__(self, temperature: float, noise_std: float) -> None:
         self.task = make_task("cartpole")
         self.model = self.task.model()
-        self.lambda_ = lambda_
+        self.temperature = temperature
         self.noise_std = noise_std
         step = self.model.batch("torch")
         running = lower(self.task.cost.running, "torch")
@@ -88,7 +88,7 @@ class Problem:
     ) -> MPPI:
         config = MPPIConfig(
             samples=samples,
-            temperature=self.lambda_,
+            temperature=self.temperature,
             noise_std=self.noise_std,
             compile=compile,
             rollout="torch" if compile else rollout,
@@ -105,7 +105,7 @@ class Problem:
             torch.tensor([[self.noise_std**2]], dtype=torch.float32),
             num_samples=samples,
             horizon=HORIZON,
-            lambda_=self.lambda_,
+            lambda_=self.temperature,  # pytorch-mppi's name
             terminal_state_cost=self.terminal_cost,
             u_min=torch.tensor([-20.0]),
             u_max=torch.tensor([20.0]),
@@ -160,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", default="1,2", help="torch intra-op thread settings")
     parser.add_argument("--rollouts", default="c,numpy", help="our rollout backends: c,numpy")
     parser.add_argument("--repeats", type=int, default=30)
-    parser.add_argument("--lambda", dest="lambda_", type=float, default=1.0)
+    parser.add_argument("--lambda", dest="temperature", type=float, default=1.0,
+                        help="MPPI temperature lambda")
     parser.add_argument("--noise-std", type=float, default=3.0)
     args = parser.parse_args(argv)
     cases = {c.strip() for c in args.cases.split(",") if c.strip()}
@@ -180,11 +181,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 0
     rollouts = [r.strip() for r in args.rollouts.split(",") if r.strip()]
-    prob = Problem(args.lambda_, args.noise_std)
+    prob = Problem(args.temperature, args.noise_std)
     ks = [int(k) for k in args.samples.split(",")]
     print(
         f"torch {torch.__version__}, pytorch-mppi {theirs_version},"
-        f" float32 CPU, H={HORIZON}, lambda={args.lambda_}, noise std={args.noise_std} N"
+        f" float32 CPU, H={HORIZON}, lambda={args.temperature}, noise std={args.noise_std} N"
     )
     header = (
         f"{'threads':>7} {'case':<42} {'octoolbox ms':>13} {'pytorch-mppi ms':>16} {'ratio':>7}"
