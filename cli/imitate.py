@@ -39,8 +39,8 @@ from learn.names import POLICY_NAMES as POLICIES
               help="PI-Net's training rollouts K (pinet only).")
 @click.option("--rollout-dtype", "rollout_dtype", type=click.Choice(["float32", "bfloat16"]),
               default=None, help="PI-Net's planner precision (pinet only; default float32). "
-                                 "bfloat16: mixed precision, ~2x faster training on CPUs with "
-                                 "AMX or AVX512-BF16, slower elsewhere.")
+                                 "bfloat16: mixed precision, for CPUs with AMX or AVX512-BF16 "
+                                 "(measurements: docs/benchmarks.md).")
 @click.option("--planner-noise", "planner_noise", type=click.FloatRange(min=0.0, min_open=True),
               default=None, help="PI-Net's planner sampling noise std [input units] (pinet "
                                  "only; default: the task's, 1.25 cart-pole, 0.25 quadcopter).")

@@ -39,8 +39,8 @@ def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]
 @click.option("--epochs", type=click.IntRange(min=1), default=None)
 @click.option("--episodes", type=click.IntRange(min=1), default=None)
 @click.option("--pinet-rollout-dtype", type=click.Choice(["float32", "bfloat16"]), default=None,
-              help="PI-Net's planner precision (default float32; bfloat16 is ~2x faster on "
-                   "CPUs with AMX or AVX512-BF16).")
+              help="PI-Net's planner precision (default float32; bfloat16: mixed precision, "
+                   "for CPUs with AMX or AVX512-BF16; docs/benchmarks.md).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, epochs, episodes,
               pinet_rollout_dtype, quiet) -> None:

@@ -14,8 +14,8 @@ is loaded in milliseconds instead of being recompiled. Libraries are written
 to a temporary name and renamed into place, so concurrent processes never
 load a half-written file.
 
-The default flags ``-O3 -march=native`` ran the quadcopter iLQG iteration
-about 20 % faster than ``-O1`` for about 1.5 s more compile time. Code built
+The default flags are ``-O3 -march=native`` (their measured gain over ``-O1``:
+docs/benchmarks.md, "MPC expert"). Code built
 for the native CPU is cached under a key that includes a fingerprint of the
 CPU, so a shared cache directory never hands it to another machine; if the
 compiler rejects the flags, the build is retried once with the portable

@@ -17,7 +17,7 @@ learner's experts (``learn.experts``) both read them there, so there is one sour
   the swing-up cost vanishes, so a plan of zeros would stay there;
 - MPPI (the cart-pole expert of the paper): ``H = 20``, one iteration,
   :func:`mppi_expert` with the tuned :data:`SWINGUP_CONFIG` (how it was chosen:
-  docs/reproduction.md, "The swing-up expert").
+  docs/reproduction.md, "The experts' tuning").
 
 - imitation labels (``learn.experts``): the same planners, iLQG solved to convergence (up
   to 10 iterations) per labelled state, see ``ExpertSettings.label_iterations``.

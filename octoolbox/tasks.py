@@ -223,10 +223,9 @@ QUAD_DT = 0.02
 QUAD_TEST_STEPS = 750  # 15 s, one lap
 QUAD_TRAIN_STEPS = 150  # 3 s
 
-# Tracking weights (position, attitude, velocity, body rates) and thrust weight.
-# Tuned for the MPC-iLQG expert (H = 20, one iteration per step): with position 20 and
-# thrust 0.1 the expert flew the m + 0.3 kg lap at cost 91 (threshold 100); with 50 and
-# 0.01 at 20 (paper's expert: 22), nominal 0.06, sigma + 0.9 N 7.6, l/2 0.8.
+# Tracking weights (position, attitude, velocity, body rates) and thrust weight, tuned for
+# the MPC-iLQG expert (H = 20, one iteration per step; docs/reproduction.md, "The experts'
+# tuning").
 QUAD_STATE_WEIGHTS = np.array([50, 50, 50, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1], float)
 QUAD_INPUT_WEIGHT = 0.01
 QUAD_TERMINAL_FACTOR = 5.0
@@ -326,13 +325,8 @@ def swingup_cost_function(
     the cost has no seam at ``theta = pi``. No reference (``nr = 0``).
 
     The defaults were tuned for the MPPI expert (H = 20, see
-    :data:`octoolbox.experts.SWINGUP_CONFIG`) on the protocol metric:
-    a position weight of 5 (against 1) brings the cart from up to 5 m away to
-    the centre within the first half of the episode, the velocity weight of
-    0.5 (against 0.1) damps the cart-and-pole oscillation at the top, and the
-    terminal factor of 20 (against 5) makes the 1 s horizon see the upright,
-    centred goal. Over 32 trials these took the mean protocol cost from about
-    14 to 7 at K = 1000, sigma = 8; the rest of the gain came from the sampler.
+    :data:`octoolbox.experts.SWINGUP_CONFIG`) on the protocol metric (how:
+    docs/reproduction.md, "The swing-up expert").
     """
     x = ca.SX.sym("x", 4)
     u = ca.SX.sym("u", 1)

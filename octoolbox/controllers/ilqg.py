@@ -57,10 +57,8 @@ Riccati step and the box QP (straight-line code, no branches), and the
 forward pass a ``mapaccum`` mapped over all line-search steps. The function
 is compiled to native code with :func:`octoolbox.compile.compile_function`
 (cached on disk) when a C compiler is present, and called through a CasADi
-buffer that reads and writes preallocated numpy arrays in place. For the
-quadcopter (12 states, 4 inputs) one backward step is about 16,500 scalar
-instructions and one iteration at ``H = 20`` takes about 0.1 ms of native
-code plus about 40 us of Python.
+buffer that reads and writes preallocated numpy arrays in place (timings:
+docs/benchmarks.md, "MPC expert").
 """
 
 from __future__ import annotations

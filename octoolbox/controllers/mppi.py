@@ -164,7 +164,7 @@ class MPPIConfig:
     iterations: int = 1
     """Number ``U`` of sample-and-update passes per call from the same state, >= 1."""
     compile: bool = False
-    """Pass the torch rollout through ``torch.compile`` (first call compiles, ~1 min)."""
+    """Pass the torch rollout through ``torch.compile`` (the first call compiles)."""
     rollout: str = "auto"
     """Rollout code: ``"c"`` (compiled SIMD C, CPU only), ``"numpy"`` (CPU only),
     ``"torch"``, or ``"auto"`` = C on CPU unless ``compile`` (numpy, with a one-line
