@@ -859,6 +859,25 @@ def _as_sx_function(fn: casadi.Function) -> casadi.Function:
     return sx
 
 
+def _available_backend(backend: str) -> str:
+    """``backend``, or ``"numpy"`` for ``"auto"`` without a C compiler (with a one-line
+    notice); ``"c"`` without one raises ``CompilerNotFoundError``."""
+    if backend not in ("c", "auto"):
+        return backend
+    import octoolbox.compile as _compile
+    import octoolbox.native as native
+
+    if native.available():
+        return backend
+    if backend == "c":
+        raise _compile.CompilerNotFoundError(
+            "lower(fn, 'c') needs a C compiler (gcc, cc or clang) on the PATH; none "
+            "found. Use backend 'auto', 'numpy' or 'torch'."
+        )
+    native.notice("no C compiler found (gcc, cc, clang): lowered functions run numpy code")
+    return "numpy"
+
+
 def lower(fn: casadi.Function, backend: str = "numpy") -> BatchedFunction:
     """Lower a CasADi SX function to a batched numpy or torch callable.
 
@@ -906,18 +925,7 @@ def lower(fn: casadi.Function, backend: str = "numpy") -> BatchedFunction:
         )
     if not isinstance(fn, casadi.Function):
         raise TypeError(f"lower() expects a casadi.Function, got {type(fn).__name__}")
-    if backend in ("c", "auto"):
-        import octoolbox.compile as _compile
-        import octoolbox.native as native
-
-        if not native.available():
-            if backend == "c":
-                raise _compile.CompilerNotFoundError(
-                    "lower(fn, 'c') needs a C compiler (gcc, cc or clang) on the PATH; none "
-                    "found. Use backend 'auto', 'numpy' or 'torch'."
-                )
-            native.notice("no C compiler found (gcc, cc, clang): lowered functions run numpy code")
-            backend = "numpy"
+    backend = _available_backend(backend)
     try:
         key: tuple[str, str] | None = (
             hashlib.sha256(fn.serialize().encode()).hexdigest(),

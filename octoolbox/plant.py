@@ -176,36 +176,8 @@ class Plant:
         x = _symbols(x, "x")
         u = _symbols(u, "u", type(x))
         p = type(x).sym("p", 0) if p is None else _symbols(p, "p", type(x))
-        if params is None:
-            if p.numel() != 0:
-                raise ValueError(f"p has {p.numel()} entries, so params must give their values")
-            params = params_from_mapping({})
-        elif isinstance(params, PlantParams):
-            if positive or bounds:
-                raise ValueError(
-                    "positive and bounds apply to a dict of params; a PlantParams subclass "
-                    "declares its checks as the class attributes positive and bounds"
-                )
-        else:
-            params = params_from_mapping(
-                dict(params), f"{name.title()}Params", positive=positive, bounds=bounds
-            )
-        xdot = _expression(xdot, type(x))
-        if xdot.shape != (x.numel(), 1) and xdot.shape != (1, x.numel()):
-            raise ValueError(f"xdot must have {x.numel()} entries like x; got shape {xdot.shape}")
-        free = _free_symbols(xdot, [x, u, p])
-        if free:
-            raise ValueError(
-                f"xdot depends on {', '.join(free)}, which are not in x, u or p; pass every "
-                "symbol of the model as a state, an input or a parameter"
-            )
-        try:
-            f = ca.Function(name, [x, u, p], [ca.vec(xdot)], ["x", "u", "p"], ["xdot"])
-        except RuntimeError as exc:
-            detail = str(exc).strip().splitlines()[-1]
-            raise ValueError(
-                f"cannot build the plant {name!r} from x, u, p, xdot: {detail}"
-            ) from None
+        params = _params_record(params, p, name, positive, bounds)
+        f = _dynamics_function(name, x, u, p, xdot)
         return cls(
             f,
             params,
@@ -463,6 +435,47 @@ def jacobian_of(fn: ca.Function, name_x: str, name_u: str, keep_value: bool = Fa
         outs.insert(0, out)
         names.insert(0, fn.name_out(0))
     return ca.Function(f"{fn.name()}_jac", [x, u, p], outs, ["x", "u", "p"], names)
+
+
+def _params_record(
+    params: PlantParams | Mapping[str, float] | None, p: ca.SX, name: str,
+    positive: Sequence[str], bounds: Mapping[str, tuple[float, float]] | None,
+) -> PlantParams:
+    """``from_expressions``' parameter record for the symbols ``p`` (see its docstring)."""
+    if params is None:
+        if p.numel() != 0:
+            raise ValueError(f"p has {p.numel()} entries, so params must give their values")
+        return params_from_mapping({})
+    if isinstance(params, PlantParams):
+        if positive or bounds:
+            raise ValueError(
+                "positive and bounds apply to a dict of params; a PlantParams subclass "
+                "declares its checks as the class attributes positive and bounds"
+            )
+        return params
+    return params_from_mapping(
+        dict(params), f"{name.title()}Params", positive=positive, bounds=bounds
+    )
+
+
+def _dynamics_function(name: str, x: ca.SX, u: ca.SX, p: ca.SX, xdot: Any) -> ca.Function:
+    """``f(x, u, p) -> xdot`` as a CasADi Function, ``xdot`` checked (size, free symbols)."""
+    xdot = _expression(xdot, type(x))
+    if xdot.shape != (x.numel(), 1) and xdot.shape != (1, x.numel()):
+        raise ValueError(f"xdot must have {x.numel()} entries like x; got shape {xdot.shape}")
+    free = _free_symbols(xdot, [x, u, p])
+    if free:
+        raise ValueError(
+            f"xdot depends on {', '.join(free)}, which are not in x, u or p; pass every "
+            "symbol of the model as a state, an input or a parameter"
+        )
+    try:
+        return ca.Function(name, [x, u, p], [ca.vec(xdot)], ["x", "u", "p"], ["xdot"])
+    except RuntimeError as exc:
+        detail = str(exc).strip().splitlines()[-1]
+        raise ValueError(
+            f"cannot build the plant {name!r} from x, u, p, xdot: {detail}"
+        ) from None
 
 
 def _symbols(value: Any, label: str, kind: type | None = None) -> Any:

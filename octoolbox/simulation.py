@@ -338,31 +338,11 @@ def simulate_batch(
     -------
     TrajectoryBatch
     """
-    X0 = np.asarray(x0, float)
-    if X0.ndim != 2 or X0.shape[1] != plant.nx:
-        raise ValueError(f"x0 must have shape (B, {plant.nx}); got shape {X0.shape}")
-    as_matrix(X0, "x0", X0.shape)
+    X0, P, T0, std, rngs = _batch_inputs(plant, x0, params, t0, noise_std, seeds)
     B = X0.shape[0]
     steps = _check_steps(steps)
     dt = check_positive(dt, "dt")
-    std = _noise_std(noise_std, plant.nu)
-    P = plant.p if params is None else np.asarray(params, float)
-    P = np.broadcast_to(P, (B, plant.np)) if P.ndim == 1 else P
-    as_matrix(P, "params", (B, plant.np))
-    T0 = np.broadcast_to(np.asarray(t0, float), (B,))
-    batched = bool(getattr(controller, "batched", False))
-    if not batched:
-        controllers = list(controller)
-        if len(controllers) != B:
-            raise ValueError(f"need {B} controllers (one per trial); got {len(controllers)}")
-        for c in controllers:
-            check_controller_dt(c, dt)
-    else:
-        check_controller_dt(controller, dt)
-    seeds = list(range(B)) if seeds is None else list(seeds)
-    if len(seeds) != B:
-        raise ValueError(f"seeds must have {B} entries; got {len(seeds)}")
-    rngs = [np.random.default_rng(s) for s in seeds]
+    controllers = _batch_controllers(controller, B, dt)
     step = plant.discretize(dt, method, substeps).batch("auto")
 
     X = np.full((B, steps + 1, plant.nx), np.nan)
@@ -377,24 +357,7 @@ def simulate_batch(
         if idx.size == 0:
             break
         xk = X[idx, k]
-        start = time.perf_counter()
-        if batched:
-            # The batch controller always sees all B trials (its experts stay aligned);
-            # finished trials get their last finite state.
-            full = X[:, k].copy()
-            dead = ~alive
-            if dead.any():
-                last = _last_finite(X, k)
-                full[dead] = last[dead]
-            u_all = np.asarray(controller(full, times[:, k]), float).reshape(B, plant.nu)
-            uk = u_all[idx]
-            solve[idx, k] = time.perf_counter() - start
-        else:
-            uk = np.empty((idx.size, plant.nu))
-            for j, i in enumerate(idx):
-                t_start = time.perf_counter()
-                uk[j] = np.asarray(controllers[i](xk[j].copy(), float(times[i, k])), float)
-                solve[i, k] = time.perf_counter() - t_start
+        uk = _batch_controls(controller, controllers, X, k, alive, times[:, k], solve, plant.nu)
         if std.any():
             uk = uk + std * np.stack([rngs[i].standard_normal(plant.nu) for i in idx])
         bad_u = ~np.all(np.isfinite(uk), axis=1)
@@ -413,6 +376,68 @@ def simulate_batch(
         if progress is not None:
             progress(1)
     return TrajectoryBatch(times, X, U, solve, ~alive, reasons.astype(str))
+
+
+def _batch_inputs(
+    plant: Plant, x0: Any, params: Any, t0: Any, noise_std: Any, seeds: Sequence[int] | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[np.random.Generator]]:
+    """``simulate_batch``'s checked ``X0 (B, nx)``, ``P (B, np)``, ``T0 (B,)``, noise std
+    ``(nu,)`` and one noise generator per trial."""
+    X0 = np.asarray(x0, float)
+    if X0.ndim != 2 or X0.shape[1] != plant.nx:
+        raise ValueError(f"x0 must have shape (B, {plant.nx}); got shape {X0.shape}")
+    as_matrix(X0, "x0", X0.shape)
+    B = X0.shape[0]
+    std = _noise_std(noise_std, plant.nu)
+    P = plant.p if params is None else np.asarray(params, float)
+    P = np.broadcast_to(P, (B, plant.np)) if P.ndim == 1 else P
+    as_matrix(P, "params", (B, plant.np))
+    T0 = np.broadcast_to(np.asarray(t0, float), (B,))
+    seeds = list(range(B)) if seeds is None else list(seeds)
+    if len(seeds) != B:
+        raise ValueError(f"seeds must have {B} entries; got {len(seeds)}")
+    return X0, P, T0, std, [np.random.default_rng(s) for s in seeds]
+
+
+def _batch_controllers(controller: Any, B: int, dt: float) -> list[Any] | None:
+    """The ``B`` per-trial controllers (``None`` for a batch controller), their ``dt`` checked."""
+    if getattr(controller, "batched", False):
+        check_controller_dt(controller, dt)
+        return None
+    controllers = list(controller)
+    if len(controllers) != B:
+        raise ValueError(f"need {B} controllers (one per trial); got {len(controllers)}")
+    for c in controllers:
+        check_controller_dt(c, dt)
+    return controllers
+
+
+def _batch_controls(
+    controller: Any, controllers: list[Any] | None, X: np.ndarray, k: int, alive: np.ndarray,
+    t: np.ndarray, solve: np.ndarray, nu: int,
+) -> np.ndarray:
+    """Controls ``(alive trials, nu)`` for the states ``X[:, k]`` at times ``t (B,)`` [s];
+    the wall time of each solve goes into ``solve[:, k]``."""
+    idx = np.flatnonzero(alive)
+    B = X.shape[0]
+    start = time.perf_counter()
+    if controllers is None:
+        # The batch controller always sees all B trials (its experts stay aligned);
+        # finished trials get their last finite state.
+        full = X[:, k].copy()
+        dead = ~alive
+        if dead.any():
+            last = _last_finite(X, k)
+            full[dead] = last[dead]
+        u_all = np.asarray(controller(full, t), float).reshape(B, nu)
+        solve[idx, k] = time.perf_counter() - start
+        return u_all[idx]
+    uk = np.empty((idx.size, nu))
+    for j, i in enumerate(idx):
+        t_start = time.perf_counter()
+        uk[j] = np.asarray(controllers[i](X[i, k].copy(), float(t[i])), float)
+        solve[i, k] = time.perf_counter() - t_start
+    return uk
 
 
 def _last_finite(X: np.ndarray, k: int) -> np.ndarray:
