@@ -32,7 +32,7 @@ Both presets:
   expert's corrections; PI-Net trains with ``K = 100`` samples and one planning iteration.
 - ``TrainConfig.batch_size``: 512 samples (PI-Net 64, its rollouts being ``B K`` rows;
   recurrent policies 16 episodes).
-- ``ExpertConfig``: the task's expert (``EXPERT_FOR_TASK``) with ``H = 20``.
+- ``ExpertConfig``: the task's expert (``Task.expert``, :mod:`octoolbox.experts`) with ``H = 20``.
 
 Everything else (policy sizes, validation) is the protocol's. The measurements behind the
 ``quick`` settings are in ``docs/reproduction.md`` (*What differs from the protocol*).
