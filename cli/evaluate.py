@@ -30,10 +30,12 @@ import click
 @click.option("--trials", type=click.IntRange(min=1), default=128, show_default=True)
 @click.option("--sweep", default=None, metavar="NAME=START:STOP:STEP",
               help="Success rate over a parameter range, e.g. mass=1.0:1.5:0.05.")
-@click.option("--K", "samples", type=click.IntRange(min=1), default=None,
-              help="PI-Net rollouts at test time.")
-@click.option("--U", "iterations", type=click.IntRange(min=1), default=None,
-              help="PI-Net iterations at test time.")
+@click.option("--samples", "--K", "samples", type=click.IntRange(min=1), default=None,
+              help="PI-Net's sampled rollouts per planning iteration at test time (the "
+                   "paper's K).")
+@click.option("--iterations", "--U", "iterations", type=click.IntRange(min=1), default=None,
+              help="PI-Net's planning iterations per control step at test time (the paper's "
+                   "U).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None)
 @click.option("--json", "as_json", is_flag=True, help="Print evaluation.json's content.")
@@ -43,7 +45,7 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
     from learn.runfiles import write_json
     from learn.sources import evaluate_source, expert_source, run_source
-    from octoolbox.perturbations import PROTOCOL_PERTURBATIONS, parse_perturbations, parse_sweep
+    from octoolbox.perturbations import parse_perturbations, parse_sweep
     from octoolbox.tasks import task_names
 
     if expert == bool(run_dirs) or len(run_dirs) > 1:
@@ -66,9 +68,9 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
             raise click.UsageError(str(exc)) from None
         out = out or run_dirs[0]
     try:
-        specs = perturb or ",".join(PROTOCOL_PERTURBATIONS[task.plant.name])
-        perturbations = parse_perturbations(specs, task.plant)
-        sweep_spec = parse_sweep(sweep, task.plant) if sweep else None
+        specs = perturb or ",".join(task.protocol_perturbations)
+        perturbations = parse_perturbations(specs, task)
+        sweep_spec = parse_sweep(sweep, task) if sweep else None
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="'--perturb' / '--sweep'") from None
     log = None if quiet else (lambda line: click.echo(line, err=True))

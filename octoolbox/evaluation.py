@@ -4,16 +4,19 @@ Every trial has its own seed (derived from the evaluation seed), its own
 initial state from the task's distribution and, under ``x0+R``, its own
 offset, so the same call gives the same numbers. Trials run as one batch:
 a batch controller is stepped once per time step for all trials; otherwise
-one controller per trial is built by a factory.
+one controller per trial is built by a factory. :func:`evaluate_mppi` runs the MPPI
+expert's trials as one batch of experts (it imports torch; the rest of the module does not).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any
 
 import numpy as np
 
+from octoolbox.errors import check_int
 from octoolbox.perturbations import Perturbation
 from octoolbox.simulation import TrajectoryBatch, simulate_batch
 from octoolbox.tasks import Task
@@ -23,9 +26,11 @@ from octoolbox.tasks import Task
 class CellResult:
     """One cell of a results table.
 
-    ``success_rate`` is in percent; ``cost_mean``/``cost_std`` are over the
-    successful trials only (NaN when none succeeded); ``costs`` per trial
-    (``inf`` for a diverged one).
+    ``success_rate`` is the fraction of successful trials in [0, 1] (:attr:`success_percent`
+    for printing); ``cost_mean``/``cost_std`` are over the successful trials only (NaN when
+    none succeeded); ``costs`` per trial (``inf`` for a diverged one). The JSON form
+    (:meth:`as_dict`, the committed ``evaluation.json`` files) keeps ``success_rate`` in
+    percent, as it always had; :meth:`from_dict` converts back.
     """
 
     label: str
@@ -36,9 +41,15 @@ class CellResult:
     cost_std: float
     costs: tuple[float, ...]
 
+    @property
+    def success_percent(self) -> float:
+        """``success_rate`` in percent (for printing)."""
+        return 100.0 * self.success_rate
+
     def as_dict(self) -> dict[str, Any]:
-        """Plain types (JSON): non-finite numbers as None."""
+        """Plain types (JSON): non-finite numbers as None, ``success_rate`` in percent."""
         d = dataclasses.asdict(self)
+        d["success_rate"] = self.success_percent
         d["costs"] = [c if np.isfinite(c) else None for c in self.costs]
         for k in ("cost_mean", "cost_std"):
             d[k] = None if not np.isfinite(d[k]) else d[k]
@@ -46,10 +57,15 @@ class CellResult:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> CellResult:
-        """The inverse of :meth:`as_dict` (None: ``inf`` for a cost, NaN for a statistic)."""
+        """The inverse of :meth:`as_dict` (None: ``inf`` for a cost, NaN for a statistic).
+
+        The fraction is ``successes / trials`` (exactly what :func:`summarize` computes, so a
+        cell read back writes the same percent again).
+        """
+        trials, successes = int(d["trials"]), int(d["successes"])
         return cls(
-            label=d["label"], trials=int(d["trials"]), successes=int(d["successes"]),
-            success_rate=float(d["success_rate"]),
+            label=d["label"], trials=trials, successes=successes,
+            success_rate=successes / trials,
             cost_mean=np.nan if d["cost_mean"] is None else float(d["cost_mean"]),
             cost_std=np.nan if d["cost_std"] is None else float(d["cost_std"]),
             costs=tuple(np.inf if c is None else float(c) for c in d["costs"]),
@@ -79,12 +95,14 @@ def trial_initial_states(
 
 def offset_initial_states(X0: np.ndarray, perturbation: Perturbation,
                           rng: np.random.Generator) -> np.ndarray:
-    """``X0 (n, nx)`` with the positions moved by ``perturbation``'s ``x0`` offsets (drawn from
-    ``rng``; a copy), or ``X0`` itself when it has none."""
+    """``X0 (n, nx)`` with the positions (the states ``perturbation.positions``) moved by
+    ``perturbation``'s ``x0`` offsets (drawn from ``rng``; a copy), or ``X0`` itself when it
+    has none."""
     if perturbation.x0_offset <= 0:
         return X0
     X0 = np.array(X0, float)
-    X0[:, :3] += position_offsets(len(X0), perturbation.x0_offset, rng, perturbation.x0_axes)
+    offsets = position_offsets(len(X0), perturbation.x0_offset, rng, perturbation.x0_axes)
+    X0[:, list(perturbation.positions)] += offsets
     return X0
 
 
@@ -114,7 +132,7 @@ def summarize(label: str, costs: Any, threshold: float) -> CellResult:
         label=label,
         trials=int(costs.size),
         successes=int(ok.sum()),
-        success_rate=float(100.0 * ok.mean()),
+        success_rate=float(ok.mean()),
         cost_mean=float(good.mean()) if good.size else float("nan"),
         cost_std=float(good.std()) if good.size else float("nan"),
         costs=tuple(float(c) for c in costs),
@@ -197,3 +215,81 @@ def evaluate(
     """Run :func:`run_trials` and summarize it with the task's metric and threshold."""
     batch = run_trials(task, controller, perturbation, trials, seed, steps, progress)
     return score(task, batch, perturbation.label if perturbation else "baseline")
+
+
+def evaluate_mppi(
+    task: Any,
+    trials: int = 128,
+    seed: int = 0,
+    params: dict[str, float] | None = None,
+    noise_std: Any = 0.0,
+    mppi: Any = None,
+    threads: int | None = 1,
+    **expert_kwargs: Any,
+) -> dict[str, Any]:
+    """Protocol trials of the MPPI expert, all run as one batch of experts.
+
+    A thin wrapper of :func:`run_trials` and :func:`score` (needs torch): trial ``i``
+    has the initial state, control noise and seed of any other controller's trial ``i``, and expert
+    ``i`` is seeded with that trial seed.
+
+    Parameters
+    ----------
+    task : Task
+    trials : int
+        Number of trials (one expert each).
+    seed : int
+        The evaluation seed (see :func:`octoolbox.evaluation.trial_seeds`).
+    params : dict, optional
+        Parameter values of the simulated plant only (e.g. ``{"cart_mass": 1.2}``);
+        the expert keeps the nominal model.
+    noise_std : float or array_like (nu,)
+        Std of the noise added to every applied control [input units].
+    mppi : MPPI, optional
+        A ready expert with ``batch == trials``; default
+        :func:`~octoolbox.experts.mppi_expert`.
+    threads : int or None
+        torch intra-op threads during the run (restored after); ``None`` leaves them.
+    **expert_kwargs
+        Passed to :func:`~octoolbox.experts.mppi_expert`.
+
+    Returns
+    -------
+    dict
+        ``success_rate`` (fraction), ``cost_mean`` and ``cost_std`` over successful
+        trials (NaN if none), ``costs (trials,)`` (``inf`` if diverged),
+        ``success (trials,)``, ``failures`` (expert calls with all-infinite costs),
+        ``seconds``, ``batch``, and ``cell`` (the :class:`~octoolbox.evaluation.CellResult`).
+    """
+    from octoolbox.controllers.mppi import torch_threads
+    from octoolbox.experts import mppi_expert
+
+    trials = check_int(trials, "trials", 1)
+    if mppi is None:
+        mppi = mppi_expert(task, batch=trials, **expert_kwargs)
+    elif mppi.batch != trials:
+        raise ValueError(f"mppi has batch={mppi.batch}; need {trials} (one per trial)")
+    parts = [f"{k}={v}" for k, v in (params or {}).items()]
+    if np.any(np.asarray(noise_std) != 0):
+        parts.append(f"sigma+{noise_std}")
+    perturbation = Perturbation(
+        ",".join(parts) or "baseline", params=dict(params or {}), noise_std=noise_std
+    )
+    ctrl = mppi.controller(task.reference if task.cost.nr else None)
+    start = time.perf_counter()
+    with torch_threads(threads):
+        batch = run_trials(task, ctrl, perturbation, trials, seed)
+    seconds = time.perf_counter() - start
+    cell = score(task, batch, perturbation.label)
+    costs = np.asarray(cell.costs)
+    return {
+        "success_rate": cell.success_rate,
+        "cost_mean": cell.cost_mean,
+        "cost_std": cell.cost_std,
+        "costs": costs,
+        "success": np.array([task.success(c) for c in costs], bool),
+        "failures": int(mppi.failures),
+        "seconds": seconds,
+        "batch": batch,
+        "cell": cell,
+    }

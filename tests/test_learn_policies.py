@@ -10,7 +10,7 @@ from learn.controllers import PolicyController
 from learn.policies import POLICY_NAMES, PolicyConfig, PolicySpec, build_policy, load_policy
 from learn.policies.pinet import PINet, _Rollout
 from octoolbox.controllers import shift_and_pad
-from octoolbox.controllers.mppi import mppi_iteration, mppi_update
+from octoolbox.controllers.path_integral import mppi_iteration, mppi_update
 
 SPEC = PolicySpec(nx=4, nu=1, horizon=20, u_min=(-20.0,), u_max=(20.0,))
 QUAD_SPEC = PolicySpec(nx=12, nu=4, horizon=20, u_min=(0.0,) * 4, u_max=(4.905,) * 4)
@@ -104,7 +104,7 @@ def test_pinet_update_is_the_toolbox_mppi_update():
         for e in eps:
             ref = mppi_iteration(
                 net.dynamics, lambda h, v: net.stage_cost(net.dynamics(h, v), v),
-                net.abstract_state(xn), ref, e, lambda_=0.5,
+                net.abstract_state(xn), ref, e, temperature=0.5,
             )
         S = net.path_costs(net.abstract_state(xn), Un[:, None] + eps[0])
         one = mppi_update(Un, eps[0], S, 0.5)

@@ -1,5 +1,11 @@
 """Controllers: LQR, iLQG, MPPI and the receding-horizon MPC shell.
 
+One job per module: ``base`` (the ``Plan`` result and the MPC shell), ``lqr``, ``ilqg``
+(its box QP's symbolic linear algebra in ``boxqp``), ``mppi`` (the controller and its batch
+shell; its pure sampling and update maths in ``path_integral``). The protocol's expert
+settings are in :mod:`octoolbox.experts`, the MPPI evaluation driver in
+:mod:`octoolbox.evaluation`.
+
 Submodules are imported on first use, so ``import octoolbox.controllers``
 stays light and never imports torch; ``dir()``, ``help()`` and tab completion
 still list every controller (MPPI's names only where torch is installed, since
@@ -12,7 +18,14 @@ import importlib
 import importlib.util
 from typing import Any
 
-from octoolbox.controllers.base import MPC, Plan, SequenceController, shift_and_pad
+from octoolbox.controllers.base import (
+    MPC,
+    Plan,
+    PlanStatus,
+    RecedingHorizon,
+    SequenceController,
+    shift_and_pad,
+)
 
 _LAZY = {
     "LQR": "octoolbox.controllers.lqr",
@@ -21,8 +34,7 @@ _LAZY = {
     "MPPI": "octoolbox.controllers.mppi",
     "MPPIConfig": "octoolbox.controllers.mppi",
     "MPPIBatchController": "octoolbox.controllers.mppi",
-    "mppi_expert": "octoolbox.controllers.mppi",
-    "mppi_update": "octoolbox.controllers.mppi",
+    "mppi_update": "octoolbox.controllers.path_integral",
 }
 
 
@@ -33,7 +45,7 @@ def __getattr__(name: str) -> Any:
 
 
 # Lazy submodules that need a package beyond the core install.
-_REQUIRES = {"octoolbox.controllers.mppi": "torch"}
+_REQUIRES = {"octoolbox.controllers.mppi": "torch", "octoolbox.controllers.path_integral": "torch"}
 
 
 def _available(module: str) -> bool:
@@ -44,6 +56,8 @@ def _available(module: str) -> bool:
 __all__ = [
     "MPC",
     "Plan",
+    "PlanStatus",
+    "RecedingHorizon",
     "SequenceController",
     "shift_and_pad",
     *(name for name, module in _LAZY.items() if _available(module)),
