@@ -14,7 +14,7 @@ export OMP_NUM_THREADS ?= 1
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,learn,envs]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,learn,envs,cluster]"
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -32,7 +32,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 $(BENCH_STAMP): $(STAMP)
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,learn,envs,bench]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,learn,envs,cluster,bench]"
 	touch $(BENCH_STAMP)
 
 bench: $(BENCH_STAMP)
@@ -45,7 +45,7 @@ bench: $(BENCH_STAMP)
 
 # The API reference and the gallery need every optional module: torch (learn), gymnasium (envs).
 $(DOCS_STAMP): $(STAMP)
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,docs,learn,envs]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,docs,learn,envs,cluster]"
 	touch $(DOCS_STAMP)
 
 # HTML site in docs/_build/html; runs every example (sphinx-gallery); any warning fails.
