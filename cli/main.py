@@ -23,9 +23,17 @@ def set_threads(threads: int) -> None:
         sys.modules["torch"].set_num_threads(threads)
 
 
+class OneLineUsageError(click.ClickException):
+    """A usage error printed as one ``Error:`` line without the usage text (exit status 2)."""
+
+    exit_code = 2
+
+
 class _Group(click.Group):
     """Turns a damaged run file, or a command that needs PyTorch where it is missing, into a
-    one-line error (exit 1), no traceback."""
+    one-line error (exit 1), and a cluster that cannot be used (``learn.cluster.ClusterError``:
+    Ray missing, a bad or unreachable ``--ray`` address, a relative ``--out``) into a one-line
+    error with exit 2; no traceback."""
 
     def invoke(self, ctx: click.Context):
         from octoolbox.errors import LEARN_INSTALL, is_missing_torch
@@ -38,6 +46,9 @@ class _Group(click.Group):
             runfiles = sys.modules.get("learn.runfiles")
             if runfiles is not None and isinstance(exc, runfiles.RunFileError):
                 raise click.ClickException(str(exc)) from None
+            cluster = sys.modules.get("learn.cluster")
+            if cluster is not None and isinstance(exc, cluster.ClusterError):
+                raise OneLineUsageError(str(exc)) from None
             if is_missing_torch(exc):
                 name = ctx.invoked_subcommand or "this command"
                 raise click.ClickException(
