@@ -19,22 +19,65 @@ from learn.names import ALGORITHMS as ALGOS
 from learn.names import PLANTS, PRESETS
 from learn.names import POLICY_NAMES as POLICIES
 
+# The options that name a run; `octool tune` uses the same ones (with `run_options`).
+RUN_OPTIONS = (
+    click.option("--plant", "plant", type=click.Choice(PLANTS), default="cartpole",
+                 show_default=True),
+    click.option("--task", "task", default=None,
+                 help="swingup (cartpole); circle or fig8 (quad). Default: the plant's first."),
+    click.option("--policy", type=click.Choice(POLICIES), required=True, help="Policy to train."),
+    click.option("--algo", type=click.Choice(ALGOS), default=None,
+                 help="Default: mpc-dagger for sequence policies, dagger for rnn/fnn."),
+    click.option("--preset", type=click.Choice(PRESETS), default="quick",
+                 show_default=True, help="quick: CPU-sized; paper: the protocol (GPU)."),
+    click.option("--iterations", type=click.IntRange(min=1), default=None,
+                 help="DAgger iterations (beta schedule resampled)."),
+    click.option("--epochs", type=click.IntRange(min=1), default=None,
+                 help="Training epochs per iteration."),
+    click.option("--episodes", type=click.IntRange(min=1), default=None,
+                 help="Training episodes per iteration (one batch)."),
+)
+
+
+def run_options(command):
+    """Decorate ``command`` with :data:`RUN_OPTIONS`."""
+    for option in reversed(RUN_OPTIONS):
+        command = option(command)
+    return command
+
+
+def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, preset: str,
+                **overrides):
+    """The :class:`learn.dagger.RunConfig` of the options, or a click usage error.
+
+    ``overrides`` are :func:`learn.presets.resolve`'s keywords (``None``: the preset's).
+    """
+    from learn.dagger import check_combination, default_algorithm
+    from learn.presets import resolve
+    from octoolbox.tasks import task_names
+
+    names = task_names(plant)
+    task = task or names[0]
+    if task not in names:
+        raise click.BadParameter(
+            f"{task!r} is not a task of {plant!r}; allowed: {', '.join(names)}",
+            param_hint="'--task'",
+        )
+    algo = algo or default_algorithm(policy)
+    try:
+        check_combination(policy, algo)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    for flag, key in (("--samples (PI-Net's K)", "samples"), ("--rollout-dtype", "rollout_dtype"),
+                      ("--planner-noise", "planner_noise_std"),
+                      ("--planner-temperature", "planner_temperature")):
+        if overrides.get(key) is not None and policy != "pinet":
+            raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
+    return resolve(plant, task, policy, algo, preset, **overrides)
+
 
 @click.command("imitate", context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--plant", "plant", type=click.Choice(PLANTS), default="cartpole", show_default=True)
-@click.option("--task", "task", default=None,
-              help="swingup (cartpole); circle or fig8 (quad). Default: the plant's first.")
-@click.option("--policy", type=click.Choice(POLICIES), required=True, help="Policy to train.")
-@click.option("--algo", type=click.Choice(ALGOS), default=None,
-              help="Default: mpc-dagger for sequence policies, dagger for rnn/fnn.")
-@click.option("--preset", type=click.Choice(PRESETS), default="quick",
-              show_default=True, help="quick: CPU-sized; paper: the protocol (GPU).")
-@click.option("--iterations", type=click.IntRange(min=1), default=None,
-              help="DAgger iterations (beta schedule resampled).")
-@click.option("--epochs", type=click.IntRange(min=1), default=None,
-              help="Training epochs per iteration.")
-@click.option("--episodes", type=click.IntRange(min=1), default=None,
-              help="Training episodes per iteration (one batch).")
+@run_options
 @click.option("--samples", type=click.IntRange(min=1), default=None,
               help="PI-Net's training rollouts K (pinet only).")
 @click.option("--rollout-dtype", "rollout_dtype", type=click.Choice(["float32", "bfloat16"]),
@@ -67,38 +110,18 @@ def imitate(
     device: str, seed: int, out: str, resume: bool, quiet: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
-    from learn.dagger import RunDirError, check_combination, default_algorithm, run
-    from learn.presets import resolve
-    from octoolbox.tasks import task_names
+    from learn.dagger import RunDirError, run
 
-    names = task_names(plant)
-    task = task or names[0]
-    if task not in names:
-        raise click.BadParameter(
-            f"{task!r} is not a task of {plant!r}; allowed: {', '.join(names)}",
-            param_hint="'--task'",
-        )
-    algo = algo or default_algorithm(policy)
-    try:
-        check_combination(policy, algo)
-    except ValueError as exc:
-        raise click.UsageError(str(exc)) from None
-    for flag, value in (("--samples (PI-Net's K)", samples), ("--rollout-dtype", rollout_dtype),
-                        ("--planner-noise", planner_noise),
-                        ("--planner-temperature", planner_temperature)):
-        if value is not None and policy != "pinet":
-            raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
     if device == "cuda":
         import torch
 
         if not torch.cuda.is_available():
             raise click.UsageError("--device cuda: no CUDA device is available to torch")
-    config = resolve(plant, task, policy, algo, preset, iterations=iterations, epochs=epochs,
-                     episodes=episodes, samples=samples, collect_noise_std=collect_noise,
-                     collect_x0_offset=collect_x0_offset,
-                     rollout_dtype=rollout_dtype, planner_noise_std=planner_noise,
-                     planner_temperature=planner_temperature,
-                     seed=seed, device=device)
+    config = resolve_run(plant, task, policy, algo, preset, iterations=iterations,
+                         epochs=epochs, episodes=episodes, samples=samples,
+                         collect_noise_std=collect_noise, collect_x0_offset=collect_x0_offset,
+                         rollout_dtype=rollout_dtype, planner_noise_std=planner_noise,
+                         planner_temperature=planner_temperature, seed=seed, device=device)
     start = time.perf_counter()
     try:
         result = run(config, out, resume=resume, progress=not quiet)

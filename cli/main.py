@@ -23,12 +23,6 @@ def set_threads(threads: int) -> None:
         sys.modules["torch"].set_num_threads(threads)
 
 
-class OneLineUsageError(click.ClickException):
-    """A usage error printed as one ``Error:`` line without the usage text (exit status 2)."""
-
-    exit_code = 2
-
-
 class _Group(click.Group):
     """Turns a damaged run file, or a command that needs PyTorch where it is missing, into a
     one-line error (exit 1), and a cluster that cannot be used (``learn.cluster.ClusterError``:
@@ -48,7 +42,7 @@ class _Group(click.Group):
                 raise click.ClickException(str(exc)) from None
             cluster = sys.modules.get("learn.cluster")
             if cluster is not None and isinstance(exc, cluster.ClusterError):
-                raise OneLineUsageError(str(exc)) from None
+                raise click.UsageError(str(exc)) from None  # no context: one line
             if is_missing_torch(exc):
                 name = ctx.invoked_subcommand or "this command"
                 raise click.ClickException(
@@ -94,12 +88,14 @@ def _register() -> None:
     from cli.imitate import imitate
     from cli.report import report
     from cli.reproduce import reproduce
+    from cli.tune import tune
 
     main.add_command(expert)
     main.add_command(imitate)
     main.add_command(evaluate_command, "evaluate")
     main.add_command(report)
     main.add_command(reproduce)
+    main.add_command(tune)
 
 
 _register()

@@ -185,7 +185,7 @@ def connect(
             f"apply to --ray local only"
         )
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no reports to the Ray project
-    ray = _import_ray()
+    ray = import_ray()
     if ray.is_initialized():
         raise ClusterError("this process is already connected to a Ray cluster; close it first")
     options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": log_to_driver,
@@ -226,8 +226,8 @@ def node_name() -> str:
     return socket.gethostname()
 
 
-# ============================================================================ helpers
-def _import_ray() -> Any:
+def import_ray() -> Any:
+    """The ``ray`` module, or :class:`ClusterError` naming the extra that installs it."""
     try:
         import ray
     except ImportError as exc:
@@ -237,6 +237,7 @@ def _import_ray() -> Any:
     return ray
 
 
+# ============================================================================ helpers
 def _auto_address() -> str:
     """The GCS address ``ray.init(address="auto")`` would use, as ``HOST:PORT``."""
     from ray._private.services import canonicalize_bootstrap_address_or_die

@@ -77,6 +77,7 @@ def test_relative_out_needs_a_local_cluster(tmp_path, monkeypatch):
         check_out_dir("head:6379", "/shared")
 
 
+@pytest.mark.slow
 def test_local_cluster_runs_tasks_on_loopback_and_stops():
     import ray
 
