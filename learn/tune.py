@@ -12,7 +12,7 @@ A search space names fields of :class:`learn.dagger.RunConfig` by section and fi
   needs ``0 < LOW``), ``randint:LOW:HIGH`` (integer fields; both ends included),
   ``choice:A,B,...`` (any field; ``none`` for an optional one).
 
-Every trial is an ordinary ``octool imitate`` run directory, ``OUT/trials/<trial id>/``
+Every trial is an ordinary ``octool imitate`` run directory, ``OUT/trials/<number>/``
 (``octool evaluate --run`` works on it), trained by :func:`learn.dagger.run` with the base
 configuration and the trial's sampled values. After each DAgger iteration the trial reports
 the iteration's validation success rate (a fraction, ``metrics.jsonl``'s ``val_success``) to
@@ -261,7 +261,8 @@ def search(
     for result in grid:
         trial_id = (result.metrics or {}).get("trial_id") or _trial_id(result.path)
         error = None if result.error is None else first_line(result.error)
-        trials.append({"trial": trial_id, "params": dict(result.config), "error": error})
+        trials.append({"trial": trial_name(trial_id), "params": dict(result.config),
+                       "error": error})
     summary = summarize(out, trials)
     write_json(out / "tune.json", summary)
     return summary
@@ -334,7 +335,7 @@ def _trial(params: dict[str, Any], *, base: dict[str, Any], root: str,
         sys.path.insert(0, module_path)
         for name in modules:
             importlib.import_module(name)
-    run_dir = Path(root) / "trials" / tune.get_context().get_trial_id()
+    run_dir = Path(root) / "trials" / trial_name(tune.get_context().get_trial_id())
     metrics_path = run_dir / "metrics.jsonl"
 
     def report(row: dict[str, Any]) -> None:
@@ -450,6 +451,15 @@ def _short(value: Any) -> str:
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
+def trial_name(trial_id: str) -> str:
+    """A trial's name and run directory: its sample number in Tune's id (``abcde_00003`` ->
+    ``00003``). The same search (same seed) samples the same values under the same number,
+    so a search started again from scratch (its driver killed before Tune saved any state)
+    finds and resumes its earlier runs."""
+    match = re.search(r"_(\d{5,})$", trial_id)
+    return match.group(1) if match else trial_id
+
+
 def _trial_id(path: str) -> str:
     """The trial id (``abcde_00000``) in a Tune trial directory's name."""
     match = re.search(r"_([0-9a-f]{5}_\d{5})", Path(path).name)
@@ -478,13 +488,13 @@ def _progress(log: Callable[[str], None]) -> Any:
 
     class Progress(Callback):
         def on_trial_result(self, iteration, trials, trial, result, **info):
-            log(f"trial {trial.trial_id}: iteration {result[TIME_ATTR]}, validation success "
-                f"{result[METRIC]:.1%}")
+            log(f"trial {trial_name(trial.trial_id)}: iteration {result[TIME_ATTR]}, "
+                f"validation success {result[METRIC]:.1%}")
 
         def on_trial_complete(self, iteration, trials, trial, **info):
-            log(f"trial {trial.trial_id} finished")
+            log(f"trial {trial_name(trial.trial_id)} finished")
 
         def on_trial_error(self, iteration, trials, trial, **info):
-            log(f"trial {trial.trial_id} failed (Tune retries it up to twice)")
+            log(f"trial {trial_name(trial.trial_id)} failed (Tune retries it up to twice)")
 
     return Progress()

@@ -1,13 +1,18 @@
 """``octool tune``: the search space's errors, and a two-trial search on a local Ray cluster.
 
-The search runs smoke-sized imitation runs (2 DAgger iterations of 2 episodes, 1 epoch, 2
+The search runs smoke-sized imitation runs (3 DAgger iterations of 2 episodes, 1 epoch, 2
 validation episodes) on ``--ray local`` (this machine's 2 CPUs, 127.0.0.1 only).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -17,7 +22,7 @@ from cli.main import main
 from learn.presets import resolve
 from learn.tune import Dimension, SpaceError, parse_space
 
-SMOKE = ["--iterations", "2", "--episodes", "2", "--epochs", "1"]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -104,18 +109,45 @@ def test_cli_errors_are_one_line_with_exit_2(args, message):
     assert len(errors) == 1 and message in errors[0], result.output
 
 
+def run_rows(run_dir: Path) -> list[dict]:
+    path = run_dir / "metrics.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def start_and_kill_after_one_iteration(args: list[str], out: Path) -> dict[Path, list[dict]]:
+    """Run ``octool ARGS`` in its own process group; kill the group (the driver and the Ray
+    processes it started) once a trial has committed an iteration; the rows committed then."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not any(run_rows(d) for d in out.glob("trials/*")):
+            assert proc.poll() is None, "the search ended before it was killed"
+            assert time.monotonic() < deadline, "no iteration committed within 300 s"
+            time.sleep(0.5)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    return {d: run_rows(d) for d in out.glob("trials/*")}
+
+
 @pytest.mark.slow
 def test_search_writes_ordinary_runs_with_the_sampled_values_and_resumes(tmp_path):
     out = tmp_path / "search"
-    args = ["tune", "--policy", "fnn", *SMOKE, "--samples", "2", "--ray", "local",
+    args = ["tune", "--policy", "fnn", "--iterations", "3", "--episodes", "2", "--epochs", "1",
+            "--samples", "2", "--grace-period", "3", "--ray", "local",
             "--space", "train.lr=loguniform:1e-4:1e-2", "--space", "policy.hidden=randint:8:32",
             "--space", "dagger.val_episodes=choice:2", "--out", str(out)]
+    # the driver is killed mid-search; the same command again finishes it
+    before = start_and_kill_after_one_iteration(args, out)
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     summary = json.loads((out / "tune.json").read_text())
-    assert len(summary["trials"]) == 2
+    assert [t["trial"] for t in summary["trials"]] == ["00000", "00001"]
 
-    base = resolve("cartpole", "swingup", "fnn", iterations=2, episodes=2, epochs=1).to_dict()
+    base = resolve("cartpole", "swingup", "fnn", iterations=3, episodes=2, epochs=1).to_dict()
     best = None
     for trial in summary["trials"]:
         run_dir = out / trial["run_dir"]
@@ -128,14 +160,17 @@ def test_search_writes_ordinary_runs_with_the_sampled_values_and_resumes(tmp_pat
             section, name = key.split(".")
             expected[section][name] = value
         assert config == expected  # the run is the base configuration with the sampled values
-        rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-        assert [r["iteration"] for r in rows] == [0, 1] and trial["iterations"] == 2
+        rows = run_rows(run_dir)
+        assert [r["iteration"] for r in rows] == [0, 1, 2] and trial["iterations"] == 3
+        # iterations committed before the kill were resumed from, not run again
+        assert rows[:len(before.get(run_dir, []))] == before.get(run_dir, [])
         assert (run_dir / "policy.pt").is_file() and (run_dir / "state.pt").is_file()
         assert trial["best_val_success"] == max(r["val_success"] for r in rows)
         assert trial["status"] == "finished" and trial["trial"] in result.output
         key = (trial["best_val_success"], -(trial["best_val_cost"] or float("inf")))
         if best is None or key > best[0]:
             best = (key, trial["trial"])
+    assert sum(map(len, before.values())) >= 1
     assert summary["best"]["trial"] == best[1]
     assert summary["best"]["config"] == json.loads(
         (out / summary["best"]["run_dir"] / "config.json").read_text())
@@ -148,15 +183,7 @@ def test_search_writes_ordinary_runs_with_the_sampled_values_and_resumes(tmp_pat
     assert result.exit_code == 0, result.output
     assert (run_dir / "evaluation.json").is_file()
 
-    # the same command again resumes: the finished trials are not run again
-    stamps = {p: p.stat().st_mtime_ns for p in out.glob("trials/*/state.pt")}
-    result = CliRunner().invoke(main, args)
-    assert result.exit_code == 0, result.output
-    assert "resuming the search" in result.output
-    assert json.loads((out / "tune.json").read_text())["trials"] == summary["trials"]
-    assert {p: p.stat().st_mtime_ns for p in out.glob("trials/*/state.pt")} == stamps
-
-    # another search in the same directory is refused
+    # another search in the same directory is refused (before Ray starts)
     other = [a.replace("1e-2", "1e-1") for a in args]
     result = CliRunner().invoke(main, other)
     assert result.exit_code == 2 and "holds a search with another space" in result.output
