@@ -273,20 +273,25 @@ def summarize(out: Path, trials: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
     ``trials``: ``{"trial", "params", "error"}`` per trial. Best validation success and
     iterations run come from each run's ``metrics.jsonl``; the best trial is the one with
-    the highest best validation success, then the lowest validation cost at it.
+    the highest best validation success, then the lowest validation cost at it. A trial's
+    status is ``"error"`` (Tune's error in ``"error"``), ``"stopped"`` (by ASHA, before its
+    configured iterations) or ``"finished"``.
     """
+    base = RunConfig.from_dict(read_json(out / "search.json")["base"])
     rows = []
     for trial in sorted(trials, key=lambda t: t["trial"]):
         run_dir = Path("trials") / trial["trial"]
         metrics = _metrics(out / run_dir)
         top = max(metrics, key=_rank, default=None)
+        planned = apply(base, trial["params"]).dagger.iterations
+        status = "error" if trial["error"] else "stopped" if len(metrics) < planned else "finished"
         rows.append({
             "trial": trial["trial"], "run_dir": str(run_dir), "params": trial["params"],
             "best_val_success": None if top is None else top["val_success"],
             "best_val_cost": None if top is None else top["val_cost"],
             "best_iteration": None if top is None else top["iteration"],
             "iterations": len(metrics),
-            "status": "error" if trial["error"] else "finished",
+            "status": status,
             "error": trial["error"],
         })
     scored = [r for r in rows if r["best_val_success"] is not None]
