@@ -13,12 +13,13 @@ A search space names fields of :class:`learn.dagger.RunConfig` by section and fi
   ``choice:A,B,...`` (any field; ``none`` for an optional one).
 
 Every trial is an ordinary ``octool imitate`` run directory, ``OUT/trials/<number>/``
-(``octool evaluate --run`` works on it), trained by :func:`learn.dagger.run` with the base
-configuration and the trial's sampled values. After each DAgger iteration the trial reports
-the iteration's validation success rate (a fraction, ``metrics.jsonl``'s ``val_success``) to
-Tune, whose ASHA scheduler stops the trials that trail at its milestones (time attribute:
-DAgger iterations completed; the first milestone after ``grace_period`` of them). Ray Tune's
-own experiment state is kept in ``OUT/tune/``; the search request in ``OUT/search.json``.
+(``octool evaluate OUT/trials/<number>`` works on it), trained by :func:`learn.dagger.run`
+with the base configuration and the trial's sampled values. After each DAgger iteration the
+trial reports the iteration's validation success rate (a fraction, ``metrics.jsonl``'s
+``val_success``) to Tune, whose ASHA scheduler stops the trials that trail at its milestones
+(time attribute: DAgger iterations completed; the first milestone at ``grace_period`` of
+them). Ray Tune's own experiment state is kept in ``OUT/tune/``; the search request in
+``OUT/search.json``.
 
 A rerun of the same search with the same ``OUT`` resumes: Tune restores its experiment,
 finished trials stay finished, and an unfinished or failed trial resumes its run directory
@@ -168,7 +169,7 @@ def search(
     modules: Sequence[str] = (),
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    """Run (or resume) the search on the connected Ray cluster; the summary of ``tune.json``.
+    """Run (or resume) the search on the Ray cluster ``address``; the summary (``tune.json``).
 
     Parameters
     ----------
