@@ -225,14 +225,13 @@ def search(
     request = {"base": base.to_dict(), "space": [d.text for d in dims], "samples": samples,
                "seed": seed, "grace_period": grace_period}
     _check_request(out, request)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "search.json", request)
-
     with connect(address) as cluster:
         log(f"Ray cluster ({address}): {cluster.nodes} node(s), {cluster.cpus:g} CPUs, "
             f"{cluster.gpus:g} GPUs; {samples} trials")
         if base.device == "cuda" and cluster.gpus < 1:
             raise ClusterError(f"--device cuda: the cluster at --ray {address} has no GPU")
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "search.json", request)  # once there is a cluster to run it
         resources = task_resources(base.device)
         trainable = tune.with_resources(  # with_parameters puts its values in Ray's store
             tune.with_parameters(_trial, base=base.to_dict(), root=str(out),

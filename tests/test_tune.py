@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -86,27 +85,24 @@ def test_randint_includes_both_ends():
     assert set(draws) == {2, 3, 4}
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.parametrize("args, message", [
-    (["--space", "train.rate=uniform:1:2", "--out", "o"], "train has no field 'rate'"),
-    (["--space", "train.lr=gauss:1:2", "--out", "o"], "unknown distribution 'gauss'"),
+    (["--space", "train.rate=uniform:1:2", "--out", "OUT"], "train has no field 'rate'"),
+    (["--space", "train.lr=gauss:1:2", "--out", "OUT"], "unknown distribution 'gauss'"),
     (["--space", "train.lr=uniform:1e-3:1e-2", "--ray", "auto", "--out", "rel/out"],
      "--out 'rel/out' is relative"),
-    (["--space", "train.lr=uniform:1e-3:1e-2", "--ray", "head:6379", "--out", "/o"],
+    (["--space", "train.lr=uniform:1e-3:1e-2", "--ray", "head:6379", "--out", "OUT"],
      "'head:6379' is not a cluster address"),
-    (["--space", "train.lr=uniform:1e-3:1e-2", "--ray", f"ray://127.0.0.1:{free_port()}",
-      "--out", "/tmp/octool-tune-unreachable"], "cannot reach the Ray cluster"),
+    # nothing listens on the loopback's port 1 (tcpmux, privileged)
+    (["--space", "train.lr=uniform:1e-3:1e-2", "--ray", "ray://127.0.0.1:1",
+      "--out", "OUT"], "cannot reach the Ray cluster at 127.0.0.1:1"),
 ])
-def test_cli_errors_are_one_line_with_exit_2(args, message):
+def test_cli_errors_are_one_line_with_exit_2(tmp_path, args, message):
+    args = [str(tmp_path / "out") if a == "OUT" else a for a in args]
     result = CliRunner().invoke(main, ["tune", "--policy", "fnn", *args])
     errors = [line for line in result.output.splitlines() if line.startswith("Error:")]
     assert result.exit_code == 2 and "Traceback" not in result.output, result.output
     assert len(errors) == 1 and message in errors[0], result.output
+    assert not (tmp_path / "out").exists()  # nothing written by a command that did not start
 
 
 def run_rows(run_dir: Path) -> list[dict]:
