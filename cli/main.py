@@ -25,7 +25,9 @@ def set_threads(threads: int) -> None:
 
 class _Group(click.Group):
     """Turns a damaged run file, or a command that needs PyTorch where it is missing, into a
-    one-line error (exit 1), no traceback."""
+    one-line error (exit 1), and a cluster that cannot be used (``learn.cluster.ClusterError``:
+    Ray missing, a bad or unreachable ``--ray`` address, a relative ``--out``) into a one-line
+    error with exit 2; no traceback."""
 
     def invoke(self, ctx: click.Context):
         from octoolbox.errors import LEARN_INSTALL, is_missing_torch
@@ -38,6 +40,9 @@ class _Group(click.Group):
             runfiles = sys.modules.get("learn.runfiles")
             if runfiles is not None and isinstance(exc, runfiles.RunFileError):
                 raise click.ClickException(str(exc)) from None
+            cluster = sys.modules.get("learn.cluster")
+            if cluster is not None and isinstance(exc, cluster.ClusterError):
+                raise click.UsageError(str(exc)) from None  # no context: one line
             if is_missing_torch(exc):
                 name = ctx.invoked_subcommand or "this command"
                 raise click.ClickException(
@@ -83,12 +88,14 @@ def _register() -> None:
     from cli.imitate import imitate
     from cli.report import report
     from cli.reproduce import reproduce
+    from cli.tune import tune
 
     main.add_command(expert)
     main.add_command(imitate)
     main.add_command(evaluate_command, "evaluate")
     main.add_command(report)
     main.add_command(reproduce)
+    main.add_command(tune)
 
 
 _register()
