@@ -1,9 +1,10 @@
 """Costs: exact CasADi derivatives against finite differences and hand-written formulas."""
 
+import casadi as ca
 import numpy as np
 import pytest
 
-from octoolbox.costs import QuadraticCost
+from octoolbox.costs import Cost, QuadraticCost
 from octoolbox.tasks import make_task
 
 RNG = np.random.default_rng(7)
@@ -34,6 +35,40 @@ def test_running_cost_gradients_and_hessians_match_finite_differences(task_name)
     np.testing.assert_allclose(luu, _fd_grad(lambda z: grad_u(x, z), u).T, atol=1e-5)
     np.testing.assert_allclose(lux, _fd_grad(lambda z: grad_u(z, u), x).T, atol=1e-5)
 
+
+
+def _nonquadratic_cost():
+    """A cost whose terminal Hessian is not constant (the tasks' may be quadratic)."""
+    x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 1)
+    return Cost.from_expressions(
+        x=x, u=u, running=ca.sin(x[0]) * u[0] ** 2 + x[1] * x[2],
+        terminal=ca.exp(0.3 * x[0]) * x[1] ** 2 + ca.cos(x[2]) * x[0] ** 3,
+    )
+
+
+@pytest.mark.parametrize("case", ["quad", "cartpole", "nonquadratic"])
+def test_terminal_cost_gradient_and_hessian_match_finite_differences(case):
+    if case == "nonquadratic":
+        cost = _nonquadratic_cost()
+        r = cost.default_reference
+    else:
+        task = make_task(case)
+        cost, r = task.cost, task.reference(1.3, 0)[0]
+    x = RNG.normal(size=cost.nx) * 0.5
+    d = cost.terminal_derivatives()
+    lf, lfx, lfxx = (np.asarray(v) for v in d(x, r))
+
+    def terminal(z):
+        return float(cost.terminal(z, r))
+
+    def gradient(z):
+        return np.asarray(d(z, r)[1]).ravel()
+
+    assert lf.item() == pytest.approx(terminal(x), rel=1e-12)
+    np.testing.assert_allclose(lfx.ravel(), _fd_grad(terminal, x), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(lfxx, _fd_grad(gradient, x).T, rtol=1e-6, atol=1e-5)
+    # the Hessian of a scalar is symmetric, and the non-quadratic one is not constant
+    np.testing.assert_allclose(lfxx, lfxx.T, atol=1e-12)
 
 def test_quadratic_cost_total_equals_formula_with_time_varying_reference():
     Q, R, Qf = np.diag([1.0, 2.0]), np.array([[0.5]]), np.diag([3.0, 4.0])

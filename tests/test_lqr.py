@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import casadi as ca
-import control
 import numpy as np
 import pytest
+import scipy.linalg
 
 from octoolbox import Plant
 from octoolbox.controllers.lqr import LQR
@@ -26,32 +26,85 @@ def cart_lqr(dt=CART_DT):
     return LQR(CartPole(), [1.0, 10.0, 0.1, 0.1], [0.01], np.zeros(4), [0.0], dt, angle_states=[1])
 
 
+def _fd_jacobians(fun, x, u, eps=1e-6):
+    """Central differences of ``fun(x, u)`` in ``x`` and in ``u``."""
+    def jac(g, z):
+        return np.stack([(g(z + eps * e) - g(z - eps * e)) / (2 * eps) for e in np.eye(z.size)],
+                        axis=1)
+    return jac(lambda z: fun(z, u), x), jac(lambda z: fun(x, z), u)
+
+
 @pytest.mark.parametrize("build", [quad_lqr, cart_lqr])
-def test_discrete_poles_inside_unit_circle(build):
+def test_discrete_gain_solves_the_riccati_equation_of_the_sampled_plant(build):
+    """K from scipy's DARE on finite differences of the RK4 step, computed here."""
     lqr = build()
-    assert lqr.stable and np.all(np.abs(lqr.closed_loop_poles) < 1)
-    A, B = lqr.system.A, lqr.system.B
-    np.testing.assert_allclose(
-        np.sort_complex(np.linalg.eigvals(A - B @ lqr.K)), np.sort_complex(lqr.closed_loop_poles)
-    )
+    dt = lqr.dt
+    model = lqr.plant.discretize(dt)
+    A, B = _fd_jacobians(model.step, lqr.x_eq, lqr.u_eq)
+    Q, R = _weights(lqr)
+    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    np.testing.assert_allclose(lqr.K, K, rtol=1e-5, atol=1e-6 * np.abs(K).max())
+    assert np.abs(np.linalg.eigvals(A - B @ K)).max() < 1  # the closed loop is stable
+    assert lqr.stable
 
 
-def test_continuous_design_matches_control_lqr():
+def test_continuous_gain_of_a_double_integrator_is_the_closed_form():
+    """``x'' = u`` with ``Q = diag(q1, q2)``, ``R = r``: the Riccati equation solved by hand
+    gives ``K = [sqrt(q1 / r), sqrt(q2 / r + 2 sqrt(q1 / r))]``."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    plant = Plant.from_expressions(x=x, u=u, xdot=ca.vertcat(x[1], u[0]))
+    q1, q2, r = 4.0, 0.5, 0.25
+    lqr = LQR(plant, [q1, q2], [r], np.zeros(2), np.zeros(1), dt=None)
+    K = np.array([[np.sqrt(q1 / r), np.sqrt(q2 / r + 2 * np.sqrt(q1 / r))]])
+    np.testing.assert_allclose(lqr.K, K, rtol=1e-10)
+    p2, p3 = np.sqrt(q1 * r), np.sqrt(r * (q2 + 2 * np.sqrt(q1 * r)))
+    np.testing.assert_allclose(lqr.P, [[p2 * p3 / r, p2], [p2, p3]], rtol=1e-10)
+    # closed loop s^2 + K2 s + K1: both roots in the left half-plane
+    np.testing.assert_allclose(np.sort_complex(lqr.closed_loop_poles),
+                               np.sort_complex(np.roots([1.0, K[0, 1], K[0, 0]])), rtol=1e-10)
+    assert np.all(lqr.closed_loop_poles.real < 0)
+
+
+def test_continuous_cartpole_gain_solves_the_riccati_equation():
+    """K from scipy's CARE on finite differences of the upright cart-pole's dynamics."""
     lqr = cart_lqr(dt=None)
-    A, B = lqr.system.A, lqr.system.B
-    K, _, _ = control.lqr(A, B, np.diag([1.0, 10.0, 0.1, 0.1]), np.array([[0.01]]))
-    np.testing.assert_allclose(lqr.K, K)
-    assert lqr.stable and np.all(lqr.closed_loop_poles.real < 0)
+    A, B = _fd_jacobians(lqr.plant.dynamics, lqr.x_eq, lqr.u_eq)
+    Q, R = _weights(lqr)
+    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    K = np.linalg.solve(R, B.T @ P)
+    np.testing.assert_allclose(lqr.K, K, rtol=1e-5)
+    assert np.linalg.eigvals(A).real.max() > 0  # upright is unstable open loop ...
+    assert np.linalg.eigvals(A - B @ K).real.max() < 0  # ... and stable closed loop
+    assert lqr.stable
+
+
+def _weights(lqr):
+    """The diagonal weights that quad_lqr / cart_lqr pass, as matrices."""
+    if lqr.plant.nx == 12:
+        return np.diag([10, 10, 10, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1]), 0.1 * np.eye(4)
+    return np.diag([1.0, 10.0, 0.1, 0.1]), np.array([[0.01]])
 
 
 def test_quad_converges_from_perturbed_hover():
     lqr = quad_lqr()
     x0 = hover_state((0.3, -0.2, 1.4))
     x0[3:6] = [0.1, -0.1, 0.2]
-    traj = simulate(lqr.plant, lqr, x0, int(10 / QUAD_DT), QUAD_DT)
+    outputs = []  # what LQR itself returns, before simulate clamps it to the rotor range
+
+    def recorded(x, t):
+        outputs.append(lqr(x, t))
+        return outputs[-1]
+
+    traj = simulate(lqr.plant, recorded, x0, int(10 / QUAD_DT), QUAD_DT)
     assert not traj.diverged
     np.testing.assert_allclose(traj.states[-1], hover_state(), atol=1e-3)
-    assert np.all(traj.inputs >= 0) and np.all(traj.inputs <= lqr.plant.u_max)
+    outputs = np.array(outputs)
+    assert np.all(outputs >= 0) and np.all(outputs <= lqr.plant.u_max)
+    # the bound is active: the linear law u_eq - K (x - x_eq) asks rotors for negative thrust
+    linear = lqr.u_eq - (traj.states[:-1] - lqr.x_eq) @ lqr.K.T
+    assert (linear < 0).any()
+    np.testing.assert_allclose(outputs, np.clip(linear, 0, lqr.plant.u_max), atol=1e-12)
 
 
 def test_cartpole_converges_from_perturbed_upright():

@@ -1,5 +1,7 @@
 """Plant models against independent truths: finite differences, physics, RK4 order."""
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -213,14 +215,63 @@ def test_user_defined_plant_from_expressions():
     assert no_params.np == 0
 
 
-def test_discrete_linearization_matches_rk4_jacobian():
-    plant = Quadcopter()
+def _hover_jacobians_by_hand(params):
+    """Continuous ``A, B`` of the quadcopter at hover, from its equations linearized by hand.
+
+    At zero attitude and rates with each rotor at ``m g / 4``: position rates are the
+    velocities, Euler-angle rates the body rates, tilting the total thrust ``m g`` gives
+    ``d vx / d pitch = g`` and ``d vy / d roll = -g``, each rotor adds ``1 / m`` to the vertical
+    acceleration, and the torques ``l (f2 - f4)``, ``l (f3 - f1)``, ``k (f1 - f2 + f3 - f4)``
+    divided by the inertia move the rates (the gyroscopic term is quadratic in the rates).
+    """
+    m, l, k, g = params.mass, params.arm_length, params.yaw_coefficient, params.gravity
+    Jxx, Jyy, Jzz = np.asarray(params.inertia) * (l / 0.25) ** 2
+    A = np.zeros((12, 12))
+    A[0:3, 6:9] = np.eye(3)
+    A[3:6, 9:12] = np.eye(3)
+    A[6, 4] = g
+    A[7, 3] = -g
+    B = np.zeros((12, 4))
+    B[8, :] = 1 / m
+    B[9, [1, 3]] = [l / Jxx, -l / Jxx]
+    B[10, [0, 2]] = [-l / Jyy, l / Jyy]
+    B[11, :] = np.array([1, -1, 1, -1]) * k / Jzz
+    return A, B
+
+
+@pytest.mark.parametrize("changes", [{}, {"mass": 1.3, "arm_length": 0.2}])
+def test_hover_linearization_equals_the_hand_derivation(changes):
+    plant = Quadcopter(**changes)
     x = np.zeros(12)
+    x[:3] = [0.4, -1.0, 2.0]  # hover anywhere: position enters nothing
     u = np.full(4, plant.params.hover_thrust)
-    sys = plant.linearize(x, u, dt=0.02)
-    A, B = plant.discretize(0.02).jacobians(x, u)
-    np.testing.assert_allclose(sys.A, A)
-    np.testing.assert_allclose(sys.B, B)
+    A, B = _hover_jacobians_by_hand(plant.params)
+    sys = plant.linearize(x, u)
+    np.testing.assert_allclose(sys.A, A, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sys.B, B, rtol=1e-12, atol=1e-12)
+    # At an equilibrium every RK4 stage is evaluated at (x, u), so the sampled map's
+    # Jacobians are RK4 on the linear model: the degree-4 Taylor polynomials of expm.
+    h = 0.02
+    sys = plant.linearize(x, u, dt=h)
+    powers = [np.linalg.matrix_power(h * A, j) for j in range(5)]
+    A_rk4 = sum(P / math.factorial(j) for j, P in enumerate(powers))
+    B_rk4 = h * sum(P / math.factorial(j + 1) for j, P in enumerate(powers[:4])) @ B
+    np.testing.assert_allclose(sys.A, A_rk4, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sys.B, B_rk4, rtol=1e-12, atol=1e-12)
+    assert sys.dt == h
+
+
+@pytest.mark.parametrize("name", ["cartpole", "quadcopter"])
+def test_discrete_linearization_matches_finite_differences_of_the_step(name):
+    plant = make_plant(name)
+    x, u = _random_point(plant)
+    sys = plant.linearize(x, u, dt=0.02, method="euler")
+    model = plant.discretize(0.02, "euler")
+    assert _rel_err(sys.A, _fd_jacobian(lambda z: model.step(z, u), x)) < 1e-6
+    assert _rel_err(sys.B, _fd_jacobian(lambda z: model.step(x, z), u)) < 1e-6
+    # and Euler's map is x + dt f: its Jacobians are I + dt A_c, dt B_c of the continuous ones
+    A_c = _fd_jacobian(lambda z: plant.dynamics(z, u), x)
+    np.testing.assert_allclose(sys.A, np.eye(plant.nx) + 0.02 * A_c, atol=1e-8)
     assert sys.dt == 0.02
 
 
