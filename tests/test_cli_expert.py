@@ -10,6 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import main
+from octoolbox.tasks import make_task
 
 KEYS = {
     "plant", "task", "controller", "horizon", "steps", "cost", "success", "success_threshold",
@@ -71,10 +72,19 @@ def test_trials_batch_reports_success_rate_and_is_reproducible(tmp_path):
     assert first.exit_code == 0, first.output
     summary = json.loads(first.stdout)
     assert summary["controller"] == "mppi" and summary["trials"] == 4
-    assert 0.0 <= summary["success_rate"] <= 100.0
     assert summary["perturbation"] == "cart_mass=1.2"
     record = json.loads((tmp_path / "trials.json").read_text())
-    assert len(record["costs"]) == 4 and (tmp_path / "trials.npz").exists()
+    # the recorded costs are the task's metric of the saved trajectories, flown on the
+    # heavier cart, and the MPPI expert keeps all four below the threshold
+    task = make_task("cartpole")
+    with np.load(tmp_path / "trials.npz") as data:
+        states, inputs = data["states"], data["inputs"]
+    costs = [task.metric(x) for x in states]
+    np.testing.assert_allclose(record["costs"], costs, rtol=1e-12)
+    heavy = task.plant.with_params(cart_mass=1.2).discretize(task.dt)
+    np.testing.assert_allclose(heavy.step(states[1, 0], inputs[1, 0]), states[1, 1], atol=1e-9)
+    assert summary["success_rate"] == 100.0 and max(costs) <= summary["success_threshold"]
+    assert summary["cost_mean"] == pytest.approx(np.mean(costs))
     again = json.loads(run(*args).stdout)
     assert again["success_rate"] == summary["success_rate"]
     assert again["cost_mean"] == summary["cost_mean"]

@@ -273,25 +273,32 @@ def test_compiled_plan_equals_vm(tmp_path, monkeypatch):
     assert again.compile_seconds == 0.0  # loaded from the disk cache
 
 
-def test_mpc_tracks_the_quad_circle():
+def test_mpc_tracks_the_quad_circle(recorded):
     task = make_task("quad", "circle")
     planner = ILQG(task.model(), task.cost, 20, ILQGConfig(max_iterations=1, compile="none"))
-    mpc = MPC(planner, reference=task.reference)
-    traj = simulate(task.plant, mpc, task.nominal_x0, 100, task.dt)
+    mpc = MPC(planner, reference=task.reference, keep_plans=True)
+    controller = recorded(mpc)
+    traj = simulate(task.plant, controller, task.nominal_x0, 100, task.dt)
     assert not traj.diverged
     assert task.metric(traj.states) < 1.0  # 2 s of flight, mean distance below 1 cm
-    assert np.all(traj.inputs >= 0) and np.all(traj.inputs <= task.plant.u_max)
+    # the planner's own sequences (before simulate's clamp) stay in the rotor range
+    plans = np.array([plan.inputs for plan in mpc.plans])
+    assert np.all(plans >= 0) and np.all(plans <= task.plant.u_max)
+    np.testing.assert_array_equal(np.array(controller.outputs), plans[:, 0])
 
 
-def test_cartpole_expert_swings_up_from_hanging():
+def test_cartpole_expert_swings_up_from_hanging(recorded):
     from octoolbox.experts import build_expert
 
     task = make_task("cartpole")
     mpc = build_expert(task, "ilqg", compile="none")
     assert mpc.horizon == 40 and mpc.planner.config.max_iterations == 2
-    traj = simulate(task.plant, mpc, task.nominal_x0, task.steps, task.dt)
+    controller = recorded(mpc)
+    traj = simulate(task.plant, controller, task.nominal_x0, task.steps, task.dt)
     assert task.success(task.metric(traj.states))
-    assert np.all(np.abs(traj.inputs) <= 20.0)
+    outputs = np.array(controller.outputs)  # the expert's own, before simulate's clamp
+    assert np.all(np.abs(outputs) <= 20.0)
+    assert np.abs(outputs).max() > 19.0  # a swing-up pushes at the bound
 
 
 @pytest.mark.slow

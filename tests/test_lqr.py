@@ -86,20 +86,15 @@ def _weights(lqr):
     return np.diag([1.0, 10.0, 0.1, 0.1]), np.array([[0.01]])
 
 
-def test_quad_converges_from_perturbed_hover():
+def test_quad_converges_from_perturbed_hover(recorded):
     lqr = quad_lqr()
     x0 = hover_state((0.3, -0.2, 1.4))
     x0[3:6] = [0.1, -0.1, 0.2]
-    outputs = []  # what LQR itself returns, before simulate clamps it to the rotor range
-
-    def recorded(x, t):
-        outputs.append(lqr(x, t))
-        return outputs[-1]
-
-    traj = simulate(lqr.plant, recorded, x0, int(10 / QUAD_DT), QUAD_DT)
+    controller = recorded(lqr)
+    traj = simulate(lqr.plant, controller, x0, int(10 / QUAD_DT), QUAD_DT)
     assert not traj.diverged
     np.testing.assert_allclose(traj.states[-1], hover_state(), atol=1e-3)
-    outputs = np.array(outputs)
+    outputs = np.array(controller.outputs)  # LQR's own, before simulate's clamp
     assert np.all(outputs >= 0) and np.all(outputs <= lqr.plant.u_max)
     # the bound is active: the linear law u_eq - K (x - x_eq) asks rotors for negative thrust
     linear = lqr.u_eq - (traj.states[:-1] - lqr.x_eq) @ lqr.K.T

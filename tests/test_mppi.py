@@ -27,9 +27,10 @@ from octoolbox.controllers.path_integral import (
     sample_noise,
 )
 from octoolbox.costs import Cost, QuadraticCost
-from octoolbox.evaluation import evaluate_mppi
+from octoolbox.evaluation import evaluate_mppi, run_trials, score
 from octoolbox.experts import mppi_expert
 from octoolbox.lowering import lower
+from octoolbox.perturbations import Perturbation
 from octoolbox.simulation import simulate
 from octoolbox.tasks import make_task
 
@@ -268,14 +269,40 @@ def test_paper_units_and_covariance():
         MPPIConfig(noise_std=[1.0, 2.0]).covariance(3)
 
 
-def test_mpc_shell_and_batch_controller_run_the_swingup():
+class _NoForce:
+    """A batch controller that never pushes the cart."""
+
+    batched = True
+
+    def reset(self, seeds=None):
+        pass
+
+    def __call__(self, X, t):
+        return np.zeros((len(X), 1))
+
+
+def test_mpc_shell_and_batch_controller_run_the_swingup(recorded):
     task = make_task("cartpole")
-    single = mppi_expert(task, samples=200)
-    traj = simulate(task.plant, MPC(single), task.nominal_x0, 10, task.dt)
-    assert not traj.diverged and np.all(np.abs(traj.inputs) <= 20)
+    single = recorded(MPC(mppi_expert(task, samples=200)))
+    traj = simulate(task.plant, single, task.nominal_x0, 10, task.dt)
+    assert not traj.diverged and np.all(np.abs(np.array(single.outputs)) <= 20)
     result = evaluate_mppi(task, trials=3, seed=1, samples=100, params={"cart_mass": 1.2})
-    assert result["costs"].shape == (3,) and 0 <= result["success_rate"] <= 1
-    assert result["batch"].states.shape == (3, task.steps + 1, 4)
+    batch = result["batch"]
+    assert batch.states.shape == (3, task.steps + 1, 4)
+    # the costs are the task's metric of the flown trajectories, on the heavier cart
+    costs = [task.metric(states) for states in batch.states]
+    np.testing.assert_allclose(result["costs"], costs, rtol=1e-12)
+    heavy = task.plant.with_params(cart_mass=1.2).discretize(task.dt)
+    np.testing.assert_allclose(heavy.step(batch.states[0, 0], batch.inputs[0, 0]),
+                               batch.states[0, 1], rtol=1e-6, atol=1e-9)
+    # K = 100 swings all three up (costs 6-11 with seed 1, threshold 100) ...
+    assert result["success_rate"] == 1.0 and max(costs) <= task.failure_threshold
+    assert result["cost_mean"] == pytest.approx(np.mean(costs))
+    # ... while pushing nothing, from the same initial states, costs more in every trial
+    # and fails the two that start hanging down
+    heavier = Perturbation("cart_mass=1.2", params={"cart_mass": 1.2})
+    null = score(task, run_trials(task, _NoForce(), heavier, 3, 1))
+    assert np.all(np.array(null.costs) > np.array(costs)) and null.successes == 1
 
 
 def test_importing_controllers_does_not_import_torch():
