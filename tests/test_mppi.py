@@ -169,6 +169,79 @@ def test_nan_states_raise():
         single.plan(np.array([0.0, np.nan, 0.0, 0.0]))
 
 
+# Exploding dynamics: x_{j+1} = x_j exp(50 u_j) overflows float64 once u_j > 14.2.
+EXPLODING_EPS = [[0.0, 0.0, 0.0], [0.1, -0.2, 0.05], [20.0, 0.0, 0.0], [-0.3, 0.2, 0.1],
+                 [0.0, 0.0, 30.0], [0.5, 0.5, -0.5]]
+EXPLODING_COSTS = {  # running l(x, u), terminal lf(x); what an exploded sample costs
+    "inf": (lambda x, u: x**2 + u**2, lambda x: x**2),
+    "nan": (lambda x, u: x**2 + u**2, lambda x: x**2 + np.sin(x)),  # sin(inf) = nan
+    "-inf": (lambda x, u: -(x**2) - u**2, lambda x: -(x**2)),
+}
+
+
+@pytest.mark.parametrize("kind", list(EXPLODING_COSTS))
+def test_exploding_samples_are_ignored_by_the_update(kind):
+    """The update of one pass over six samples, two of which overflow, against the same
+    update done by hand over the four finite ones."""
+    running, terminal = EXPLODING_COSTS[kind]
+    U = np.array([0.1, -0.1, 0.0])
+    eps = np.array(EXPLODING_EPS)
+    temperature = 0.5
+    with np.errstate(over="ignore", invalid="ignore"):
+        S = []
+        for e in eps:
+            x, total = 1.0, 0.0
+            for u in U + e:
+                total += running(x, u)
+                x = x * np.exp(50 * u)
+            S.append(total + terminal(x))
+    S = np.array(S)
+    finite = np.isfinite(S)
+    assert finite.tolist() == [True, True, False, True, False, True]
+    w = np.exp(-(S[finite] - S[finite].min()) / temperature)
+    expected = U + (w / w.sum()) @ eps[finite]
+
+    def cost(fn):
+        return lambda *a: fn(*a).reshape(-1)
+
+    t = torch.tensor
+    got = mppi_iteration(
+        lambda x, u: x * torch.exp(50 * u),
+        cost(lambda x, u: running(x, u) if kind != "nan" else x**2 + u**2),
+        t([1.0], dtype=torch.float64), t(U, dtype=torch.float64)[:, None],
+        t(eps, dtype=torch.float64)[:, :, None], temperature=temperature,
+        terminal_cost=cost(lambda x: terminal(x) if kind != "nan" else x**2 + torch.sin(x)),
+    )
+    assert torch.isfinite(got).all()
+    np.testing.assert_allclose(got[:, 0].numpy(), expected, rtol=1e-12, atol=1e-15)
+
+
+def test_mppi_plans_through_dynamics_that_blow_up_for_some_samples():
+    """``x' = x^2 + u`` escapes to infinity in finite time unless pushed back; from x = 1
+    with the zero warm start it overflows within the horizon, and so do many samples."""
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    plant = Plant.from_expressions(x=x, u=u, xdot=x**2 + u, u_min=[-5.0], u_max=[5.0])
+    model = plant.discretize(0.1)
+    cost = QuadraticCost([1.0], [0.01])
+    H = 40
+    with np.errstate(over="ignore", invalid="ignore"):
+        assert not np.isfinite(model.rollout([1.0], np.zeros((H, 1)))).all()
+        draws = np.clip(np.random.default_rng(0).normal(0, 3, (200, H, 1)), -5, 5)
+        exploded = [not np.isfinite(model.rollout([1.0], V)).all() for V in draws]
+    assert 0.5 < np.mean(exploded) < 1  # most samples blow up, not all
+    plans = []
+    for rollout in ("auto", "numpy", "torch"):  # compiled C, numpy, torch rollouts
+        mppi = MPPI(model, cost, H, MPPIConfig(samples=200, noise_std=3.0, iterations=3,
+                                               dtype="float64", rollout=rollout), seed=0)
+        plan = mppi.plan(np.array([1.0]))
+        assert np.all(np.isfinite(plan.inputs)) and mppi.failures == 0
+        X = model.rollout([1.0], plan.inputs)
+        assert np.isfinite(cost.total(X, plan.inputs)) and abs(X[-1, 0]) < 1.0  # held back
+        plans.append(plan.inputs)
+    np.testing.assert_allclose(plans[1], plans[0], atol=1e-9)  # a one-state plant: same
+    np.testing.assert_allclose(plans[2], plans[0], atol=1e-9)  # samples, same plan
+
+
 def test_update_stable_with_huge_costs():
     gen = torch.Generator().manual_seed(1)
     U = torch.randn(3, 5, 2, generator=gen, dtype=torch.float64)

@@ -647,11 +647,11 @@ class MPPI:
             Rn = np.zeros(0, Vn.dtype) if R is None else R.cpu().numpy()
             for e in range(E):
                 r = Rn if Rn.ndim == 1 else Rn[e]
-                self._kernel(Xn[e], Vn[e].reshape(HN, K).T, r, out=(self._S_out[e],))
+                self._kernel(_shared(Xn[e]), Vn[e].reshape(HN, K).T, r, out=(self._S_out[e],))
             S = torch.from_numpy(self._S_out.reshape(E, K))
         else:
             Vrows = V.permute(0, 3, 1, 2).reshape(E * K, HN)  # (B, H nu); a view when E = 1
-            X0 = X[0] if E == 1 else X.repeat_interleave(K, dim=0)
+            X0 = _shared(X[0]) if E == 1 else X.repeat_interleave(K, dim=0)
             if R is not None and R.dim() == 2:
                 R = R.repeat_interleave(K, dim=0)
             if self._torch_rollout is not None:
@@ -662,6 +662,12 @@ class MPPI:
                 S = torch.from_numpy(Sn)
             S = S.reshape(E, K)
         return torch.where(torch.isnan(S), torch.full_like(S, math.inf), S)
+
+
+def _shared(x: Any) -> Any:
+    """One state ``(nx,)`` that all samples share, as the lowered kernels read it: a one-state
+    plant's ``(1,)`` would be a batch of one state, so it goes as a scalar."""
+    return x.reshape(()) if x.shape == (1,) else x
 
 
 class MPPIBatchController(RecedingHorizon):
