@@ -5,6 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+import torch  # the test environment installs the learn extra: a broken torch must fail
 
 from octoolbox.lowering import BatchedFunction, lower
 
@@ -267,7 +268,6 @@ def test_special_values_numpy_and_torch():
     x = np.array([-1.0, 0.0, -0.0, 0.3, 0.95, -0.8, 1.0, 2.0, np.inf, -np.inf, np.nan])
     ref = casadi_ref(f, [x], [True], len(x))[0]
     np.testing.assert_allclose(lower(f)(x)[0], ref, equal_nan=True, **TOL)
-    torch = pytest.importorskip("torch")
     got = lower(f, "torch")(torch.tensor(x))[0].numpy()
     np.testing.assert_allclose(got, ref, equal_nan=True, **TOL)
 
@@ -320,7 +320,6 @@ def test_none_zero_size_input_keeps_dtype_and_device():
     np.testing.assert_array_equal(y, 2.0)
     (y64, _) = lower(f)(None, x32.astype(np.float64))
     assert y64.dtype == np.float64
-    torch = pytest.importorskip("torch")
     bt = lower(f, "torch")
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     for device in devices:
@@ -353,8 +352,6 @@ def test_broadcast_unbatched_params(F):
 
 @pytest.mark.parametrize("backend", ["numpy", "torch"])
 def test_output_depending_only_on_unbatched_input(backend):
-    if backend == "torch":
-        pytest.importorskip("torch")
     x = ca.SX.sym("x", 2)
     p = ca.SX.sym("p", 3)
     A = ca.SX.sym("A", 2, 2)
@@ -475,7 +472,6 @@ def _has_torch() -> bool:
 # ----------------------------------------------------------------------------
 @pytest.mark.parametrize("builder", ["rk4", "jac", "many", "spc"])
 def test_torch_matches_casadi(builder):
-    torch = pytest.importorskip("torch")
     rng = np.random.default_rng(4)
     if builder == "many":
         f = many_ops()
@@ -497,7 +493,6 @@ def test_torch_matches_casadi(builder):
 
 
 def test_torch_autograd_matches_casadi_jacobian(F):
-    torch = pytest.importorskip("torch")
     x = ca.SX.sym("x", 4)
     u = ca.SX.sym("u")
     p = ca.SX.sym("p", 5)
@@ -523,7 +518,6 @@ def test_torch_autograd_matches_casadi_jacobian(F):
 
 
 def test_torch_float32_and_mixed_inputs(F):
-    torch = pytest.importorskip("torch")
     x, u, p = cartpole_batch()
     bt = lower(F, "torch")
     got = bt(torch.tensor(x, dtype=torch.float32), u, p[0].tolist())[0]
@@ -542,13 +536,11 @@ def test_torch_float32_and_mixed_inputs(F):
 
 
 def test_torch_wrong_shape(F):
-    torch = pytest.importorskip("torch")
     with pytest.raises(ValueError, match=r"'x'.*\(7, 4, 1\)"):
         lower(F, "torch")(torch.zeros(7, 4, 1), torch.zeros(7), torch.zeros(5))
 
 
 def test_torch_autograd_all_ops_match_casadi_jacobian():
-    torch = pytest.importorskip("torch")
     f = many_ops()
     a = ca.SX.sym("a", 3)
     b = ca.SX.sym("b")
