@@ -368,6 +368,16 @@ def _int_seed(ss: np.random.SeedSequence) -> int:
     return int(ss.generate_state(1)[0] % 2**31)
 
 
+def validation_seed(seed: int) -> int:
+    """The evaluation seed of a run's validation episodes (one per run, every iteration).
+
+    ``octoolbox.evaluation.evaluate(task, PolicyController(policy), None,
+    config.dagger.val_episodes, validation_seed(config.seed))`` reproduces the
+    ``val_success`` / ``val_cost`` that a run recorded for ``policy``.
+    """
+    return _int_seed(np.random.SeedSequence([int(seed), _VALIDATION_STREAM]))
+
+
 # ============================================================================ the run
 @dataclasses.dataclass(frozen=True)
 class RunResult:
@@ -494,7 +504,7 @@ class _Loop:
         self.metrics: list[dict[str, Any]] = []
         self.best: dict[str, Any] | None = None
         self.betas = config.dagger.betas
-        self.val_seed = _int_seed(np.random.SeedSequence([config.seed, _VALIDATION_STREAM]))
+        self.val_seed = validation_seed(config.seed)
 
     def restore(self, state: dict[str, Any], data: Dataset) -> None:
         """Continue from a commit (``state.pt``) and its dataset."""

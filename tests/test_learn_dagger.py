@@ -10,11 +10,19 @@ import pytest
 import torch
 
 from learn.controllers import PolicyController
-from learn.dagger import PROTOCOL_BETAS, RunDirError, beta_schedule, check_combination, run
+from learn.dagger import (
+    PROTOCOL_BETAS,
+    RunDirError,
+    beta_schedule,
+    check_combination,
+    run,
+    validation_seed,
+)
 from learn.datasets import Dataset
 from learn.experts import FeedbackExpert
 from learn.policies import load_policy
 from learn.presets import resolve
+from octoolbox.evaluation import evaluate
 from octoolbox.tasks import make_task
 
 TASK = make_task("cartpole")
@@ -156,12 +164,53 @@ def test_seeded_runs_are_identical(tmp_path):
 
 @pytest.mark.parametrize("policy", ["mpc-fnn", "fnn", "rnn"])
 def test_tiny_dagger_run_improves_the_loss(tmp_path, policy):
-    res = go(tiny(policy, iterations=1, epochs=40), tmp_path / "r")
-    assert res.metrics[0]["loss"] < 0.5  # normalized units: 1.0 is predicting the mean
+    from learn.dagger import spec_for
+    from learn.policies import build_policy
+    from learn.training import evaluate_loss
+
+    cfg = tiny(policy, iterations=1, epochs=40)
+    res = go(cfg, tmp_path / "r")
+    examples = res.policy.examples(Dataset.load(tmp_path / "r" / "dataset.npz"))
+    trained = evaluate_loss(res.policy, examples, 4096)
+    # the same network before training: its initial weights, the fitted normalizer
+    before = build_policy(spec_for(cfg, TASK), cfg.policy, seed=cfg.seed)
+    before.normalizer.load_state_dict(res.policy.normalizer.state_dict())
+    untrained = evaluate_loss(before, examples, 4096)
+    # the best constant prediction (the labels' mean), in the same units
+    target, mask = examples["target"], examples.get("mask")
+    mask = torch.ones(target.shape[:-1]) if mask is None else mask
+    w = mask.unsqueeze(-1).expand_as(target)
+    mean = (target * w).sum(tuple(range(target.dim() - 1))) / w.sum(tuple(range(w.dim() - 1)))
+    err = ((target - mean) / res.policy.normalizer.u_scale).square().mean(-1)
+    constant = float((err * mask).sum() / mask.sum())
+    assert trained < 0.5 * min(untrained, constant), (trained, untrained, constant)
+
+
+def _check_saved_policies_reproduce_their_validation(run_dir, cfg, task):
+    """Every saved iteration's policy, reloaded and flown on the run's validation episodes,
+    scores what metrics.jsonl recorded for it, and policy.pt is the best one's."""
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    for row in rows:
+        path = run_dir / "policies" / f"iter_{row['iteration']:03d}.pt"
+        cell = evaluate(task, PolicyController(load_policy(path)), None,
+                        cfg.dagger.val_episodes, validation_seed(cfg.seed))
+        assert cell.success_rate / 100 == row["val_success"]
+        if row["val_cost"] is None:
+            assert cell.successes == 0
+        else:
+            assert cell.cost_mean == pytest.approx(row["val_cost"], rel=1e-12)
+    best = max(rows, key=lambda r: (r["val_success"], -(r["val_cost"] or np.inf)))  # first best
+    ckpt = torch.load(run_dir / "policy.pt", weights_only=True)
+    assert (ckpt["iteration"], ckpt["val_success"], ckpt["val_cost"]) == (
+        best["iteration"], best["val_success"], best["val_cost"])
+    saved = torch.load(run_dir / "policies" / f"iter_{best['iteration']:03d}.pt", weights_only=True)
+    for name, tensor in saved["state_dict"].items():
+        assert torch.equal(ckpt["state_dict"][name], tensor), name
 
 
 def test_policy_file_reloads_with_weights_only(tmp_path):
-    res = go(tiny(iterations=2), tmp_path / "r")
+    cfg = tiny(iterations=2)
+    res = go(cfg, tmp_path / "r")
     ckpt = torch.load(tmp_path / "r" / "policy.pt", weights_only=True)
     assert ckpt["iteration"] == res.best_iteration
     again = load_policy(tmp_path / "r" / "policy.pt")
@@ -169,6 +218,7 @@ def test_policy_file_reloads_with_weights_only(tmp_path):
     X = TASK.sample_initial_states(3, 0)[0]
     np.testing.assert_array_equal(PolicyController(res.policy)(X, np.zeros(3)),
                                   PolicyController(again)(X, np.zeros(3)))
+    _check_saved_policies_reproduce_their_validation(tmp_path / "r", cfg, TASK)
 
 
 @pytest.mark.slow
@@ -177,7 +227,15 @@ def test_end_to_end_with_the_mppi_expert(tmp_path):
     cfg = dataclasses.replace(cfg, dagger=dataclasses.replace(cfg.dagger, val_episodes=4),
                               expert=dataclasses.replace(cfg.expert, samples=100))
     res = run(cfg, tmp_path / "r", progress=False, log=lambda s: None)
-    assert len(res.metrics) == 2 and (tmp_path / "r" / "policy.pt").exists()
+    assert len(res.metrics) == 2
+    # the MPPI expert labelled every collected step with a whole feasible sequence (a convex
+    # combination of clamped float32 samples: within rounding of the bound)
+    data = Dataset.load(tmp_path / "r" / "dataset.npz")
+    labels = data.expert[data.valid]
+    assert labels.shape == (data.size, 20, 1) and np.isfinite(labels).all()
+    assert np.abs(labels).max() <= TASK.plant.u_max[0] * (1 + 1e-6)
+    assert res.metrics[0]["collect_success"] == 1.0  # beta = 1: the expert swings all 8 up
+    _check_saved_policies_reproduce_their_validation(tmp_path / "r", cfg, TASK)
 
 
 def _implied_noise(data: Dataset) -> np.ndarray:
