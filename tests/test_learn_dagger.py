@@ -38,9 +38,9 @@ def tiny(policy="mpc-fnn", iterations=3, **kw):
     return dataclasses.replace(cfg, dagger=dataclasses.replace(cfg.dagger, val_episodes=2))
 
 
-def go(cfg, out, **kw):
+def go(cfg, out, task=TASK, **kw):
     torch.set_num_threads(1)
-    return run(cfg, out, task=TASK, expert=FeedbackExpert(TASK, 20), progress=False,
+    return run(cfg, out, task=task, expert=FeedbackExpert(task, 20), progress=False,
                log=lambda s: None, **kw)
 
 
@@ -154,12 +154,29 @@ def test_resume_refuses_a_different_config(tmp_path):
         go(tiny(iterations=1), tmp_path / "r")
 
 
-def test_seeded_runs_are_identical(tmp_path):
-    a = go(tiny(iterations=2), tmp_path / "a")
-    b = go(tiny(iterations=2), tmp_path / "b")
-    c = go(tiny(iterations=2, seed=1), tmp_path / "c")
-    assert [m["loss"] for m in a.metrics] == [m["loss"] for m in b.metrics]
-    assert [m["loss"] for m in a.metrics] != [m["loss"] for m in c.metrics]
+TIMES = ("seconds", "collect_seconds", "train_seconds")
+
+
+@pytest.mark.parametrize("policy, extra", [("mpc-rnn", {}), ("pinet", {"samples": 8})])
+def test_seeded_runs_are_identical(tmp_path, policy, extra):
+    """(MPC-FNN's are: resuming a killed run reproduces the uninterrupted one bit for bit.)"""
+    short = dataclasses.replace(TASK, steps=60, train_steps=60)  # 3 s episodes
+
+    def weights_and_metrics(seed, name):
+        res = go(tiny(policy, iterations=2, epochs=2, seed=seed, **extra), tmp_path / name,
+                 task=short)
+        rows = [{k: v for k, v in m.items() if k not in TIMES} for m in res.metrics]
+        return res.policy.state_dict(), rows, Dataset.load(tmp_path / name / "dataset.npz")
+
+    a, b, c = (weights_and_metrics(seed, name) for seed, name in ((0, "a"), (0, "b"), (1, "c")))
+    assert a[0].keys() == b[0].keys() == c[0].keys()
+    for name in a[0]:
+        assert torch.equal(a[0][name], b[0][name]), name  # bit for bit
+    assert a[1] == b[1]
+    np.testing.assert_array_equal(a[2].expert, b[2].expert)
+    learned = [n for n in a[0] if not n.startswith("normalizer.")]
+    assert all(not torch.equal(a[0][n], c[0][n]) for n in learned)
+    assert [m["loss"] for m in a[1]] != [m["loss"] for m in c[1]]
 
 
 @pytest.mark.parametrize("policy", ["mpc-fnn", "fnn", "rnn"])
