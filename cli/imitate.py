@@ -1,8 +1,8 @@
 """``octool imitate``: train a policy by (MPC-)DAgger from an MPC expert.
 
 Resolves a preset (``quick`` for a CPU, ``paper`` = the protocol) plus
-overrides into a run configuration, writes it to ``--out/config.json`` and
-runs :func:`learn.dagger.run`: per-iteration metrics go to
+overrides into a run configuration (``--print-config`` prints it and stops),
+writes it to ``--out/config.json`` and runs :func:`learn.dagger.run`: per-iteration metrics go to
 ``--out/metrics.jsonl`` and the chosen policy to ``--out/policy.pt``. A run
 killed at any point continues with ``--resume``.
 """
@@ -99,15 +99,19 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
                                  "fig-8 MPC-RNN, else 0 = protocol).")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--out", type=click.Path(file_okay=False), required=True, help="Run directory.")
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Run directory (required unless --print-config).")
 @click.option("--resume", is_flag=True, help="Continue the run in --out.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
+@click.option("--print-config", "print_config", is_flag=True,
+              help="Print the resolved run configuration (preset plus options, as config.json "
+                   "would hold it) and exit: nothing is trained or written.")
 def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
     rollout_dtype: str | None, planner_noise: float | None, planner_temperature: float | None,
     collect_noise: float | None, collect_x0_offset: float | None,
-    device: str, seed: int, out: str, resume: bool, quiet: bool,
+    device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
     from learn.dagger import RunDirError, run
@@ -122,6 +126,11 @@ def imitate(
                          collect_noise_std=collect_noise, collect_x0_offset=collect_x0_offset,
                          rollout_dtype=rollout_dtype, planner_noise_std=planner_noise,
                          planner_temperature=planner_temperature, seed=seed, device=device)
+    if print_config:
+        click.echo(json.dumps(config.to_dict(), indent=2))
+        return
+    if out is None:
+        raise click.MissingParameter(param_hint="'--out'", param_type="option")
     start = time.perf_counter()
     try:
         result = run(config, out, resume=resume, progress=not quiet)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
 from click.testing import CliRunner
 
 from cli.imitate import imitate
@@ -46,31 +47,52 @@ def test_resume_with_a_different_config_is_refused(tmp_path):
     assert result.exit_code == 2 and "pass --resume" in result.output
 
 
-def test_collect_noise_option_reaches_the_run_config(tmp_path):
-    out = tmp_path / "r"
-    result = CliRunner().invoke(imitate, [
-        "--plant", "quad", "--task", "circle", "--policy", "fnn", "--collect-noise", "0",
-        "--iterations", "1", "--epochs", "1", "--episodes", "2", "--out", str(out), "--quiet"])
+def resolved(*args: str) -> dict:
+    """The configuration ``octool imitate ... --print-config`` prints (nothing is trained)."""
+    result = CliRunner().invoke(imitate, [*args, "--print-config"])
     assert result.exit_code == 0, result.output
-    dagger = json.loads((out / "config.json").read_text())["dagger"]
+    return json.loads(result.output)
+
+
+def test_print_config_shows_the_run_config_and_writes_nothing(tmp_path):
+    from learn.presets import resolve
+
+    out = tmp_path / "r"
+    printed = resolved("--policy", "fnn", "--epochs", "7", "--seed", "3", "--out", str(out))
+    assert not out.exists()
+    # what a run writes to config.json: the preset with the two options applied
+    expected = resolve("cartpole", "swingup", "fnn", "dagger", "quick", epochs=7, seed=3)
+    assert printed == json.loads(json.dumps(expected.to_dict()))
+    assert printed["train"]["epochs"] == 7 and printed["seed"] == 3
+    assert resolved("--policy", "fnn") == resolved("--policy", "fnn", "--seed", "0")  # no --out
+    result = CliRunner().invoke(imitate, ["--policy", "fnn"])
+    assert result.exit_code == 2 and "Missing option '--out'" in result.output
+
+
+def test_collect_noise_option_reaches_the_run_config():
+    quick = resolved("--plant", "quad", "--task", "circle", "--policy", "fnn")["dagger"]
+    assert quick["collect_noise_std"] == 0.5  # the quick preset's, on the quadcopter
+    dagger = resolved("--plant", "quad", "--task", "circle", "--policy", "fnn",
+                      "--collect-noise", "0")["dagger"]
     assert dagger["collect_noise_std"] == 0.0 and dagger["state_bound"] == 20.0
 
 
 def test_rollout_dtype_option_reaches_the_policy(tmp_path):
-    out = tmp_path / "r"
-    result = CliRunner().invoke(imitate, [
-        "--policy", "pinet", "--rollout-dtype", "bfloat16", "--samples", "8", "--iterations", "1",
-        "--epochs", "1", "--episodes", "2", "--out", str(out), "--quiet"])
-    assert result.exit_code == 0, result.output
-    assert json.loads((out / "config.json").read_text())["policy"]["rollout_dtype"] == "bfloat16"
-    from learn.policies import load_policy
+    from learn.dagger import RunConfig, spec_for
+    from learn.policies import build_policy, load_policy
+    from octoolbox.tasks import make_task
 
-    assert load_policy(out / "policy.pt").config.rollout_dtype == "bfloat16"
+    printed = resolved("--policy", "pinet", "--rollout-dtype", "bfloat16")
+    assert printed["policy"]["rollout_dtype"] == "bfloat16"
+    assert resolved("--policy", "pinet")["policy"]["rollout_dtype"] == "float32"
+    # the policy built from that configuration runs, and saves, its rollout in bfloat16
+    config = RunConfig.from_dict(printed)
+    policy = build_policy(spec_for(config, make_task("cartpole")), config.policy, seed=0)
+    torch.save(policy.checkpoint(), tmp_path / "policy.pt")
+    assert load_policy(tmp_path / "policy.pt").config.rollout_dtype == "bfloat16"
 
 
 def test_threads_option_sets_torch_threads():
-    import torch
-
     from cli.main import main
 
     old = torch.get_num_threads()
