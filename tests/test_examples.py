@@ -1,13 +1,70 @@
-"""Every example script runs headless and writes its figures."""
+"""Every example script runs headless, prints numbers that meet a physical criterion, and draws
+its figures."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+from PIL import Image
 
 EXAMPLES = sorted((Path(__file__).parent.parent / "examples").glob("[0-9]*.py"))
+NUMBER = r"(-?\d+(?:\.\d*)?(?:e[-+]?\d+)?)"
+
+
+def _value(out: str, label: str) -> float:
+    """The number printed after ``label`` (a regular expression)."""
+    match = re.search(label + r"\s*" + NUMBER, out)
+    assert match, f"no {label!r} in the output:\n{out}"
+    return float(match.group(1))
+
+
+def _lqr_hover(out: str) -> None:
+    assert _value(out, r"largest closed-loop pole magnitude:") < 1  # stable
+    assert _value(out, r"final position error \[m\]:") < 1e-3  # back at hover after 10 s
+
+
+def _free_swing(out: str) -> None:
+    energy = {float(f): (float(a), float(b)) for f, a, b in re.findall(
+        r"friction " + NUMBER + r": energy " + NUMBER + r" J -> " + NUMBER + " J", out)}
+    assert set(energy) == {0.0, 0.1}, out
+    start, end = energy[0.0]
+    assert abs(end - start) <= 1e-4  # frictionless: energy conserved (to the printed digits)
+    start, end = energy[0.1]
+    assert end < start - 1e-3  # friction dissipates
+
+
+def _user_plant(out: str) -> None:
+    assert _value(out, r"angle error after 3 s \[rad\]:") < 1e-3  # held upright
+    assert _value(out, r"with 60 % more mass:") < 1e-2  # and with the heavier pendulum
+
+
+def _custom_plant_mpc(out: str) -> None:
+    errors = {(case.strip(), label): float(e) for case, label, e in re.findall(
+        r"^\s*(nominal|mass \+30 %)\s+(\S+): final position error " + NUMBER, out, re.M)}
+    assert len(errors) == 6, out
+    assert errors["nominal", "LQR"] < 0.01 and errors["nominal", "iLQG-MPC"] < 0.01
+    assert errors["nominal", "MPPI-MPC"] < 0.1
+    # Without integral action the LQR settles where the thrust its height error asks for
+    # carries the extra weight: f1 + f2 = 2 u_hover + (K_1z + K_2z) dz = 1.3 m g, so
+    # dz = 0.3 m g / (K_1z + K_2z) with K's height column as printed (m = 1 kg).
+    rows = re.search(r"LQR gain K:\s*\[\[([^\]]*)\]\s*\[([^\]]*)\]\]", out)
+    assert rows, out
+    K_z = sum(float(row.split()[1]) for row in rows.groups())
+    assert errors["mass +30 %", "LQR"] == pytest.approx(0.3 * 9.81 / K_z, abs=2e-3)
+    for label in ("iLQG-MPC", "MPPI-MPC"):  # the MPCs sag too, and stay near the target
+        assert 0.1 < errors["mass +30 %", label] < 0.5
+
+
+CHECKS = {
+    "01_lqr_hover": _lqr_hover,
+    "02_cartpole_free_swing": _free_swing,
+    "03_user_defined_plant": _user_plant,
+    "04_custom_plant_mpc": _custom_plant_mpc,
+}
 
 
 @pytest.mark.parametrize("script", EXAMPLES, ids=lambda p: p.name)
@@ -16,8 +73,13 @@ def test_example_runs(script, tmp_path):
     result = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
                             text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert list(tmp_path.glob(f"{script.stem}*.png")), "example wrote no figure"
+    CHECKS[script.stem](result.stdout)
+    figures = list(tmp_path.glob(f"{script.stem}*.png"))
+    assert figures, "example wrote no figure"
+    for path in figures:  # a drawn figure, not an empty canvas
+        pixels = np.asarray(Image.open(path).convert("L"), float)
+        assert min(pixels.shape) >= 200 and pixels.std() > 5, path.name
 
 
-def test_there_are_examples():
-    assert len(EXAMPLES) >= 3
+def test_every_example_has_a_check():
+    assert len(EXAMPLES) >= 3 and {p.stem for p in EXAMPLES} == set(CHECKS)
