@@ -45,7 +45,10 @@ def test_discrete_gain_solves_the_riccati_equation_of_the_sampled_plant(build):
     P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
     np.testing.assert_allclose(lqr.K, K, rtol=1e-5, atol=1e-6 * np.abs(K).max())
-    assert np.abs(np.linalg.eigvals(A - B @ K)).max() < 1  # the closed loop is stable
+    poles = np.linalg.eigvals(A - B @ K)
+    assert np.abs(poles).max() < 1  # the closed loop is stable
+    np.testing.assert_allclose(np.sort(np.abs(lqr.closed_loop_poles)), np.sort(np.abs(poles)),
+                               atol=1e-6)
     assert lqr.stable
 
 
