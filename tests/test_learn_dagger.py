@@ -211,7 +211,7 @@ def _check_saved_policies_reproduce_their_validation(run_dir, cfg, task):
         path = run_dir / "policies" / f"iter_{row['iteration']:03d}.pt"
         cell = evaluate(task, PolicyController(load_policy(path)), None,
                         cfg.dagger.val_episodes, validation_seed(cfg.seed))
-        assert cell.success_rate / 100 == row["val_success"]
+        assert cell.success_rate == row["val_success"]  # a fraction
         if row["val_cost"] is None:
             assert cell.successes == 0
         else:
