@@ -10,11 +10,19 @@ import pytest
 import torch
 
 from learn.controllers import PolicyController
-from learn.dagger import PROTOCOL_BETAS, RunDirError, beta_schedule, check_combination, run
+from learn.dagger import (
+    PROTOCOL_BETAS,
+    RunDirError,
+    beta_schedule,
+    check_combination,
+    run,
+    validation_seed,
+)
 from learn.datasets import Dataset
 from learn.experts import FeedbackExpert
 from learn.policies import load_policy
 from learn.presets import resolve
+from octoolbox.evaluation import evaluate
 from octoolbox.tasks import make_task
 
 TASK = make_task("cartpole")
@@ -30,9 +38,9 @@ def tiny(policy="mpc-fnn", iterations=3, **kw):
     return dataclasses.replace(cfg, dagger=dataclasses.replace(cfg.dagger, val_episodes=2))
 
 
-def go(cfg, out, **kw):
+def go(cfg, out, task=TASK, **kw):
     torch.set_num_threads(1)
-    return run(cfg, out, task=TASK, expert=FeedbackExpert(TASK, 20), progress=False,
+    return run(cfg, out, task=task, expert=FeedbackExpert(task, 20), progress=False,
                log=lambda s: None, **kw)
 
 
@@ -146,22 +154,80 @@ def test_resume_refuses_a_different_config(tmp_path):
         go(tiny(iterations=1), tmp_path / "r")
 
 
-def test_seeded_runs_are_identical(tmp_path):
-    a = go(tiny(iterations=2), tmp_path / "a")
-    b = go(tiny(iterations=2), tmp_path / "b")
-    c = go(tiny(iterations=2, seed=1), tmp_path / "c")
-    assert [m["loss"] for m in a.metrics] == [m["loss"] for m in b.metrics]
-    assert [m["loss"] for m in a.metrics] != [m["loss"] for m in c.metrics]
+TIMES = ("seconds", "collect_seconds", "train_seconds")
+
+
+@pytest.mark.parametrize("policy, extra", [("mpc-rnn", {}), ("pinet", {"samples": 8})])
+def test_seeded_runs_are_identical(tmp_path, policy, extra):
+    """(MPC-FNN's are: resuming a killed run reproduces the uninterrupted one bit for bit.)"""
+    short = dataclasses.replace(TASK, steps=60, train_steps=60)  # 3 s episodes
+
+    def weights_and_metrics(seed, name):
+        res = go(tiny(policy, iterations=2, epochs=2, seed=seed, **extra), tmp_path / name,
+                 task=short)
+        rows = [{k: v for k, v in m.items() if k not in TIMES} for m in res.metrics]
+        return res.policy.state_dict(), rows, Dataset.load(tmp_path / name / "dataset.npz")
+
+    a, b, c = (weights_and_metrics(seed, name) for seed, name in ((0, "a"), (0, "b"), (1, "c")))
+    assert a[0].keys() == b[0].keys() == c[0].keys()
+    for name in a[0]:
+        assert torch.equal(a[0][name], b[0][name]), name  # bit for bit
+    assert a[1] == b[1]
+    np.testing.assert_array_equal(a[2].expert, b[2].expert)
+    learned = [n for n in a[0] if not n.startswith("normalizer.")]
+    assert all(not torch.equal(a[0][n], c[0][n]) for n in learned)
+    assert [m["loss"] for m in a[1]] != [m["loss"] for m in c[1]]
 
 
 @pytest.mark.parametrize("policy", ["mpc-fnn", "fnn", "rnn"])
 def test_tiny_dagger_run_improves_the_loss(tmp_path, policy):
-    res = go(tiny(policy, iterations=1, epochs=40), tmp_path / "r")
-    assert res.metrics[0]["loss"] < 0.5  # normalized units: 1.0 is predicting the mean
+    from learn.dagger import spec_for
+    from learn.policies import build_policy
+    from learn.training import evaluate_loss
+
+    cfg = tiny(policy, iterations=1, epochs=40)
+    res = go(cfg, tmp_path / "r")
+    examples = res.policy.examples(Dataset.load(tmp_path / "r" / "dataset.npz"))
+    trained = evaluate_loss(res.policy, examples, 4096)
+    # the same network before training: its initial weights, the fitted normalizer
+    before = build_policy(spec_for(cfg, TASK), cfg.policy, seed=cfg.seed)
+    before.normalizer.load_state_dict(res.policy.normalizer.state_dict())
+    untrained = evaluate_loss(before, examples, 4096)
+    # the best constant prediction (the labels' mean), in the same units
+    target, mask = examples["target"], examples.get("mask")
+    mask = torch.ones(target.shape[:-1]) if mask is None else mask
+    w = mask.unsqueeze(-1).expand_as(target)
+    mean = (target * w).sum(tuple(range(target.dim() - 1))) / w.sum(tuple(range(w.dim() - 1)))
+    err = ((target - mean) / res.policy.normalizer.u_scale).square().mean(-1)
+    constant = float((err * mask).sum() / mask.sum())
+    assert trained < 0.5 * min(untrained, constant), (trained, untrained, constant)
+
+
+def _check_saved_policies_reproduce_their_validation(run_dir, cfg, task):
+    """Every saved iteration's policy, reloaded and flown on the run's validation episodes,
+    scores what metrics.jsonl recorded for it, and policy.pt is the best one's."""
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    for row in rows:
+        path = run_dir / "policies" / f"iter_{row['iteration']:03d}.pt"
+        cell = evaluate(task, PolicyController(load_policy(path)), None,
+                        cfg.dagger.val_episodes, validation_seed(cfg.seed))
+        assert cell.success_rate == row["val_success"]  # a fraction
+        if row["val_cost"] is None:
+            assert cell.successes == 0
+        else:
+            assert cell.cost_mean == pytest.approx(row["val_cost"], rel=1e-12)
+    best = max(rows, key=lambda r: (r["val_success"], -(r["val_cost"] or np.inf)))  # first best
+    ckpt = torch.load(run_dir / "policy.pt", weights_only=True)
+    assert (ckpt["iteration"], ckpt["val_success"], ckpt["val_cost"]) == (
+        best["iteration"], best["val_success"], best["val_cost"])
+    saved = torch.load(run_dir / "policies" / f"iter_{best['iteration']:03d}.pt", weights_only=True)
+    for name, tensor in saved["state_dict"].items():
+        assert torch.equal(ckpt["state_dict"][name], tensor), name
 
 
 def test_policy_file_reloads_with_weights_only(tmp_path):
-    res = go(tiny(iterations=2), tmp_path / "r")
+    cfg = tiny(iterations=2)
+    res = go(cfg, tmp_path / "r")
     ckpt = torch.load(tmp_path / "r" / "policy.pt", weights_only=True)
     assert ckpt["iteration"] == res.best_iteration
     again = load_policy(tmp_path / "r" / "policy.pt")
@@ -169,6 +235,7 @@ def test_policy_file_reloads_with_weights_only(tmp_path):
     X = TASK.sample_initial_states(3, 0)[0]
     np.testing.assert_array_equal(PolicyController(res.policy)(X, np.zeros(3)),
                                   PolicyController(again)(X, np.zeros(3)))
+    _check_saved_policies_reproduce_their_validation(tmp_path / "r", cfg, TASK)
 
 
 @pytest.mark.slow
@@ -177,7 +244,15 @@ def test_end_to_end_with_the_mppi_expert(tmp_path):
     cfg = dataclasses.replace(cfg, dagger=dataclasses.replace(cfg.dagger, val_episodes=4),
                               expert=dataclasses.replace(cfg.expert, samples=100))
     res = run(cfg, tmp_path / "r", progress=False, log=lambda s: None)
-    assert len(res.metrics) == 2 and (tmp_path / "r" / "policy.pt").exists()
+    assert len(res.metrics) == 2
+    # the MPPI expert labelled every collected step with a whole feasible sequence (a convex
+    # combination of clamped float32 samples: within rounding of the bound)
+    data = Dataset.load(tmp_path / "r" / "dataset.npz")
+    labels = data.expert[data.valid]
+    assert labels.shape == (data.size, 20, 1) and np.isfinite(labels).all()
+    assert np.abs(labels).max() <= TASK.plant.u_max[0] * (1 + 1e-6)
+    assert res.metrics[0]["collect_success"] == 1.0  # beta = 1: the expert swings all 8 up
+    _check_saved_policies_reproduce_their_validation(tmp_path / "r", cfg, TASK)
 
 
 def _implied_noise(data: Dataset) -> np.ndarray:
