@@ -311,9 +311,12 @@ def collect(
         seed, iteration).spawn(6)
     X0, t0 = task.sample_initial_states(episodes, np.random.default_rng(s_x0))
     if x0_offset > 0:
+        if not task.position_indices:
+            raise ValueError(f"x0_offset={x0_offset} m needs a task with position states "
+                             f"(Task.position_indices); task {task.name!r} has none")
         X0 = X0.copy()
-        X0[:, :3] += position_offsets(episodes, x0_offset, np.random.default_rng(s_offset),
-                                      inside=True)
+        X0[:, list(task.position_indices)] += position_offsets(
+            episodes, x0_offset, np.random.default_rng(s_offset), inside=True)
     expert.reset(int(s_expert.generate_state(1)[0] % 2**31))
     mixer = MixingController(expert, learner, beta, np.random.default_rng(s_mix), progress)
     mixer.reset([int(s) for s in s_learner.generate_state(episodes)])

@@ -161,7 +161,7 @@ def plot_offset_paths(
     task_titles = set()
     for ax, (policy, run_dir) in zip(axes[0], run_dirs.items(), strict=True):
         task, make, _ = run_source(run_dir)
-        offset = parse_perturbations("x0+0.5", task.plant)[0]
+        offset = parse_perturbations("x0+0.5", task)[0]
         batch = run_trials(task, make(trials), offset, trials=trials, seed=seed)
         cell = score(task, batch, offset.label)
         task_titles.add(TASK_TITLES.get(task.name, task.name))

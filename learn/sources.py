@@ -200,9 +200,9 @@ def write_protocol_evaluation(path: Path, task, make, source, trials, seed, log)
     """
     from octoolbox.perturbations import parse_sweep
 
-    perts = parse_perturbations(",".join(PERTURBATIONS[task.name]), task.plant)
+    perts = parse_perturbations(",".join(PERTURBATIONS[task.name]), task)
     spec = SWEEP_SPECS.get(task.name)
-    sweep = parse_sweep(spec, task.plant) if spec else None
+    sweep = parse_sweep(spec, task) if spec else None
     partial = path.parent / "evaluation.partial.json"
     write_json(path, evaluate_source(task, make, source, perts, trials, seed, sweep, log,
                                      partial=partial))

@@ -322,6 +322,10 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
     assert resolve("quad", "circle", "mpc-rnn").dagger.collect_x0_offset == 0.0
     with pytest.raises(ValueError, match="collect_x0_offset must be a number >= 0"):
         dataclasses.replace(cfg.dagger, collect_x0_offset=-1.0)
+    # a task without position states (Task.position_indices = ()) refuses an offset by name
+    no_positions = dataclasses.replace(short, position_indices=())
+    with pytest.raises(ValueError, match="x0_offset=0.5 m needs a task with position states"):
+        collect(no_positions, expert, learner, 1.0, 16, 0, 0, x0_offset=0.5)
 
 
 def test_collect_pads_a_batch_whose_every_episode_diverged():
