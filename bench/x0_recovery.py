@@ -1,0 +1,61 @@
+"""How trained quadcopter policies fail from offset initial positions (issue 10 diagnostic).
+
+For each run and each offset family (``x0+R`` on the sphere, ``x0xy+R`` horizontal, ``x0z+R``
+vertical; the same draws), prints the success rate and, separately for the successful and the
+failed trials, the median over trials of the largest ``|yaw|`` and the largest
+``|roll|, |pitch|`` in the first second [rad]. A failure without an attitude excursion is a
+slow recovery (the tracking cost passes the threshold); one with a large excursion is a flip.
+
+    python bench/x0_recovery.py docs/reproduction/runs/circle-mpc-fnn \\
+        docs/reproduction/runs/circle-fnn --trials 32 --seed 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from learn.sources import run_source  # noqa: E402
+from octoolbox.evaluation import run_trials, score  # noqa: E402
+from octoolbox.perturbations import parse_perturbations  # noqa: E402
+
+
+def _median(values: np.ndarray, mask: np.ndarray) -> str:
+    return f"{np.median(values[mask]):.2f}" if mask.any() else "-"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("runs", type=Path, nargs="+", help="quadcopter run directories")
+    ap.add_argument("--radius", type=float, default=0.5, help="offset radius [m]")
+    ap.add_argument("--trials", type=int, default=32)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    print(f"{'run':<16} {'offset':<10} {'success':>8}  yaw@1s ok/failed  roll,pitch@1s ok/failed")
+    for run in args.runs:
+        task, make, _ = run_source(run)
+        names = task.plant.state_names
+        yaw, attitude = names.index("yaw"), [names.index("roll"), names.index("pitch")]
+        steps = int(round(1.0 / task.dt))
+        for family in ("x0", "x0xy", "x0z"):
+            pert = parse_perturbations(f"{family}+{args.radius}", task)[0]
+            batch = run_trials(task, make(args.trials), pert, args.trials, args.seed)
+            cell = score(task, batch, pert.label)
+            first = batch.states[:, : steps + 1]
+            max_yaw = np.nanmax(np.abs(first[..., yaw]), 1)
+            max_att = np.nanmax(np.abs(first[..., attitude]), (1, 2))
+            ok = np.array([task.success(c) for c in cell.costs])
+            print(f"{run.name:<16} {pert.label:<10} {cell.success_percent:7.1f}%  "
+                  f"{_median(max_yaw, ok):>6} / {_median(max_yaw, ~ok):<6}     "
+                  f"{_median(max_att, ok):>6} / {_median(max_att, ~ok):<6}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
