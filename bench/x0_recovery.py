@@ -8,6 +8,10 @@ slow recovery (the tracking cost passes the threshold); one with a large excursi
 
     python bench/x0_recovery.py docs/reproduction/runs/circle-mpc-fnn \\
         docs/reproduction/runs/circle-fnn --trials 32 --seed 1
+    python bench/x0_recovery.py RUN --settle 10   # warm start settled at the first state
+
+``--settle N`` replaces a sequence policy's first warm start (the fitted mean control) by ``N``
+applications of the policy to its own output at the episode's first state.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from learn.controllers import PolicyController  # noqa: E402
 from learn.sources import run_source  # noqa: E402
 from octoolbox.evaluation import run_trials, score  # noqa: E402
 from octoolbox.perturbations import parse_perturbations  # noqa: E402
@@ -30,14 +35,31 @@ def _median(values: np.ndarray, mask: np.ndarray) -> str:
     return f"{np.median(values[mask]):.2f}" if mask.any() else "-"
 
 
+class SettledStart(PolicyController):
+    """A sequence policy whose first warm start is settled by ``settle`` self-applications."""
+
+    def __init__(self, policy, settle: int) -> None:
+        super().__init__(policy)
+        self.settle = int(settle)
+
+    def first_warm_start(self, X):
+        U = super().first_warm_start(X)
+        for _ in range(self.settle):
+            U = self.solve(X, U.astype(np.float32), None)
+        return U
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("runs", type=Path, nargs="+", help="quadcopter run directories")
     ap.add_argument("--radius", type=float, default=0.5, help="offset radius [m]")
     ap.add_argument("--trials", type=int, default=32)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--settle", type=int, default=0,
+                    help="self-applications of a sequence policy at the first state")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    print(f"settle {args.settle}")
     print(f"{'run':<16} {'offset':<10} {'success':>8}  yaw@1s ok/failed  roll,pitch@1s ok/failed")
     for run in args.runs:
         task, make, _ = run_source(run)
@@ -46,7 +68,10 @@ def main() -> None:
         steps = int(round(1.0 / task.dt))
         for family in ("x0", "x0xy", "x0z"):
             pert = parse_perturbations(f"{family}+{args.radius}", task)[0]
-            batch = run_trials(task, make(args.trials), pert, args.trials, args.seed)
+            controller = make(args.trials)
+            if args.settle:
+                controller = SettledStart(controller.policy, args.settle)
+            batch = run_trials(task, controller, pert, args.trials, args.seed)
             cell = score(task, batch, pert.label)
             first = batch.states[:, : steps + 1]
             max_yaw = np.nanmax(np.abs(first[..., yaw]), 1)
