@@ -1,0 +1,1 @@
+"""The ``octool`` command: one module per subcommand, each a thin click shell."""
