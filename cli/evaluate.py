@@ -6,7 +6,9 @@ and evaluates it on the run's task; ``octool evaluate --expert --plant P
 the protocol's list for the plant) is one cell of ``--trials`` seeded trials
 run as one batch; ``--sweep NAME=START:STOP:STEP`` adds a success-rate curve.
 Results go to ``evaluation.json`` in ``--out`` (default: the run directory,
-or ``out/evaluations/expert-PLANT-TASK``) and a table is printed.
+or ``out/evaluations/expert-PLANT-TASK``) and a table is printed. ``--jobs N``
+evaluates the cells in N local worker processes, ``--ray ADDRESS`` as Ray tasks
+(docs/cluster.md); the numbers are the same.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import json
 from pathlib import Path
 
 import click
+
+from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
 
 
 @click.command("evaluate")
@@ -37,14 +41,17 @@ import click
               help="PI-Net's planning iterations per control step at test time (the paper's "
                    "U).")
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None)
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Where evaluation.json goes. " + OUT_HELP + " So must RUN_DIR.")
 @click.option("--json", "as_json", is_flag=True, help="Print evaluation.json's content.")
 @click.option("--quiet", is_flag=True, help="No per-cell progress lines.")
+@executor_options
 def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, trials, sweep,
-                     samples, iterations, seed, out, as_json, quiet) -> None:
+                     samples, iterations, seed, out, as_json, quiet, jobs, ray_address) -> None:
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
-    from learn.runfiles import write_json
-    from learn.sources import evaluate_source, expert_source, run_source
+    from learn.executor import execute, make_backend
+    from learn.runfiles import read_json
+    from learn.sources import SourceSpec, evaluation_pieces
     from octoolbox.perturbations import parse_perturbations, parse_sweep
     from octoolbox.tasks import task_names
 
@@ -57,28 +64,36 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
             raise click.BadParameter(
                 f"{task_name!r} is not a task of plant {plant!r}; allowed: "
                 + ", ".join(task_names(plant)), param_hint="'--task'")
-        task, make, source = expert_source(plant, task_name, controller, seed)
+        spec = SourceSpec("expert", plant=plant, task=task_name, controller=controller,
+                          seed=seed)
+        task, _, source = spec.build()
         out = out or Path("out/evaluations") / f"expert-{task.plant.name}-{task.name}"
     else:
+        run_dir = run_dirs[0].absolute() if ray_address else run_dirs[0]
+        spec = SourceSpec("run", run_dir=str(run_dir), samples=samples, iterations=iterations)
         try:
-            task, make, source = run_source(run_dirs[0], samples, iterations)
+            task, _, source = spec.build()
         except FileNotFoundError as exc:
             raise click.BadParameter(str(exc), param_hint="RUN_DIR") from None
         except ValueError as exc:
             raise click.UsageError(str(exc)) from None
         out = out or run_dirs[0]
+    out = check_out(out, ray_address, jobs)
     try:
         specs = perturb or ",".join(task.protocol_perturbations)
         perturbations = parse_perturbations(specs, task)
         sweep_spec = parse_sweep(sweep, task) if sweep else None
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="'--perturb' / '--sweep'") from None
-    log = None if quiet else (lambda line: click.echo(line, err=True))
-    partial = out / "evaluation.partial.json"
-    result = evaluate_source(task, make, source, perturbations, trials, seed, sweep_spec, log,
-                             partial=partial)
-    write_json(out / "evaluation.json", result)
-    partial.unlink(missing_ok=True)
+
+    def log(line: str) -> None:
+        if not quiet:
+            click.echo(line, err=True)
+
+    pieces = evaluation_pieces(f"{source['policy']}", spec, out / "evaluation.json",
+                               perturbations, trials, seed, sweep_spec, keep_existing=False)
+    run_pieces(lambda: execute(pieces, make_backend(jobs, ray_address, log, not quiet), log))
+    result = read_json(out / "evaluation.json")
     if as_json:
         click.echo(json.dumps(result))
         return

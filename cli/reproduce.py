@@ -4,13 +4,18 @@ Trains every (task, policy) pair (``octool imitate``), evaluates each and the
 experts over the protocol's perturbations and sweeps (``octool evaluate``),
 and writes the report (``octool report``) under ``--out``. Interrupt it at
 any time: rerunning the same command skips finished pieces and resumes the
-unfinished training from its last completed iteration.
+unfinished training from its last completed iteration. ``--jobs N`` runs the
+pieces (each training, each evaluation cell) in N local worker processes,
+``--ray ADDRESS`` on a Ray cluster (docs/cluster.md); the results are the same.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
+from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
 from learn.names import POLICY_NAMES as POLICIES
 from learn.names import PRESETS, TASKS
 
@@ -27,8 +32,8 @@ def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]
 @click.command("reproduce")
 @click.option("--preset", type=click.Choice(PRESETS), default="quick",
               show_default=True)
-@click.option("--out", type=click.Path(file_okay=False), default="out/reproduction",
-              show_default=True)
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
+              default="out/reproduction", show_default=True, help=OUT_HELP)
 @click.option("--tasks", default=",".join(TASKS), show_default=True)
 @click.option("--policies", default=",".join(POLICIES), show_default=True)
 @click.option("--trials", type=click.IntRange(min=1), default=128, show_default=True)
@@ -42,16 +47,19 @@ def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]
               help="PI-Net's planner precision (default float32; bfloat16: mixed precision, "
                    "for CPUs with AMX or AVX512-BF16; docs/benchmarks.md).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
+@executor_options
 def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, epochs, episodes,
-              pinet_rollout_dtype, quiet) -> None:
+              pinet_rollout_dtype, quiet, jobs, ray_address) -> None:
     """Train, evaluate and report all policies on all tasks (resumable)."""
     from learn.reproduce import reproduce as run_reproduction
 
+    out = check_out(out, ray_address, jobs)
     overrides = {k: v for k, v in (("iterations", iterations), ("epochs", epochs),
                                    ("episodes", episodes)) if v is not None}
-    path = run_reproduction(
-        out, preset, _names(tasks, TASKS, "'--tasks'"), _names(policies, POLICIES, "'--policies'"),
-        trials, seed, device, overrides, progress=not quiet, log=click.echo,
-        pinet_rollout_dtype=pinet_rollout_dtype,
-    )
+    tasks = _names(tasks, TASKS, "'--tasks'")
+    policies = _names(policies, POLICIES, "'--policies'")
+    path = run_pieces(lambda: run_reproduction(
+        out, preset, tasks, policies, trials, seed, device, overrides, progress=not quiet,
+        log=click.echo, pinet_rollout_dtype=pinet_rollout_dtype, jobs=jobs, ray=ray_address,
+    ))
     click.echo(f"wrote {path}")

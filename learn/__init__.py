@@ -15,6 +15,7 @@ presets      the ``paper`` and ``quick`` configurations
 runfiles     atomic writes and reads of run files that name a damaged file
 sources      a trained run or an expert, evaluated over perturbations (resumable by cell)
 reproduce    the whole Table 1 reproduction
+executor     pieces of work with needs, run in this process, on local workers or on Ray
 report       Table 1, the sweeps and Figure 6 from evaluation files
 reach        how far a sequence policy can move its input toward the expert's plan
 paper        the paper's published numbers (Table 1 and the sweeps)

@@ -13,7 +13,7 @@ POLICY_NAMES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
 ALGORITHMS = ("mpc-dagger", "dagger", "supervised")
 """The imitation algorithms (:mod:`learn.dagger`)."""
 
-PRESETS = ("quick", "paper")
+PRESETS = ("quick", "paper", "smoke")
 """Run configurations (:mod:`learn.presets`)."""
 
 PLANT_OF_TASK = {"circle": "quad", "fig8": "quad", "swingup": "cartpole"}

@@ -1,4 +1,4 @@
-"""Run configurations: the ``paper`` protocol and a CPU-sized ``quick`` version.
+"""Run configurations: the ``paper`` protocol, a CPU-sized ``quick`` version, a ``smoke`` test.
 
 :func:`resolve` builds the :class:`learn.dagger.RunConfig` of one (plant, task, policy,
 preset) with the user's overrides. What each preset sets, and why:
@@ -36,6 +36,11 @@ Both presets:
 
 Everything else (policy sizes, validation) is the protocol's. The measurements behind the
 ``quick`` settings are in ``docs/reproduction.md`` (*What differs from the protocol*).
+
+``smoke`` checks that the whole pipeline runs, not what it learns: ``quick``'s settings
+with 2 iterations of 8 episodes, 8 validation episodes, 2 epochs (PI-Net: 1) and at most
+20 minibatch updates per iteration, so that ``octool reproduce --preset smoke --trials 8``
+trains and evaluates all fifteen pieces in minutes (docs/cluster.md).
 """
 
 from __future__ import annotations
@@ -52,12 +57,17 @@ from learn.training import TrainConfig
 _EPOCHS = {  # (preset, is_pinet) -> epochs per iteration
     ("paper", False): 500, ("paper", True): 100,
     ("quick", False): 100, ("quick", True): 3,
+    ("smoke", False): 2, ("smoke", True): 1,
 }
-_ITERATIONS = {"paper": 23, "quick": 10}
+_ITERATIONS = {"paper": 23, "quick": 10, "smoke": 2}
+# smoke: episodes per iteration and validation episodes (the others: 64 and 32)
+_EPISODES = {"smoke": 8}
+_VAL_EPISODES = {"smoke": 8}
 _BATCH = {False: 512, True: 64}  # minibatch size: others, PI-Net (its rollouts are B x K)
 # quick: cap on minibatch updates per iteration, (preset, policy, plant or None for every
 # plant) -> cap; uncapped, the growing dataset makes the late iterations dominate the run
-_MAX_STEPS = {("quick", "mpc-rnn", None): 5000, ("quick", "pinet", "quad"): 1500}
+_MAX_STEPS = {("quick", "mpc-rnn", None): 5000, ("quick", "pinet", "quad"): 1500,
+              **{("smoke", p, None): 20 for p in POLICY_NAMES}}
 # PI-Net's planner noise [input units] by task (see the module docstring)
 _PINET_NOISE = {"swingup": 1.25, "circle": 0.25, "fig8": 0.25}
 # quick: optimizer overrides by policy (tuned on the cart-pole; docs/reproduction.md)
@@ -127,9 +137,12 @@ def resolve(
     else:
         batch = _BATCH[pinet]
     n_iter = iterations or _ITERATIONS[preset]
-    tuned = _QUICK_TRAIN.get(policy, {}) if preset == "quick" else {}
-    collection = dict(_QUICK_DAGGER.get(task, {})) if preset == "quick" else {}
-    if preset == "quick" and (policy, task) in _QUICK_X0_OFFSET:
+    quick = preset in ("quick", "smoke")  # smoke: quick's settings, sized down
+    tuned = _QUICK_TRAIN.get(policy, {}) if quick else {}
+    if preset == "smoke":
+        tuned = {k: v for k, v in tuned.items() if k != "epochs"}
+    collection = dict(_QUICK_DAGGER.get(task, {})) if quick else {}
+    if quick and (policy, task) in _QUICK_X0_OFFSET:
         collection["collect_x0_offset"] = _QUICK_X0_OFFSET[(policy, task)]
     if collect_x0_offset is not None:
         collection["collect_x0_offset"] = float(collect_x0_offset)
@@ -143,7 +156,9 @@ def resolve(
         device=device,
         policy=pconf,
         expert=ExpertConfig(name=expert or _task_expert(plant, task), horizon=20),
-        dagger=DaggerConfig(algo=algo, iterations=n_iter, episodes=episodes or 64, **collection),
+        dagger=DaggerConfig(algo=algo, iterations=n_iter,
+                            episodes=episodes or _EPISODES.get(preset, 64),
+                            val_episodes=_VAL_EPISODES.get(preset, 32), **collection),
         train=TrainConfig(epochs=epochs or tuned.get("epochs", _EPOCHS[(preset, pinet)]),
                           batch_size=batch, lr=tuned.get("lr", 1e-3),
                           lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS.get(

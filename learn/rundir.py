@@ -104,6 +104,22 @@ class RunDir:
                 f"requested one:\n  " + "\n  ".join(diff)
             )
 
+    def is_complete(self, config: Any) -> bool:
+        """Whether the directory holds ``config``'s run finished: the same configuration
+        (``device`` aside, compared as :meth:`open` does), a ``metrics.jsonl`` row for every
+        iteration and ``policy.pt``. Reads only those small files; False if one is missing
+        or damaged."""
+        metrics, policy = self.path / "metrics.jsonl", self.path / "policy.pt"
+        if not (self.config_path.is_file() and metrics.is_file() and policy.is_file()):
+            return False
+        try:
+            saved = type(config).from_dict(read_json(self.config_path)).to_dict()
+            rows = [row for row in metrics.read_text().splitlines() if row.strip()]
+        except (OSError, KeyError, TypeError, ValueError):
+            return False
+        diff = [d for d in config_diff(saved, config.to_dict()) if not d.startswith("device:")]
+        return not diff and len(rows) >= config.dagger.iterations
+
     # ------------------------------------------------------------------ resume
     def load_state(self, map_location: Any = "cpu") -> dict[str, Any] | None:
         """The last commit (``state.pt``: ``iteration``, ``policy``, ``optimizer``,
