@@ -334,7 +334,8 @@ def evaluation_pieces(
         groups.append(("sweep", "sweep ", sweep_perturbations(*sweep)))
     pieces = []
     for group, prefix, perts in groups:
-        for pert in perts:
+        unique = {pert.label: pert for pert in perts}  # a label given twice is one cell
+        for pert in unique.values():
             def keep(reply: dict[str, Any], group: str = group) -> str:
                 cell = reply["cell"]
                 record.keep(group, cell, reply["seconds"], reply["machine"])
