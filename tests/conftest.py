@@ -5,6 +5,33 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+_HIDE = r'''
+import sys
+
+
+class Hide:  # wraps a meta-path finder: it finds no {module}, as on a machine without it
+    def __init__(self, finder):
+        self.finder = finder
+
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == {module!r}:
+            return None
+        return self.finder.find_spec(name, path, target)
+
+    def __getattr__(self, attr):
+        return getattr(self.finder, attr)
+
+
+sys.meta_path[:] = [Hide(f) for f in sys.meta_path]
+'''
+
+
+@pytest.fixture(scope="session")
+def without_module():
+    """``without_module(name, code)``: ``code`` to run with ``python -c``, preceded by a
+    meta-path wrapper under which package ``name`` cannot be imported (as without its extra)."""
+    return lambda name, code: _HIDE.format(module=name) + code
+
 
 class _Recorder:
     """A controller that returns, and keeps, what ``controller`` returns: ``simulate`` clamps

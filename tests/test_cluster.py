@@ -100,24 +100,9 @@ def test_local_cluster_runs_tasks_on_loopback_and_stops():
     assert os.environ.get("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER") == before
 
 
-HIDE_RAY = r'''
+# run with ray hidden (the without_module fixture)
+NO_RAY = r'''
 import json, sys
-
-
-class HideRay:  # wraps a meta-path finder: it finds no ray, as on a machine without the extra
-    def __init__(self, finder):
-        self.finder = finder
-
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] == "ray":
-            return None
-        return self.finder.find_spec(name, path, target)
-
-    def __getattr__(self, attr):
-        return getattr(self.finder, attr)
-
-
-sys.meta_path[:] = [HideRay(f) for f in sys.meta_path]
 from learn.cluster import ClusterError, connect
 out = {}
 try:
@@ -135,12 +120,13 @@ print(json.dumps(out))
 
 
 @pytest.fixture(scope="module")
-def without_ray(tmp_path_factory) -> dict:
+def without_ray(tmp_path_factory, without_module) -> dict:
     out = tmp_path_factory.mktemp("noray") / "tune"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     args = ["tune", "--policy", "fnn", "--space", "train.lr=loguniform:1e-4:1e-2",
             "--out", str(out)]
-    result = subprocess.run([sys.executable, "-c", HIDE_RAY, *args], capture_output=True,
+    code = without_module("ray", NO_RAY)
+    result = subprocess.run([sys.executable, "-c", code, *args], capture_output=True,
                             text=True, env=env, cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     return json.loads(result.stdout.strip().splitlines()[-1])

@@ -220,24 +220,9 @@ def test_bad_executor_options_exit_2_with_a_clear_message(tmp_path):
         assert "Traceback" not in dead.output
 
 
-HIDE_RAY = r'''
+# run with ray hidden (the without_module fixture)
+NO_RAY = r'''
 import sys
-
-
-class HideRay:  # wraps a meta-path finder: it finds no ray, as on a machine without it
-    def __init__(self, finder):
-        self.finder = finder
-
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] == "ray":
-            return None
-        return self.finder.find_spec(name, path, target)
-
-    def __getattr__(self, attr):
-        return getattr(self.finder, attr)
-
-
-sys.meta_path[:] = [HideRay(f) for f in sys.meta_path]
 from click.testing import CliRunner
 from cli.main import main
 
@@ -252,9 +237,10 @@ print("ray" in sys.modules)
 '''
 
 
-def test_ray_without_the_cluster_extra_names_it(tmp_path):
+def test_ray_without_the_cluster_extra_names_it(tmp_path, without_module):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
-    result = subprocess.run([sys.executable, "-c", HIDE_RAY, str(tmp_path / "out"),
+    code = without_module("ray", NO_RAY)
+    result = subprocess.run([sys.executable, "-c", code, str(tmp_path / "out"),
                              str(tmp_path / "ev")], capture_output=True, text=True, env=env,
                             cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]

@@ -23,22 +23,6 @@ INSTALL = "pip install 'octoolbox[learn]'"
 
 PROBE = r'''
 import json, sys
-
-
-class HideTorch:  # wraps a meta-path finder: it finds no torch, as on a machine without it
-    def __init__(self, finder):
-        self.finder = finder
-
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] == "torch":
-            return None
-        return self.finder.find_spec(name, path, target)
-
-    def __getattr__(self, attr):
-        return getattr(self.finder, attr)
-
-
-sys.meta_path[:] = [HideTorch(f) for f in sys.meta_path]
 import importlib.util
 assert importlib.util.find_spec("torch") is None
 import numpy as np
@@ -103,9 +87,10 @@ print(json.dumps(out))
 
 
 @pytest.fixture(scope="module")
-def probe() -> dict:
+def probe(without_module) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
-    result = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
+    code = without_module("torch", PROBE)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             env=env, cwd=ROOT, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     return json.loads(result.stdout.strip().splitlines()[-1])
