@@ -22,7 +22,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from learn.paper import PERTURBATIONS
 from learn.runfiles import RunFileError, read_json, write_json
 from octoolbox.evaluation import CellResult, evaluate
 from octoolbox.perturbations import Perturbation, parse_perturbations
@@ -362,6 +361,6 @@ def protocol_perturbations(task: Task) -> tuple[list[Perturbation], tuple | None
     """The protocol's perturbations of ``task`` and its sweep (``None`` if it has none)."""
     from octoolbox.perturbations import parse_sweep
 
-    perts = parse_perturbations(",".join(PERTURBATIONS[task.name]), task)
+    perts = parse_perturbations(",".join(task.protocol_perturbations), task)
     spec = SWEEP_SPECS.get(task.name)
     return perts, (parse_sweep(spec, task) if spec else None)

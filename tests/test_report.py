@@ -18,6 +18,18 @@ def test_paper_table_transcription_spot_checks():
     assert all(len(v) == 11 for sweep in SWEEPS.values() for v in sweep.values())
 
 
+def test_paper_rows_are_the_tasks_protocol_perturbations():
+    # the paper's Table 1 rows (learn.paper, transcribed) and what the tasks evaluate
+    # (Task.protocol_perturbations, which octool evaluate and reproduce use) must agree
+    from learn.names import PLANT_OF_TASK
+    from learn.paper import PERTURBATIONS
+    from octoolbox.tasks import make_task
+
+    for task_name, rows in PERTURBATIONS.items():
+        task = make_task(PLANT_OF_TASK[task_name], task_name)
+        assert task.protocol_perturbations == rows, task_name
+
+
 def test_table_marks_missing_cells_not_run():
     cell = {"label": "baseline", "success_rate": 96.875, "cost_mean": 2.4, "cost_std": 1.1}
     cells, _ = collect([{"task": "swingup", "source": {"policy": "mpc-fnn"}, "cells": [cell]}])
