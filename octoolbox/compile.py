@@ -142,10 +142,19 @@ def _cpu_fingerprint() -> str:
 def function_key(fn: ca.Function, compiler: str, flags: tuple[str, ...]) -> str:
     """Hex digest identifying the compiled form of ``fn``: its serialization, the
     compiler, the flags, CasADi's version and, for ``-march=native``, the CPU."""
+    return _digest(ca.__version__, compiler, " ".join(flags), _cpu_part(flags), fn.name(),
+                   fn.serialize())
+
+
+def _cpu_part(flags: tuple[str, ...]) -> str:
+    """The CPU's fingerprint when ``flags`` build for this CPU (``-march=native``), else ''."""
+    return _cpu_fingerprint() if any(f.endswith("=native") for f in flags) else ""
+
+
+def _digest(*parts: str) -> str:
+    """32 hex digits of the SHA-256 of ``parts``, each followed by a NUL byte."""
     h = hashlib.sha256()
-    native = any(f.endswith("=native") for f in flags)
-    cpu = _cpu_fingerprint() if native else ""
-    for part in (ca.__version__, compiler, " ".join(flags), cpu, fn.name(), fn.serialize()):
+    for part in parts:
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:32]
@@ -281,13 +290,8 @@ def source_library(
     compiler = find_compiler()
     if compiler is None:
         raise CompilerNotFoundError("no C compiler (gcc, cc or clang) on the PATH")
-    h = hashlib.sha256()
-    native = any(f.endswith("=native") for f in flags)
-    for part in (compiler, " ".join(flags), " ".join(libs), _cpu_fingerprint() if native else "",
-                 source):
-        h.update(part.encode())
-        h.update(b"\0")
-    library = _writable_cache_dir() / f"{name}_{h.hexdigest()[:32]}{_LIBRARY_SUFFIX}"
+    key = _digest(compiler, " ".join(flags), " ".join(libs), _cpu_part(flags), source)
+    library = _writable_cache_dir() / f"{name}_{key}{_LIBRARY_SUFFIX}"
     if library.exists():
         return library, True
     with tempfile.TemporaryDirectory(prefix="octoolbox_c_") as tmp:
