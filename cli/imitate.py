@@ -53,6 +53,7 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
     ``overrides`` are :func:`learn.presets.resolve`'s keywords (``None``: the preset's).
     """
     from learn.dagger import check_combination, default_algorithm
+    from learn.policies import policy_kind
     from learn.presets import resolve
     from octoolbox.tasks import task_names
 
@@ -70,9 +71,13 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
         raise click.UsageError(str(exc)) from None
     for flag, key in (("--samples (PI-Net's K)", "samples"), ("--rollout-dtype", "rollout_dtype"),
                       ("--planner-noise", "planner_noise_std"),
-                      ("--planner-temperature", "planner_temperature")):
+                      ("--planner-temperature", "planner_temperature"),
+                      ("--planner-antithetic", "planner_antithetic")):
         if overrides.get(key) is not None and policy != "pinet":
             raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
+    if overrides.get("sequence_noise_std") and policy_kind(policy) != "sequence":
+        raise click.UsageError(f"--sequence-noise applies to the MPC-type policies (pinet, "
+                               f"mpc-rnn, mpc-fnn) only; got {policy!r}")
     return resolve(plant, task, policy, algo, preset, **overrides)
 
 
@@ -90,6 +95,9 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
 @click.option("--planner-temperature", "planner_temperature",
               type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="PI-Net's MPPI temperature lambda (pinet only; default 1).")
+@click.option("--planner-antithetic", "planner_antithetic", is_flag=True, default=None,
+              help="PI-Net's planner perturbations in antithetic pairs (eps, -eps) (pinet "
+                   "only; needs an even --samples).")
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
@@ -97,6 +105,10 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
               default=None, help="Radius [m] of random initial-position offsets of the collected "
                                  "episodes, uniform in the ball (quick preset: 0.5 for the "
                                  "fig-8 MPC-RNN, else 0 = protocol).")
+@click.option("--sequence-noise", "sequence_noise", type=click.FloatRange(min=0.0), default=None,
+              help="MPC-type policies: std [input units] of the perturbation added to the "
+                   "input sequences while training, half constant, half white (default 0 = "
+                   "protocol).")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), default=None,
@@ -110,7 +122,8 @@ def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
     rollout_dtype: str | None, planner_noise: float | None, planner_temperature: float | None,
-    collect_noise: float | None, collect_x0_offset: float | None,
+    planner_antithetic: bool | None, collect_noise: float | None, collect_x0_offset: float | None,
+    sequence_noise: float | None,
     device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
@@ -125,7 +138,9 @@ def imitate(
                          epochs=epochs, episodes=episodes, samples=samples,
                          collect_noise_std=collect_noise, collect_x0_offset=collect_x0_offset,
                          rollout_dtype=rollout_dtype, planner_noise_std=planner_noise,
-                         planner_temperature=planner_temperature, seed=seed, device=device)
+                         planner_temperature=planner_temperature,
+                         planner_antithetic=planner_antithetic or None,
+                         sequence_noise_std=sequence_noise, seed=seed, device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))
         return

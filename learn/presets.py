@@ -96,7 +96,9 @@ def resolve(
     rollout_dtype: str | None = None,
     planner_noise_std: float | None = None,
     planner_temperature: float | None = None,
+    planner_antithetic: bool | None = None,
     collect_x0_offset: float | None = None,
+    sequence_noise_std: float | None = None,
     seed: int = 0,
     device: str = "cpu",
     expert: str | None = None,
@@ -110,7 +112,10 @@ def resolve(
     :class:`learn.policies.PolicyConfig`); ``planner_noise_std`` PI-Net's
     sampling noise [input units] (default: the task's, ``_PINET_NOISE``);
     ``planner_temperature`` PI-Net's MPPI temperature ``lambda`` (default 1);
-    ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets.
+    ``planner_antithetic`` PI-Net's perturbations in antithetic pairs (default False);
+    ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets;
+    ``sequence_noise_std`` the training perturbation of MPC-type policies' input sequences
+    [input units] (:class:`learn.training.TrainConfig`; default 0).
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
@@ -121,17 +126,22 @@ def resolve(
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algo {algo!r}; allowed: {', '.join(map(repr, ALGORITHMS))}")
     pinet = policy == "pinet"
+    if sequence_noise_std and policy_kind(policy) != "sequence":
+        raise ValueError(f"sequence_noise_std applies to the MPC-type policies (pinet, mpc-rnn, "
+                         f"mpc-fnn) only; got {policy!r}")
     if samples is not None and not pinet:
         raise ValueError(f"samples (PI-Net's K) applies to policy 'pinet' only; got {policy!r}")
     for name, value in (("rollout_dtype", rollout_dtype),
                         ("planner_noise_std", planner_noise_std),
-                        ("planner_temperature", planner_temperature)):
+                        ("planner_temperature", planner_temperature),
+                        ("planner_antithetic", planner_antithetic)):
         if value is not None and not pinet:
             raise ValueError(f"{name} applies to policy 'pinet' only; got {policy!r}")
     noise = planner_noise_std if planner_noise_std is not None else _PINET_NOISE.get(task)
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          temperature=planner_temperature or 1.0,
-                         rollout_dtype=rollout_dtype or "float32")
+                         rollout_dtype=rollout_dtype or "float32",
+                         antithetic=bool(planner_antithetic))
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:
@@ -162,7 +172,8 @@ def resolve(
         train=TrainConfig(epochs=epochs or tuned.get("epochs", _EPOCHS[(preset, pinet)]),
                           batch_size=batch, lr=tuned.get("lr", 1e-3),
                           lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS.get(
-                              (preset, policy, plant), _MAX_STEPS.get((preset, policy, None)))),
+                              (preset, policy, plant), _MAX_STEPS.get((preset, policy, None))),
+                          sequence_noise_std=float(sequence_noise_std or 0.0)),
     )
 
 

@@ -76,6 +76,9 @@ def run_source(
     policy = load_policy(policy_path)
     if (samples or iterations) and policy.config.name != "pinet":
         raise ValueError(f"K/U apply to PI-Net runs only; this run is {policy.config.name!r}")
+    if samples and policy.config.antithetic and samples % 2:
+        raise ValueError(f"K={samples}: this PI-Net draws its samples in antithetic pairs, so K "
+                         f"must be even")
 
     def make(trials: int) -> Any:
         return PolicyController(policy, samples=samples, iterations=iterations)

@@ -41,6 +41,14 @@ class TrainConfig:
         once the aggregated dataset is large enough (keeps the cost of late
         iterations constant instead of growing with the dataset). ``None``:
         always ``epochs``.
+    sequence_noise_std : float
+        MPC-type policies: standard deviation [input units] of a perturbation
+        added to every minibatch's input sequence ``U`` (not to the targets):
+        half of its variance a constant per example and input, half white over
+        the horizon. The expert's plan does not depend on the learner's sequence,
+        so the perturbed example keeps its label, and the policy learns to
+        return to the plan from a sequence that has drifted. 0 (the protocol):
+        the recorded sequences as they are.
     """
 
     epochs: int = 500
@@ -48,6 +56,7 @@ class TrainConfig:
     lr: float = 1e-3
     lr_min: float | None = None
     max_steps: int | None = None
+    sequence_noise_std: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
@@ -63,6 +72,11 @@ class TrainConfig:
                 f"TrainConfig.max_steps must be None or a positive integer; "
                 f"got {self.max_steps!r}"
             )
+        noise = self.sequence_noise_std
+        if not (isinstance(noise, (int, float, np.floating)) and np.isfinite(noise)
+                and noise >= 0):
+            raise ValueError(f"TrainConfig.sequence_noise_std must be a finite number >= 0; "
+                             f"got {noise!r}")
         lr_min = self.lr_min
         if lr_min is not None and not (np.isfinite(lr_min) and 0 < lr_min <= self.lr):
             raise ValueError(
@@ -128,7 +142,10 @@ def train(
         batches = 0
         for start in range(0, N, config.batch_size):
             idx = order[start : start + config.batch_size]
-            loss = policy.loss({k: v[idx] for k, v in examples.items()})
+            batch = {k: v[idx] for k, v in examples.items()}
+            if config.sequence_noise_std > 0 and "U" in batch:
+                batch["U"] = perturbed_sequences(batch["U"], config.sequence_noise_std, generator)
+            loss = policy.loss(batch)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -139,6 +156,16 @@ def train(
             progress(1)
     policy.eval()
     return losses
+
+
+def perturbed_sequences(U: torch.Tensor, std: float, generator: torch.Generator) -> torch.Tensor:
+    """``U (B, H, nu)`` plus a constant ``(B, 1, nu)`` and a white ``(B, H, nu)`` Gaussian
+    perturbation of std ``std / sqrt(2)`` each [input units], drawn on the CPU ``generator``."""
+    B, H, nu = U.shape
+    part = std / math.sqrt(2.0)
+    constant = torch.randn((B, 1, nu), generator=generator) * part
+    white = torch.randn((B, H, nu), generator=generator) * part
+    return U + (constant + white).to(U.device, U.dtype)
 
 
 @torch.no_grad()

@@ -121,3 +121,53 @@ def test_reach_refuses_reactive_policies_and_empty_data():
     empty = dataclasses.replace(_records(2, 0.0), valid=np.zeros((2, 1), bool))
     with pytest.raises(ValueError, match="no valid record"):
         reach(_pinet(0.1), empty)
+
+
+def _plan_rows(policy: PINet, rows: int, seed: int = 0) -> torch.Tensor:
+    """``rows`` independent planner calls from the same state and sequence: moves ``(rows, H,
+    nu)`` [input units]."""
+    x = torch.zeros(rows, SPEC.nx, dtype=torch.float64)
+    U = torch.full((rows, SPEC.horizon, SPEC.nu), 2.5, dtype=torch.float64)
+    with torch.no_grad():
+        return policy(x, U, generator=torch.Generator().manual_seed(seed)) - U
+
+
+def _antithetic(policy: PINet) -> PINet:
+    policy.config = dataclasses.replace(policy.config, antithetic=True)
+    return policy
+
+
+def test_antithetic_pairs_cancel_on_a_flat_cost_where_plain_sampling_random_walks():
+    """Uniform weights: plain sampling moves by the mean of K draws (RMS sigma / sqrt(K)),
+    antithetic pairs (eps, -eps) by exactly 0."""
+    plain = _pinet(0.4, linear_cost=torch.zeros(2), samples=16).double()
+    rms = _plan_rows(plain, 4000).square().mean().sqrt().item()
+    assert rms == pytest.approx(0.4 / 4, rel=0.05)
+    anti = _antithetic(_pinet(0.4, linear_cost=torch.zeros(2), samples=16).double())
+    assert _plan_rows(anti, 64).abs().max().item() < 1e-12
+
+
+def test_antithetic_pairs_estimate_the_tilted_mean_with_less_error():
+    """Linear cost S = g . v with a mild tilt (self-normalized weights at K = 16 are biased
+    by a few % there): both estimators centre on the exact tilt -sigma^2 g / (lambda s)
+    [input units]; the antithetic one's RMS error around it is smaller at the same K."""
+    g, sigma, K = torch.tensor([0.05, 0.1]), 0.25, 16
+    exact = -(sigma**2) * g.double() / U_SCALE.double()
+    errors = {}
+    for name, make in (("plain", lambda p: p), ("antithetic", _antithetic)):
+        policy = make(_pinet(sigma, linear_cost=g, samples=K).double())
+        move = _plan_rows(policy, 20_000, seed=3)
+        assert torch.allclose(move.mean((0, 1)), exact, atol=0.004), (name, move.mean((0, 1)))
+        errors[name] = (move - exact).square().mean().sqrt().item()
+    assert errors["antithetic"] < 0.7 * errors["plain"], errors
+
+
+def test_antithetic_needs_even_samples_and_old_checkpoints_load_without_it():
+    with pytest.raises(ValueError, match="even number of samples"):
+        PolicyConfig("pinet", samples=7, antithetic=True)
+    policy = _antithetic(_pinet(0.3, samples=8))
+    with pytest.raises(ValueError, match="even number of samples; got 5"):
+        policy(torch.zeros(1, SPEC.nx), torch.full((1, SPEC.horizon, SPEC.nu), 2.0), samples=5)
+    ckpt = _pinet(0.3).checkpoint()
+    ckpt["config"] = {k: v for k, v in ckpt["config"].items() if k != "antithetic"}
+    assert load_policy(ckpt).config.antithetic is False

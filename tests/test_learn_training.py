@@ -66,3 +66,46 @@ def test_normalizer_fit_on_initial_states_too_then_fixed(tmp_path):
     # the initial states change the state statistics only
     assert not torch.allclose(broad[0].x_scale, plain[0].x_scale)
     torch.testing.assert_close(broad[0].u_scale, plain[0].u_scale)
+
+
+def _sensitivity_to_the_input_sequence(noise: float) -> tuple[float, float]:
+    """An MPC-FNN trained where the recorded input sequence equals the label (``E = U = a x``,
+    so either input explains the label): its output change per unit shift of ``U`` and its
+    error on the records, after training with ``sequence_noise_std = noise``."""
+    spec = PolicySpec(nx=2, nu=1, horizon=4, u_min=(-10.0,), u_max=(10.0,))
+    policy = build_policy(spec, PolicyConfig("mpc-fnn", hidden=32), seed=0)
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(2048, 2, generator=gen)
+    E = (x @ torch.tensor([[0.8], [-0.5]])).unsqueeze(1).expand(-1, 4, 1).contiguous()
+    policy.normalizer.fit(x.numpy(), E.reshape(-1, 1).numpy())
+    examples = {"x": x, "U": E.clone(), "target": E}
+    config = TrainConfig(epochs=60, batch_size=128, lr=3e-3, sequence_noise_std=noise)
+    train(policy, examples, make_optimizer(policy, config), config, gen)
+    with torch.no_grad():
+        shift = 0.5
+        moved = (policy(x, E + shift) - policy(x, E)).mean().item() / shift
+        error = (policy(x, E) - E).square().mean().sqrt().item()
+    return moved, error
+
+
+def test_sequence_noise_teaches_the_policy_to_return_to_the_plan_from_a_drifted_sequence():
+    """Outcome: trained on the recorded sequences, the policy follows a shifted input sequence
+    (it copies U); trained with the perturbation, it returns to the plan (reads x), at a
+    similar error on the records."""
+    plain, plain_error = _sensitivity_to_the_input_sequence(0.0)
+    noisy, noisy_error = _sensitivity_to_the_input_sequence(1.0)
+    assert plain > 0.5, plain
+    assert abs(noisy) < 0.25 * plain, (noisy, plain)
+    assert noisy_error < 0.1, noisy_error  # the label's std is about 0.94
+
+
+def test_perturbed_sequences_split_the_variance_between_a_constant_and_white_noise():
+    from learn.training import perturbed_sequences
+
+    U = torch.zeros(20_000, 10, 2)
+    d = perturbed_sequences(U, 0.6, torch.Generator().manual_seed(0))
+    assert d.std().item() == pytest.approx(0.6, rel=0.02)
+    constant = d.mean(1)  # the white part averages out over H: var = s^2/2 + s^2/(2 H)
+    assert constant.var().item() == pytest.approx(0.18 + 0.018, rel=0.05)
+    with pytest.raises(ValueError, match="sequence_noise_std must be a finite number >= 0"):
+        TrainConfig(sequence_noise_std=-0.1)

@@ -130,6 +130,12 @@ class PolicyConfig:
         rollout's matrix products and stored activations (bfloat16 is mixed
         precision: parameters, cost sums and weight gradients stay float32;
         fast only on CPUs with AMX or AVX512-BF16, see :mod:`learn.policies.pinet`).
+    antithetic : bool
+        PI-Net: draw the planner's perturbations in antithetic pairs ``(eps, -eps)``
+        (``samples`` must then be even). The MPPI estimate stays unbiased; a cost
+        that does not tell a perturbation from its mirror image moves the sequence
+        by exactly 0, so a flat learned cost no longer turns the self-warm-started
+        sequence into a random walk of step ``noise_std / sqrt(ESS)``.
     """
 
     name: str
@@ -139,6 +145,7 @@ class PolicyConfig:
     temperature: float = 1.0
     noise_std: float | None = None
     rollout_dtype: str = "float32"
+    antithetic: bool = False
 
     def __post_init__(self) -> None:
         if self.name not in POLICY_NAMES:
@@ -161,6 +168,12 @@ class PolicyConfig:
                 f"PolicyConfig.rollout_dtype must be one of "
                 f"{', '.join(map(repr, ROLLOUT_DTYPES))}; got {self.rollout_dtype!r}"
             )
+        if not isinstance(self.antithetic, (bool, np.bool_)):
+            raise ValueError(f"PolicyConfig.antithetic must be True or False; got "
+                             f"{self.antithetic!r}")
+        if self.antithetic and self.samples % 2:
+            raise ValueError(f"PolicyConfig.antithetic needs an even number of samples "
+                             f"(pairs eps, -eps); got samples={self.samples}")
 
 
 class Normalizer(nn.Module):

@@ -322,11 +322,21 @@ class PINet(Policy):
         eps: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """One iteration's perturbations ``eps (B, K, H, nu)`` (drawn unless given) of
-        ``Un (B, H, nu)`` [normalized units] and their path costs ``S (B, K)`` from ``h0``."""
+        ``Un (B, H, nu)`` [normalized units] and their path costs ``S (B, K)`` from ``h0``.
+
+        With ``config.antithetic`` the drawn ``eps`` are ``K / 2`` draws followed by
+        their negatives (``ValueError`` for an odd ``samples``)."""
         if eps is None:
             B, H, nu = Un.shape
-            eps = torch.randn((B, samples, H, nu), generator=generator, dtype=Un.dtype,
+            antithetic = self.config.antithetic
+            if antithetic and samples % 2:
+                raise ValueError(f"antithetic PI-Net needs an even number of samples; got "
+                                 f"{samples}")
+            drawn = samples // 2 if antithetic else samples
+            eps = torch.randn((B, drawn, H, nu), generator=generator, dtype=Un.dtype,
                               device=Un.device).mul_(self.noise_scale().to(Un.dtype))
+            if antithetic:
+                eps = torch.cat([eps, -eps], 1)
         return eps, self.path_costs(h0, Un.unsqueeze(1) + eps)
 
     def forward(
