@@ -72,7 +72,8 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
     for flag, key in (("--samples (PI-Net's K)", "samples"), ("--rollout-dtype", "rollout_dtype"),
                       ("--planner-noise", "planner_noise_std"),
                       ("--planner-temperature", "planner_temperature"),
-                      ("--planner-antithetic", "planner_antithetic")):
+                      ("--planner-antithetic", "planner_antithetic"),
+                      ("--planner-cost-init", "planner_cost_init")):
         if overrides.get(key) is not None and policy != "pinet":
             raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
     if overrides.get("sequence_noise_std") and policy_kind(policy) != "sequence":
@@ -98,6 +99,10 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
 @click.option("--planner-antithetic", "planner_antithetic", is_flag=True, default=None,
               help="PI-Net's planner perturbations in antithetic pairs (eps, -eps) (pinet "
                    "only; needs an even --samples).")
+@click.option("--planner-cost-init", "planner_cost_init", type=click.Choice(["uniform", "zero"]),
+              default=None, help="PI-Net's cost output weights at the start (pinet only; "
+                                 "default uniform): zero starts from a planner that does "
+                                 "nothing.")
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
@@ -122,7 +127,7 @@ def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
     rollout_dtype: str | None, planner_noise: float | None, planner_temperature: float | None,
-    planner_antithetic: bool | None, collect_noise: float | None, collect_x0_offset: float | None,
+    planner_antithetic: bool | None, planner_cost_init: str | None, collect_noise: float | None, collect_x0_offset: float | None,
     sequence_noise: float | None,
     device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
@@ -140,6 +145,7 @@ def imitate(
                          rollout_dtype=rollout_dtype, planner_noise_std=planner_noise,
                          planner_temperature=planner_temperature,
                          planner_antithetic=planner_antithetic or None,
+                         planner_cost_init=planner_cost_init,
                          sequence_noise_std=sequence_noise, seed=seed, device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))

@@ -97,6 +97,7 @@ def resolve(
     planner_noise_std: float | None = None,
     planner_temperature: float | None = None,
     planner_antithetic: bool | None = None,
+    planner_cost_init: str | None = None,
     collect_x0_offset: float | None = None,
     sequence_noise_std: float | None = None,
     seed: int = 0,
@@ -113,6 +114,7 @@ def resolve(
     sampling noise [input units] (default: the task's, ``_PINET_NOISE``);
     ``planner_temperature`` PI-Net's MPPI temperature ``lambda`` (default 1);
     ``planner_antithetic`` PI-Net's perturbations in antithetic pairs (default False);
+    ``planner_cost_init`` PI-Net's cost initialization (``"uniform"``, default, or ``"zero"``);
     ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets;
     ``sequence_noise_std`` the training perturbation of MPC-type policies' input sequences
     [input units] (:class:`learn.training.TrainConfig`; default 0).
@@ -134,14 +136,16 @@ def resolve(
     for name, value in (("rollout_dtype", rollout_dtype),
                         ("planner_noise_std", planner_noise_std),
                         ("planner_temperature", planner_temperature),
-                        ("planner_antithetic", planner_antithetic)):
+                        ("planner_antithetic", planner_antithetic),
+                        ("planner_cost_init", planner_cost_init)):
         if value is not None and not pinet:
             raise ValueError(f"{name} applies to policy 'pinet' only; got {policy!r}")
     noise = planner_noise_std if planner_noise_std is not None else _PINET_NOISE.get(task)
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          temperature=planner_temperature or 1.0,
                          rollout_dtype=rollout_dtype or "float32",
-                         antithetic=bool(planner_antithetic))
+                         antithetic=bool(planner_antithetic),
+                         cost_init=planner_cost_init or "uniform")
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:

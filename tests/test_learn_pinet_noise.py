@@ -171,3 +171,19 @@ def test_antithetic_needs_even_samples_and_old_checkpoints_load_without_it():
     ckpt = _pinet(0.3).checkpoint()
     ckpt["config"] = {k: v for k, v in ckpt["config"].items() if k != "antithetic"}
     assert load_policy(ckpt).config.antithetic is False
+
+
+def test_zero_cost_init_starts_from_doing_nothing():
+    """cost_init="zero": an untrained PI-Net weighs its samples uniformly, so with antithetic
+    pairs it returns its input sequence exactly (uniform init: it moves it)."""
+    moves = {}
+    for init in ("uniform", "zero"):
+        config = PolicyConfig("pinet", hidden=8, samples=16, noise_std=0.5, antithetic=True,
+                              cost_init=init)
+        policy = build_policy(SPEC, config, seed=0).double()
+        policy.normalizer.u_scale.copy_(U_SCALE)
+        policy.normalizer.u_mean.copy_(U_MEAN)
+        moves[init] = _plan_rows(policy, 64).abs().max().item()
+    assert moves["zero"] < 1e-12 and moves["uniform"] > 0.01, moves
+    with pytest.raises(ValueError, match="cost_init must be one of 'uniform', 'zero'"):
+        PolicyConfig("pinet", cost_init="small")

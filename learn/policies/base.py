@@ -98,6 +98,7 @@ class PolicySpec:
 
 
 ROLLOUT_DTYPES = ("float32", "bfloat16")
+COST_INITS = ("uniform", "zero")
 # 2: PolicyConfig.noise_std in input units (format 1, no "format" key: in control scales)
 CHECKPOINT_FORMAT = 2
 
@@ -136,6 +137,12 @@ class PolicyConfig:
         that does not tell a perturbation from its mirror image moves the sequence
         by exactly 0, so a flat learned cost no longer turns the self-warm-started
         sequence into a random walk of step ``noise_std / sqrt(ESS)``.
+    cost_init : str
+        PI-Net: ``"uniform"`` (``nn.Linear``'s default for every weight) or ``"zero"``:
+        the cost FNN's output weights and bias start at 0, so the untrained planner
+        weighs its samples uniformly and, with ``antithetic``, returns its input
+        sequence exactly; training then starts from doing nothing instead of from
+        the random moves of a random cost.
     """
 
     name: str
@@ -146,6 +153,7 @@ class PolicyConfig:
     noise_std: float | None = None
     rollout_dtype: str = "float32"
     antithetic: bool = False
+    cost_init: str = "uniform"
 
     def __post_init__(self) -> None:
         if self.name not in POLICY_NAMES:
@@ -171,6 +179,9 @@ class PolicyConfig:
         if not isinstance(self.antithetic, (bool, np.bool_)):
             raise ValueError(f"PolicyConfig.antithetic must be True or False; got "
                              f"{self.antithetic!r}")
+        if self.cost_init not in COST_INITS:
+            raise ValueError(f"PolicyConfig.cost_init must be one of "
+                             f"{', '.join(map(repr, COST_INITS))}; got {self.cost_init!r}")
         if self.antithetic and self.samples % 2:
             raise ValueError(f"PolicyConfig.antithetic needs an even number of samples "
                              f"(pairs eps, -eps); got samples={self.samples}")

@@ -215,7 +215,8 @@ class PINet(Policy):
 
     @torch.no_grad()
     def reset_parameters(self) -> None:
-        """``nn.Linear``'s default: uniform in ``+-1/sqrt(fan_in)``."""
+        """``nn.Linear``'s default: uniform in ``+-1/sqrt(fan_in)``; with
+        ``config.cost_init == "zero"`` the cost's output weights ``cost_w, cost_c`` are 0."""
         n, nu, m = self.config.hidden, self.spec.nu, self.config.hidden
         for params, fan_in in (
             ((self.dyn_W, self.dyn_U, self.dyn_b), n + nu),
@@ -225,6 +226,9 @@ class PINet(Policy):
             bound = 1.0 / math.sqrt(fan_in)
             for p in params:
                 p.uniform_(-bound, bound)
+        if self.config.cost_init == "zero":
+            self.cost_w.zero_()
+            self.cost_c.zero_()
 
     # -- the network's pieces, readable reference versions (tests, toolbox MPPI) ------
     def abstract_state(self, xn: torch.Tensor) -> torch.Tensor:
