@@ -73,13 +73,28 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
                       ("--planner-noise", "planner_noise_std"),
                       ("--planner-temperature", "planner_temperature"),
                       ("--planner-antithetic", "planner_antithetic"),
-                      ("--planner-cost-init", "planner_cost_init")):
+                      ("--planner-cost-init", "planner_cost_init"),
+                      ("--planner-noise-knots", "planner_noise_knots")):
         if overrides.get(key) is not None and policy != "pinet":
             raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
     if overrides.get("sequence_noise_std") and policy_kind(policy) != "sequence":
         raise click.UsageError(f"--sequence-noise applies to the MPC-type policies (pinet, "
                                f"mpc-rnn, mpc-fnn) only; got {policy!r}")
-    return resolve(plant, task, policy, algo, preset, **overrides)
+    try:
+        return resolve(plant, task, policy, algo, preset, **overrides)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
+def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
+    """``--planner-noise-knots 0,1,3,7,19`` as a tuple of ints (or a usage error)."""
+    if value is None:
+        return None
+    try:
+        return tuple(int(k) for k in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not a comma-separated list of steps, e.g. "
+                                 f"0,1,3,7,19") from None
 
 
 @click.command("imitate", context_settings={"help_option_names": ["-h", "--help"]})
@@ -103,6 +118,10 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
               default=None, help="PI-Net's cost output weights at the start (pinet only; "
                                  "default uniform): zero starts from a planner that does "
                                  "nothing.")
+@click.option("--planner-noise-knots", "planner_noise_knots", callback=_knots, default=None,
+              metavar="K0,K1,...", help="PI-Net's perturbations drawn at these steps (from 0 "
+                                        "to H-1) and interpolated linearly in between "
+                                        "(pinet only; default: every step, white).")
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
@@ -127,7 +146,8 @@ def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
     rollout_dtype: str | None, planner_noise: float | None, planner_temperature: float | None,
-    planner_antithetic: bool | None, planner_cost_init: str | None, collect_noise: float | None, collect_x0_offset: float | None,
+    planner_antithetic: bool | None, planner_cost_init: str | None,
+    planner_noise_knots: tuple[int, ...] | None, collect_noise: float | None, collect_x0_offset: float | None,
     sequence_noise: float | None,
     device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
@@ -146,6 +166,7 @@ def imitate(
                          planner_temperature=planner_temperature,
                          planner_antithetic=planner_antithetic or None,
                          planner_cost_init=planner_cost_init,
+                         planner_noise_knots=planner_noise_knots,
                          sequence_noise_std=sequence_noise, seed=seed, device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))

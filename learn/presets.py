@@ -98,6 +98,7 @@ def resolve(
     planner_temperature: float | None = None,
     planner_antithetic: bool | None = None,
     planner_cost_init: str | None = None,
+    planner_noise_knots: tuple[int, ...] | None = None,
     collect_x0_offset: float | None = None,
     sequence_noise_std: float | None = None,
     seed: int = 0,
@@ -115,6 +116,7 @@ def resolve(
     ``planner_temperature`` PI-Net's MPPI temperature ``lambda`` (default 1);
     ``planner_antithetic`` PI-Net's perturbations in antithetic pairs (default False);
     ``planner_cost_init`` PI-Net's cost initialization (``"uniform"``, default, or ``"zero"``);
+    ``planner_noise_knots`` the steps PI-Net's perturbations are drawn at (default: every step);
     ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets;
     ``sequence_noise_std`` the training perturbation of MPC-type policies' input sequences
     [input units] (:class:`learn.training.TrainConfig`; default 0).
@@ -137,15 +139,21 @@ def resolve(
                         ("planner_noise_std", planner_noise_std),
                         ("planner_temperature", planner_temperature),
                         ("planner_antithetic", planner_antithetic),
-                        ("planner_cost_init", planner_cost_init)):
+                        ("planner_cost_init", planner_cost_init),
+                        ("planner_noise_knots", planner_noise_knots)):
         if value is not None and not pinet:
             raise ValueError(f"{name} applies to policy 'pinet' only; got {policy!r}")
     noise = planner_noise_std if planner_noise_std is not None else _PINET_NOISE.get(task)
+    horizon = 20
+    if planner_noise_knots and tuple(planner_noise_knots)[-1] != horizon - 1:
+        raise ValueError(f"planner_noise_knots must end at the last step H - 1 = {horizon - 1}; "
+                         f"got {tuple(planner_noise_knots)}")
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          temperature=planner_temperature or 1.0,
                          rollout_dtype=rollout_dtype or "float32",
                          antithetic=bool(planner_antithetic),
-                         cost_init=planner_cost_init or "uniform")
+                         cost_init=planner_cost_init or "uniform",
+                         noise_knots=tuple(planner_noise_knots or ()))
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:
@@ -169,7 +177,7 @@ def resolve(
         seed=seed,
         device=device,
         policy=pconf,
-        expert=ExpertConfig(name=expert or _task_expert(plant, task), horizon=20),
+        expert=ExpertConfig(name=expert or _task_expert(plant, task), horizon=horizon),
         dagger=DaggerConfig(algo=algo, iterations=n_iter,
                             episodes=episodes or _EPISODES.get(preset, 64),
                             val_episodes=_VAL_EPISODES.get(preset, 32), **collection),

@@ -24,6 +24,12 @@ from cli.imitate import imitate
     (["--policy", "pinet", "--planner-noise", "0"], "0.0 is not in the range x>0"),
     (["--policy", "fnn", "--collect-x0-offset", "-0.5"], "-0.5 is not in the range x>=0"),
     (["--policy", "fnn", "--planner-temperature", "0.1"], "--planner-temperature applies to"),
+    (["--policy", "mpc-fnn", "--planner-antithetic"], "--planner-antithetic applies to"),
+    (["--policy", "pinet", "--planner-antithetic", "--samples", "9"], "even number of samples"),
+    (["--policy", "fnn", "--planner-cost-init", "zero"], "--planner-cost-init applies to"),
+    (["--policy", "pinet", "--planner-noise-knots", "0,x"], "not a comma-separated list"),
+    (["--policy", "pinet", "--planner-noise-knots", "0,5"], "must end at the last step H - 1"),
+    (["--policy", "fnn", "--sequence-noise", "0.3"], "--sequence-noise applies to the MPC-type"),
 ])
 def test_usage_errors(tmp_path, args, message):
     result = CliRunner().invoke(imitate, [*args, "--out", str(tmp_path / "r")])

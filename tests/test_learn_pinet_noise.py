@@ -187,3 +187,35 @@ def test_zero_cost_init_starts_from_doing_nothing():
     assert moves["zero"] < 1e-12 and moves["uniform"] > 0.01, moves
     with pytest.raises(ValueError, match="cost_init must be one of 'uniform', 'zero'"):
         PolicyConfig("pinet", cost_init="small")
+
+
+def _knotted(knots: tuple[int, ...], samples: int = 8) -> PINet:
+    config = PolicyConfig("pinet", hidden=8, samples=samples, noise_std=0.3, noise_knots=knots)
+    policy = build_policy(SPEC, config, seed=0)
+    policy.normalizer.u_scale.copy_(U_SCALE)
+    policy.normalizer.u_mean.copy_(U_MEAN)
+    return policy
+
+
+def test_knotted_perturbations_are_piecewise_linear_and_every_step_knots_are_white():
+    """Knots (0, 2, 4) over H = 5: the perturbation at steps 1 and 3 is the mean of its
+    neighbours'; knots at every step draw exactly the white perturbations."""
+    h0 = torch.zeros(3, 8)
+    Un = torch.zeros(3, SPEC.horizon, SPEC.nu)
+    eps, _ = _knotted((0, 2, 4)).sample_costs(h0, Un, 50, torch.Generator().manual_seed(0))
+    assert torch.allclose(eps[:, :, 1], (eps[:, :, 0] + eps[:, :, 2]) / 2, atol=1e-6)
+    assert torch.allclose(eps[:, :, 3], (eps[:, :, 2] + eps[:, :, 4]) / 2, atol=1e-6)
+    knot_std = eps[:, :, 0].std((0, 1))  # 0.3 N at a knot, in normalized units
+    assert torch.allclose(knot_std, 0.3 / U_SCALE, rtol=0.1), knot_std
+    white, _ = _knotted(()).sample_costs(h0, Un, 50, torch.Generator().manual_seed(0))
+    every, _ = _knotted(tuple(range(SPEC.horizon))).sample_costs(
+        h0, Un, 50, torch.Generator().manual_seed(0))
+    assert torch.allclose(white, every)
+
+
+def test_noise_knots_are_checked_against_the_horizon():
+    with pytest.raises(ValueError, match="must end at the last step H - 1 = 4"):
+        _knotted((0, 2))
+    with pytest.raises(ValueError, match="increasing steps starting at 0"):
+        PolicyConfig("pinet", noise_knots=(1, 4))
+    assert PolicyConfig("pinet", noise_knots=[0, 4]).noise_knots == (0, 4)  # from JSON lists

@@ -143,6 +143,13 @@ class PolicyConfig:
         weighs its samples uniformly and, with ``antithetic``, returns its input
         sequence exactly; training then starts from doing nothing instead of from
         the random moves of a random cost.
+    noise_knots : tuple of int
+        PI-Net: empty (white perturbations, one draw per step and input, the paper's)
+        or the steps ``0 = k_0 < k_1 < ... = H - 1`` at which perturbations are drawn,
+        linearly interpolated in between (the covariance of a piecewise-linear
+        perturbation). Knots close together at the start put the sampling where the
+        expert's plan departs from the warm start most (its first controls) and cut
+        the dimensions the ``K`` samples must cover; ``noise_std`` is each knot's std.
     """
 
     name: str
@@ -154,6 +161,7 @@ class PolicyConfig:
     rollout_dtype: str = "float32"
     antithetic: bool = False
     cost_init: str = "uniform"
+    noise_knots: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.name not in POLICY_NAMES:
@@ -179,6 +187,12 @@ class PolicyConfig:
         if not isinstance(self.antithetic, (bool, np.bool_)):
             raise ValueError(f"PolicyConfig.antithetic must be True or False; got "
                              f"{self.antithetic!r}")
+        knots = tuple(int(k) for k in self.noise_knots)
+        if knots and (knots[0] != 0 or any(b <= a for a, b in zip(knots, knots[1:]))
+                      or len(knots) < 2):
+            raise ValueError(f"PolicyConfig.noise_knots must be empty or at least two "
+                             f"increasing steps starting at 0; got {self.noise_knots!r}")
+        object.__setattr__(self, "noise_knots", knots)
         if self.cost_init not in COST_INITS:
             raise ValueError(f"PolicyConfig.cost_init must be one of "
                              f"{', '.join(map(repr, COST_INITS))}; got {self.cost_init!r}")

@@ -195,6 +195,9 @@ class PINet(Policy):
                 f"PI-Net hidden={n} must be >= {spec.n_features} state features: the abstract "
                 f"state starts as [features(x), 0]"
             )
+        if config.noise_knots and config.noise_knots[-1] != spec.horizon - 1:
+            raise ValueError(f"PI-Net noise_knots must end at the last step H - 1 = "
+                             f"{spec.horizon - 1}; got {config.noise_knots}")
         if config.noise_std is None and not all(
             math.isfinite(hi - lo) for lo, hi in zip(spec.u_min, spec.u_max, strict=True)
         ):
@@ -286,6 +289,17 @@ class PINet(Policy):
         span = torch.as_tensor(self.spec.u_max) - torch.as_tensor(self.spec.u_min)
         return (DEFAULT_NOISE_FRACTION * span).float()
 
+    def knot_basis(self) -> torch.Tensor:
+        """``(H, n_knots)``: linear interpolation of knot values to every step
+        (``config.noise_knots``; the identity when they are every step)."""
+        knots = self.config.noise_knots
+        A = torch.zeros(self.spec.horizon, len(knots))
+        for i, (a, b) in enumerate(zip(knots, knots[1:])):
+            f = torch.arange(b - a + 1, dtype=torch.float32) / (b - a)
+            A[a:b + 1, i] = 1 - f
+            A[a:b + 1, i + 1] = f
+        return A
+
     def noise_scale(self) -> torch.Tensor:
         """``(nu,)``: :meth:`noise_std` in normalized control units (``/ u_scale``)."""
         scale = self.normalizer.u_scale
@@ -337,8 +351,12 @@ class PINet(Policy):
                 raise ValueError(f"antithetic PI-Net needs an even number of samples; got "
                                  f"{samples}")
             drawn = samples // 2 if antithetic else samples
-            eps = torch.randn((B, drawn, H, nu), generator=generator, dtype=Un.dtype,
-                              device=Un.device).mul_(self.noise_scale().to(Un.dtype))
+            knots = self.config.noise_knots
+            eps = torch.randn((B, drawn, len(knots) or H, nu), generator=generator,
+                              dtype=Un.dtype, device=Un.device)
+            if knots:
+                eps = torch.einsum("hk,bski->bshi", self.knot_basis().to(eps), eps)
+            eps.mul_(self.noise_scale().to(Un.dtype))
             if antithetic:
                 eps = torch.cat([eps, -eps], 1)
         return eps, self.path_costs(h0, Un.unsqueeze(1) + eps)
