@@ -2,7 +2,8 @@
 
 Collects DAgger records with the run's learner at each beta (the run's task, expert and
 collection noise) and prints, per beta, the do-nothing loss, the policy's loss, its RMS move
-against the expert's RMS gap [input units] and PI-Net's effective sample size.
+against the expert's RMS gap [input units], both also over the first control alone
+(move_1, gap_1), and PI-Net's effective sample size.
 
     python bench/pinet_reach.py docs/reproduction/runs/circle-pinet --betas 1 0.35 0
     python bench/pinet_reach.py RUN --noise-std 0.05 0.5   # the same policy at other noises
@@ -48,7 +49,7 @@ def main() -> None:
           f"{policy.config.noise_std} [input units], u_scale "
           f"{[round(float(s), 4) for s in policy.normalizer.u_scale]}")
     print(f"{'beta':>5} {'noise':>7} {'records':>7} {'do-nothing':>10} {'loss':>8} "
-          f"{'move':>7} {'gap':>7} {'ESS':>6} {'sec':>5}")
+          f"{'move':>7} {'gap':>7} {'move_1':>7} {'gap_1':>7} {'ESS':>6} {'sec':>5}")
     rows = []
     for beta in args.betas:
         t0 = time.perf_counter()
@@ -62,7 +63,8 @@ def main() -> None:
             rows.append({"beta": beta, "noise_std": p.config.noise_std, **dataclasses.asdict(r)})
             ess = "-" if r.ess is None else f"{r.ess:6.1f}"
             print(f"{beta:5.2f} {p.config.noise_std or 0:7.3f} {r.records:7d} "
-                  f"{r.do_nothing:10.3f} {r.loss:8.3f} {r.move:7.3f} {r.gap:7.3f} {ess:>6} "
+                  f"{r.do_nothing:10.3f} {r.loss:8.3f} {r.move:7.3f} {r.gap:7.3f} "
+                  f"{r.first_move:7.3f} {r.first_gap:7.3f} {ess:>6} "
                   f"{time.perf_counter() - t0:5.0f}", flush=True)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")

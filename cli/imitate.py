@@ -74,7 +74,8 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
                       ("--planner-temperature", "planner_temperature"),
                       ("--planner-antithetic", "planner_antithetic"),
                       ("--planner-cost-init", "planner_cost_init"),
-                      ("--planner-noise-knots", "planner_noise_knots")):
+                      ("--planner-noise-knots", "planner_noise_knots"),
+                      ("--planner-cost-inputs", "planner_cost_inputs")):
         if overrides.get(key) is not None and policy != "pinet":
             raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
     if overrides.get("sequence_noise_std") and policy_kind(policy) != "sequence":
@@ -122,6 +123,11 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
               metavar="K0,K1,...", help="PI-Net's perturbations drawn at these steps (from 0 "
                                         "to H-1) and interpolated linearly in between "
                                         "(pinet only; default: every step, white).")
+@click.option("--planner-cost-inputs", "planner_cost_inputs",
+              type=click.Choice(["control", "paper"]), default=None,
+              help="What PI-Net's cost reads besides the abstract state (pinet only): the "
+                   "perturbed control (default), or also the perturbation and the step, as "
+                   "the paper's q(x_j, u_j, eps_j, j).")
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
@@ -147,7 +153,8 @@ def imitate(
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
     rollout_dtype: str | None, planner_noise: float | None, planner_temperature: float | None,
     planner_antithetic: bool | None, planner_cost_init: str | None,
-    planner_noise_knots: tuple[int, ...] | None, collect_noise: float | None, collect_x0_offset: float | None,
+    planner_noise_knots: tuple[int, ...] | None, planner_cost_inputs: str | None,
+    collect_noise: float | None, collect_x0_offset: float | None,
     sequence_noise: float | None,
     device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
@@ -167,6 +174,7 @@ def imitate(
                          planner_antithetic=planner_antithetic or None,
                          planner_cost_init=planner_cost_init,
                          planner_noise_knots=planner_noise_knots,
+                         planner_cost_inputs=planner_cost_inputs,
                          sequence_noise_std=sequence_noise, seed=seed, device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))

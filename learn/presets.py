@@ -99,6 +99,7 @@ def resolve(
     planner_antithetic: bool | None = None,
     planner_cost_init: str | None = None,
     planner_noise_knots: tuple[int, ...] | None = None,
+    planner_cost_inputs: str | None = None,
     collect_x0_offset: float | None = None,
     sequence_noise_std: float | None = None,
     seed: int = 0,
@@ -117,6 +118,7 @@ def resolve(
     ``planner_antithetic`` PI-Net's perturbations in antithetic pairs (default False);
     ``planner_cost_init`` PI-Net's cost initialization (``"uniform"``, default, or ``"zero"``);
     ``planner_noise_knots`` the steps PI-Net's perturbations are drawn at (default: every step);
+    ``planner_cost_inputs`` what PI-Net's cost reads (``"control"``, default, or ``"paper"``);
     ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets;
     ``sequence_noise_std`` the training perturbation of MPC-type policies' input sequences
     [input units] (:class:`learn.training.TrainConfig`; default 0).
@@ -140,7 +142,8 @@ def resolve(
                         ("planner_temperature", planner_temperature),
                         ("planner_antithetic", planner_antithetic),
                         ("planner_cost_init", planner_cost_init),
-                        ("planner_noise_knots", planner_noise_knots)):
+                        ("planner_noise_knots", planner_noise_knots),
+                        ("planner_cost_inputs", planner_cost_inputs)):
         if value is not None and not pinet:
             raise ValueError(f"{name} applies to policy 'pinet' only; got {policy!r}")
     noise = planner_noise_std if planner_noise_std is not None else _PINET_NOISE.get(task)
@@ -153,7 +156,8 @@ def resolve(
                          rollout_dtype=rollout_dtype or "float32",
                          antithetic=bool(planner_antithetic),
                          cost_init=planner_cost_init or "uniform",
-                         noise_knots=tuple(planner_noise_knots or ()))
+                         noise_knots=tuple(planner_noise_knots or ()),
+                         cost_inputs=planner_cost_inputs or "control")
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:

@@ -10,6 +10,8 @@ measures, per record set:
 ``loss``        ``mean(((pi(x, U_in) - E) / s)^2)``: the policy's loss on the same records
 ``move``        ``rms(pi(x, U_in) - U_in)`` [input units]: how far the policy moved
 ``gap``         ``rms(E - U_in)`` [input units]: how far the expert asked it to move
+``first_move``, ``first_gap``  the same two over the first control only (the one applied):
+                the expert's feedback to the current state shows there most
 ``ess``         PI-Net only: mean effective sample size ``1 / sum_k w_k^2`` of the softmin
                 weights of the first planning iteration, out of ``K``
 
@@ -41,6 +43,8 @@ class Reach:
         Mean squared error in control scales of ``U_in`` and of the policy's output.
     move, gap : float
         RMS of ``out - U_in`` and of ``E - U_in`` [input units].
+    first_move, first_gap : float
+        RMS of ``out - U_in`` and of ``E - U_in`` over the first control [input units].
     ess : float or None
         PI-Net's mean effective sample size (None for other policies).
     samples : int or None
@@ -52,6 +56,8 @@ class Reach:
     loss: float
     move: float
     gap: float
+    first_move: float
+    first_gap: float
     ess: float | None
     samples: int | None
 
@@ -94,7 +100,7 @@ def reach(policy: Policy, data: Dataset, seed: int = 0, batch: int = 256,
     is_pinet = policy.config.name == "pinet"
     gen = torch.Generator().manual_seed(seed)
     scale = policy.normalizer.u_scale
-    sums = np.zeros(5)
+    sums = np.zeros(7)
     for i in range(0, x.shape[0], batch):
         xb, ub, eb = x[i:i + batch], U_in[i:i + batch], E[i:i + batch]
         kwargs = {"generator": gen, "samples": samples} if is_pinet else {}
@@ -103,11 +109,14 @@ def reach(policy: Policy, data: Dataset, seed: int = 0, batch: int = 256,
         sums[1] += ((out - eb) / scale).square().mean((1, 2)).sum().item()
         sums[2] += (out - ub).square().mean((1, 2)).sum().item()
         sums[3] += (eb - ub).square().mean((1, 2)).sum().item()
+        sums[5] += (out - ub)[:, 0].square().mean(1).sum().item()
+        sums[6] += (eb - ub)[:, 0].square().mean(1).sum().item()
         if is_pinet:
             sums[4] += pinet_ess(policy, xb, ub, gen, samples).sum().item()
     n = x.shape[0]
     return Reach(records=n, do_nothing=sums[0] / n, loss=sums[1] / n,
                  move=float(np.sqrt(sums[2] / n)), gap=float(np.sqrt(sums[3] / n)),
+                 first_move=float(np.sqrt(sums[5] / n)), first_gap=float(np.sqrt(sums[6] / n)),
                  ess=sums[4] / n if is_pinet else None,
                  samples=(samples or policy.config.samples) if is_pinet else None)
 

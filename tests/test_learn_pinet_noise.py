@@ -106,7 +106,8 @@ def test_reach_with_uniform_weights_has_ess_k_and_moves_by_the_mean_of_k_draws()
     assert r.records == 400 and r.samples == 16
     assert r.ess == pytest.approx(16.0, rel=1e-5)
     assert r.move == pytest.approx(0.4 / np.sqrt(16), rel=0.05)
-    assert r.gap == pytest.approx(0.3, rel=1e-5)
+    assert r.gap == pytest.approx(0.3, rel=1e-5) and r.first_gap == pytest.approx(0.3, rel=1e-5)
+    assert r.first_move == pytest.approx(0.4 / np.sqrt(16), rel=0.1)
     expected_do_nothing = float(((0.3 / U_SCALE) ** 2).mean())
     assert r.do_nothing == pytest.approx(expected_do_nothing, rel=1e-5)
     # the policy's loss: E[((shift - move) / s)^2] = (shift / s)^2 + (sigma^2 / K) / s^2
@@ -219,3 +220,29 @@ def test_noise_knots_are_checked_against_the_horizon():
     with pytest.raises(ValueError, match="increasing steps starting at 0"):
         PolicyConfig("pinet", noise_knots=(1, 4))
     assert PolicyConfig("pinet", noise_knots=[0, 4]).noise_knots == (0, 4)  # from JSON lists
+
+
+def test_paper_cost_inputs_fused_rollout_equals_the_readable_loop_and_its_gradient():
+    """cost_inputs="paper": the fused path costs (eps_j and j / (H - 1) as extra columns of
+    the step's product) equal a plain loop over the steps, and so do their gradients."""
+    config = PolicyConfig("pinet", hidden=8, samples=6, noise_std=0.3, cost_inputs="paper")
+    net = build_policy(SPEC, config, seed=1).double()
+    gen = torch.Generator().manual_seed(0)
+    h0 = net.abstract_state(torch.randn(2, SPEC.nx, generator=gen).double())
+    eps = torch.randn(2, 6, SPEC.horizon, SPEC.nu, generator=gen).double()
+    V = torch.randn(2, 1, SPEC.horizon, SPEC.nu, generator=gen).double() + eps
+    fused = net.path_costs(h0, V, eps)
+    ref = net.reference_path_costs(h0, V, eps)
+    torch.testing.assert_close(fused, ref, rtol=1e-10, atol=1e-10)
+    grads = [torch.autograd.grad(S.square().sum(), [net.cost_E, net.cost_T, net.dyn_W])
+             for S in (net.path_costs(h0, V, eps), net.reference_path_costs(h0, V, eps))]
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-8, atol=1e-10)
+    # the step input matters: costs change when only the step weights do
+    with torch.no_grad():
+        net.cost_T.add_(0.5)
+    assert (net.path_costs(h0, V, eps) - fused).abs().min() > 1e-3
+    with pytest.raises(ValueError, match="pass eps"):
+        net.path_costs(h0, V)
+    with pytest.raises(ValueError, match="cost_inputs must be one of 'control', 'paper'"):
+        PolicyConfig("pinet", cost_inputs="all")

@@ -99,6 +99,7 @@ class PolicySpec:
 
 ROLLOUT_DTYPES = ("float32", "bfloat16")
 COST_INITS = ("uniform", "zero")
+COST_INPUTS = ("control", "paper")
 # 2: PolicyConfig.noise_std in input units (format 1, no "format" key: in control scales)
 CHECKPOINT_FORMAT = 2
 
@@ -150,6 +151,12 @@ class PolicyConfig:
         perturbation). Knots close together at the start put the sampling where the
         expert's plan departs from the warm start most (its first controls) and cut
         the dimensions the ``K`` samples must cover; ``noise_std`` is each knot's std.
+    cost_inputs : str
+        PI-Net: what the cost FNN reads at step ``j`` besides the abstract state:
+        ``"control"`` the perturbed control ``v_j`` only, or ``"paper"`` also the
+        perturbation ``eps_j`` and the step ``j / (H - 1)``, as the paper's cost
+        ``q(x_j, u_j, eps_j, j)`` does (a stage cost that can weigh the first, applied
+        controls apart from the rest of the horizon).
     """
 
     name: str
@@ -162,6 +169,7 @@ class PolicyConfig:
     antithetic: bool = False
     cost_init: str = "uniform"
     noise_knots: tuple[int, ...] = ()
+    cost_inputs: str = "control"
 
     def __post_init__(self) -> None:
         if self.name not in POLICY_NAMES:
@@ -193,6 +201,9 @@ class PolicyConfig:
             raise ValueError(f"PolicyConfig.noise_knots must be empty or at least two "
                              f"increasing steps starting at 0; got {self.noise_knots!r}")
         object.__setattr__(self, "noise_knots", knots)
+        if self.cost_inputs not in COST_INPUTS:
+            raise ValueError(f"PolicyConfig.cost_inputs must be one of "
+                             f"{', '.join(map(repr, COST_INPUTS))}; got {self.cost_inputs!r}")
         if self.cost_init not in COST_INITS:
             raise ValueError(f"PolicyConfig.cost_init must be one of "
                              f"{', '.join(map(repr, COST_INITS))}; got {self.cost_init!r}")

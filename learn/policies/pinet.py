@@ -214,6 +214,9 @@ class PINet(Policy):
         self.cost_b = nn.Parameter(torch.empty(m))
         self.cost_w = nn.Parameter(torch.empty(m))
         self.cost_c = nn.Parameter(torch.empty(()))
+        if config.cost_inputs == "paper":  # the cost also reads eps_j and j / (H - 1)
+            self.cost_E = nn.Parameter(torch.empty(nu, m))
+            self.cost_T = nn.Parameter(torch.empty(m))
         self.reset_parameters()
 
     @torch.no_grad()
@@ -221,9 +224,12 @@ class PINet(Policy):
         """``nn.Linear``'s default: uniform in ``+-1/sqrt(fan_in)``; with
         ``config.cost_init == "zero"`` the cost's output weights ``cost_w, cost_c`` are 0."""
         n, nu, m = self.config.hidden, self.spec.nu, self.config.hidden
+        cost_layer, cost_fan_in = (self.cost_W, self.cost_U, self.cost_b), n + nu
+        if self.paper_cost:
+            cost_layer, cost_fan_in = (*cost_layer, self.cost_E, self.cost_T), n + 2 * nu + 1
         for params, fan_in in (
             ((self.dyn_W, self.dyn_U, self.dyn_b), n + nu),
-            ((self.cost_W, self.cost_U, self.cost_b), n + nu),
+            (cost_layer, cost_fan_in),
             ((self.cost_w, self.cost_c), m),
         ):
             bound = 1.0 / math.sqrt(fan_in)
@@ -232,6 +238,15 @@ class PINet(Policy):
         if self.config.cost_init == "zero":
             self.cost_w.zero_()
             self.cost_c.zero_()
+
+    @property
+    def paper_cost(self) -> bool:
+        """Whether the cost also reads the perturbation and the step (``cost_inputs``)."""
+        return self.config.cost_inputs == "paper"
+
+    def step_features(self, H: int) -> torch.Tensor:
+        """``(H,)``: the cost's step input ``j / (H - 1)`` (0 for ``H = 1``)."""
+        return torch.arange(H, dtype=self.cost_w.dtype, device=self.cost_w.device) / max(H - 1, 1)
 
     # -- the network's pieces, readable reference versions (tests, toolbox MPPI) ------
     def abstract_state(self, xn: torch.Tensor) -> torch.Tensor:
@@ -242,26 +257,47 @@ class PINet(Policy):
         """One abstract step ``tanh(W h + W_u v + b)``: ``(N, n), (N, nu) -> (N, n)``."""
         return torch.tanh(h @ self.dyn_W.t() + v @ self.dyn_U + self.dyn_b)
 
-    def stage_cost(self, h_next: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-        """Cost FNN ``w . tanh(C h + C_u v + c) + c_0``: ``(N, n), (N, nu) -> (N,)``."""
-        z = torch.tanh(h_next @ self.cost_W + v @ self.cost_U + self.cost_b)
-        return z @ self.cost_w + self.cost_c
+    def stage_cost(self, h_next: torch.Tensor, v: torch.Tensor, eps: torch.Tensor | None = None,
+                   step: float | None = None) -> torch.Tensor:
+        """Cost FNN ``w . tanh(C h + C_u v [+ C_e eps + C_t step] + c) + c_0``:
+        ``(N, n), (N, nu) [, (N, nu), float] -> (N,)`` (``eps`` and ``step`` with the
+        paper's cost inputs only, and then required)."""
+        a = h_next @ self.cost_W + v @ self.cost_U + self.cost_b
+        if self.paper_cost:
+            if eps is None or step is None:
+                raise ValueError("this PI-Net's cost reads eps and step (cost_inputs='paper')")
+            a = a + eps @ self.cost_E + step * self.cost_T
+        return torch.tanh(a) @ self.cost_w + self.cost_c
 
     # -- the fused path costs ---------------------------------------------------------
-    def path_costs(self, h0: torch.Tensor, V: torch.Tensor) -> torch.Tensor:
-        """``S (B, K)``: summed learned cost of ``V (B, K, H, nu)`` from ``h0 (B, n)``."""
+    def path_costs(self, h0: torch.Tensor, V: torch.Tensor,
+                   eps: torch.Tensor | None = None) -> torch.Tensor:
+        """``S (B, K)``: summed learned cost of ``V (B, K, H, nu)`` from ``h0 (B, n)``;
+        ``eps (B, K, H, nu)``, the perturbations in ``V``, is required by (and only read
+        with) the paper's cost inputs."""
         B, K, H, nu = V.shape
         n = self.config.hidden
         N = B * K
         Wd, Wc = self.dyn_W.t(), self.cost_W
         Vt = V.permute(2, 0, 1, 3).reshape(H, N, nu)
-        Vc = torch.cat([Vt, nn.functional.pad(Vt[1:], (0, 0, 0, 0, 0, 1)),
-                        torch.ones_like(Vt[..., :1])], 2)
-        # rows [s, v_j, v_{j+1}, 1] of X_j; sigmoid form: tanh outputs h = 2 s - 1 are folded
-        Waug = torch.cat([
+        columns = [Vt, nn.functional.pad(Vt[1:], (0, 0, 0, 0, 0, 1))]
+        # rows [s, v_j, v_{j+1}, (eps_j, j / (H - 1),) 1] of X_j; sigmoid form: tanh outputs
+        # h = 2 s - 1 are folded
+        rows = [
             torch.cat([4 * Wd, 4 * Wc], 1),
             torch.cat([torch.zeros_like(self.dyn_U), 2 * self.cost_U], 1),
             torch.cat([2 * self.dyn_U, torch.zeros_like(self.cost_U)], 1),
+        ]
+        if self.paper_cost:
+            if eps is None:
+                raise ValueError("this PI-Net's cost reads the perturbations: pass eps")
+            columns += [eps.permute(2, 0, 1, 3).reshape(H, N, nu),
+                        self.step_features(H).to(V)[:, None, None].expand(H, N, 1)]
+            rows += [torch.cat([torch.zeros_like(self.dyn_U), 2 * self.cost_E], 1),
+                     torch.cat([torch.zeros_like(self.dyn_b), 2 * self.cost_T])[None]]
+        Vc = torch.cat([*columns, torch.ones_like(Vt[..., :1])], 2)
+        Waug = torch.cat([
+            *rows,
             torch.cat([2 * (self.dyn_b - Wd.sum(0)), 2 * (self.cost_b - Wc.sum(0))])[None],
         ])
         a1 = (2 * (h0 @ Wd + self.dyn_b)).unsqueeze(1) + (2 * V[:, :, 0]) @ self.dyn_U
@@ -270,9 +306,21 @@ class PINet(Policy):
         S = 2 * (acc @ self.cost_w) + H * (self.cost_c - self.cost_w.sum())
         return S.view(B, K)
 
-    def reference_path_costs(self, h0: torch.Tensor, V: torch.Tensor) -> torch.Tensor:
-        """Same as :meth:`path_costs`, through the toolbox's generic MPPI rollout."""
+    def reference_path_costs(self, h0: torch.Tensor, V: torch.Tensor,
+                             eps: torch.Tensor | None = None) -> torch.Tensor:
+        """Same as :meth:`path_costs`, through the toolbox's generic MPPI rollout (with the
+        paper's cost inputs: a plain loop over the steps)."""
         from octoolbox.controllers.path_integral import rollout_path_costs
+
+        if self.paper_cost:
+            B, K, H, nu = V.shape
+            h = h0[:, None].expand(B, K, -1).reshape(B * K, -1)
+            S = torch.zeros(B * K, dtype=V.dtype, device=V.device)
+            for j, step in enumerate(self.step_features(H).tolist()):
+                v, e = V[:, :, j].reshape(-1, nu), eps[:, :, j].reshape(-1, nu)
+                h = self.dynamics(h, v)
+                S = S + self.stage_cost(h, v, e, step)
+            return S.view(B, K)
 
         return rollout_path_costs(
             lambda h, v: self.dynamics(h, v),
@@ -359,7 +407,7 @@ class PINet(Policy):
             eps.mul_(self.noise_scale().to(Un.dtype))
             if antithetic:
                 eps = torch.cat([eps, -eps], 1)
-        return eps, self.path_costs(h0, Un.unsqueeze(1) + eps)
+        return eps, self.path_costs(h0, Un.unsqueeze(1) + eps, eps)
 
     def forward(
         self,
