@@ -246,3 +246,24 @@ def test_paper_cost_inputs_fused_rollout_equals_the_readable_loop_and_its_gradie
         net.path_costs(h0, V)
     with pytest.raises(ValueError, match="cost_inputs must be one of 'control', 'paper'"):
         PolicyConfig("pinet", cost_inputs="all")
+
+
+@pytest.mark.parametrize("task_name", ["circle", "fig8"])
+def test_the_quadcopter_presets_untrained_pinet_returns_its_warm_start(task_name):
+    """The quick preset's quadcopter PI-Net (antithetic knotted perturbations, zero-initialized
+    cost output, the paper's cost inputs) builds on the task's spec and, before training,
+    leaves a hover sequence exactly where it is, for any state."""
+    from learn.dagger import spec_for
+    from learn.presets import resolve
+    from octoolbox.tasks import make_task
+
+    config = resolve("quad", task_name, "pinet", preset="quick")
+    task = make_task("quad", task_name)
+    policy = build_policy(spec_for(config, task), config.policy, seed=0)
+    policy.normalizer.u_scale.fill_(0.107)
+    policy.normalizer.u_mean.fill_(2.45)
+    x = torch.randn(5, 12)
+    U = torch.full((5, 20, 4), 2.45)
+    with torch.no_grad():
+        out = policy(x, U, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(out, U, rtol=0, atol=1e-5)
