@@ -141,6 +141,9 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
               help="MPC-type policies: std [input units] of the perturbation added to the "
                    "input sequences while training, half constant, half white (default 0 = "
                    "protocol).")
+@click.option("--max-steps", "max_steps", type=click.IntRange(min=1), default=None,
+              help="Cap on the minibatch updates per DAgger iteration (default: the preset's; "
+                   "quick: 1500 for the quadcopter PI-Net, 5000 for MPC-RNN).")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), default=None,
@@ -157,7 +160,7 @@ def imitate(
     planner_antithetic: bool | None, planner_cost_init: str | None,
     planner_noise_knots: tuple[int, ...] | None, planner_cost_inputs: str | None,
     collect_noise: float | None, collect_x0_offset: float | None,
-    sequence_noise: float | None,
+    sequence_noise: float | None, max_steps: int | None,
     device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
@@ -177,7 +180,7 @@ def imitate(
                          planner_cost_init=planner_cost_init,
                          planner_noise_knots=planner_noise_knots,
                          planner_cost_inputs=planner_cost_inputs,
-                         sequence_noise_std=sequence_noise, seed=seed, device=device)
+                         sequence_noise_std=sequence_noise, max_steps=max_steps, seed=seed, device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))
         return

@@ -110,6 +110,7 @@ def resolve(
     planner_cost_inputs: str | None = None,
     collect_x0_offset: float | None = None,
     sequence_noise_std: float | None = None,
+    max_steps: int | None = None,
     seed: int = 0,
     device: str = "cpu",
     expert: str | None = None,
@@ -129,7 +130,8 @@ def resolve(
     ``planner_cost_inputs`` what PI-Net's cost reads (``"control"``, default, or ``"paper"``);
     ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets;
     ``sequence_noise_std`` the training perturbation of MPC-type policies' input sequences
-    [input units] (:class:`learn.training.TrainConfig`; default 0).
+    [input units] (:class:`learn.training.TrainConfig`; default 0); ``max_steps`` the cap on
+    minibatch updates per iteration (default: the preset's, ``_MAX_STEPS``).
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
@@ -197,7 +199,7 @@ def resolve(
                             val_episodes=_VAL_EPISODES.get(preset, 32), **collection),
         train=TrainConfig(epochs=epochs or tuned.get("epochs", _EPOCHS[(preset, pinet)]),
                           batch_size=batch, lr=tuned.get("lr", 1e-3),
-                          lr_min=tuned.get("lr_min"), max_steps=_MAX_STEPS.get(
+                          lr_min=tuned.get("lr_min"), max_steps=max_steps or _MAX_STEPS.get(
                               (preset, policy, plant), _MAX_STEPS.get((preset, policy, None))),
                           sequence_noise_std=float(sequence_noise_std or 0.0)),
     )

@@ -15,6 +15,13 @@ and applies the toolbox's MPPI update ``U <- U + sum_k softmax(-S / lambda)_k ep
 (:func:`octoolbox.controllers.path_integral.mppi_update`, the paper's eq. ``finalcontrol``),
 ``U`` times. The result is denormalized to input units.
 
+Options of the planner (``PolicyConfig``, all off by default, on in the quadcopter presets):
+``antithetic`` draws ``eps`` in pairs ``(eps, -eps)``; ``noise_knots`` draws it at a few
+steps and interpolates linearly in between; ``cost_init = "zero"`` starts the cost's output
+weights at 0 (the untrained planner does nothing); ``cost_inputs = "paper"`` lets the cost
+read ``eps_j`` and ``j / (H - 1)`` too, as the paper's ``q(x_j, u_j, eps_j, j)``:
+``q_j = w . tanh(C h_{j+1} + C_u v_j + C_e eps_j + C_t j / (H - 1) + c) + c_0``.
+
 ``sigma`` is ``PolicyConfig.noise_std``, in the plant's input units, as in the
 paper's update ``u + sum_k w_k eps_k / sqrt(dt)`` (a step in physical units);
 in normalized units it is ``sigma / u_scale`` per input. (It was once in
