@@ -108,28 +108,28 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
                                  "(measurements: docs/benchmarks.md).")
 @click.option("--planner-noise", "planner_noise", type=click.FloatRange(min=0.0, min_open=True),
               default=None, help="PI-Net's planner sampling noise std [input units] (pinet "
-                                 "only; default: the task's, 1.25 cart-pole, 1.0 quadcopter).")
+                                 "only; default: the task's, 1.25 cart-pole, 1.0 circle, 0.25 fig-8).")
 @click.option("--planner-temperature", "planner_temperature",
               type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="PI-Net's MPPI temperature lambda (pinet only; default 1).")
 @click.option("--planner-antithetic/--no-planner-antithetic", "planner_antithetic",
               default=None, help="PI-Net's planner perturbations in antithetic pairs (eps, "
                                  "-eps) (pinet only; needs an even --samples; default: the "
-                                 "preset's, on for the quadcopter).")
+                                 "preset's, on for the circle).")
 @click.option("--planner-cost-init", "planner_cost_init", type=click.Choice(["uniform", "zero"]),
               default=None, help="PI-Net's cost output weights at the start (pinet only; "
-                                 "default: the preset's, zero on the quadcopter): zero starts "
+                                 "default: the preset's, zero on the circle): zero starts "
                                  "from a planner that does nothing.")
 @click.option("--planner-noise-knots", "planner_noise_knots", callback=_knots, default=None,
               metavar="K0,K1,...", help="PI-Net's perturbations drawn at these steps (from 0 "
                                         "to H-1) and interpolated linearly in between "
                                         "(pinet only; default: the preset's, 0,1,3,7,19 on the "
-                                        "quadcopter, every step (white) on the cart-pole).")
+                                        "circle, every step (white) elsewhere).")
 @click.option("--planner-cost-inputs", "planner_cost_inputs",
               type=click.Choice(["control", "paper"]), default=None,
               help="What PI-Net's cost reads besides the abstract state (pinet only): the "
                    "perturbed control, or also the perturbation and the step, as the paper's "
-                   "q(x_j, u_j, eps_j, j) (default: the preset's, paper on the quadcopter).")
+                   "q(x_j, u_j, eps_j, j) (default: the preset's, paper on the circle).")
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")

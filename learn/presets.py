@@ -28,12 +28,14 @@ preset) with the user's overrides. What each preset sets, and why:
 Both presets:
 
 - ``PolicyConfig.noise_std`` (PI-Net's planner noise, input units, ``_PINET_NOISE``): 1.25 N on
-  the cart-pole, 1 N per rotor on the quadcopter, so that one planner call can reach the
-  expert's corrections; PI-Net trains with ``K = 100`` samples and one planning iteration.
-- PI-Net's planner on the quadcopter (``_PINET_PLANNER``): antithetic perturbations drawn at
-  the steps 0, 1, 3, 7, 19 and interpolated linearly, the cost FNN's output weights starting
-  at 0, and the paper's cost inputs (perturbation and step): the planner starts from doing
-  nothing and spends its ``K`` samples where the expert's plans depart from the warm start.
+  the cart-pole, 1 N per rotor on the circle, 0.25 N on the figure-of-8, so that one planner
+  call can reach the expert's corrections; PI-Net trains with ``K = 100`` samples and one
+  planning iteration.
+- PI-Net's planner on the circle (``_PINET_PLANNER``): antithetic perturbations drawn at the
+  steps 0, 1, 3, 7, 19 and interpolated linearly, the cost FNN's output weights starting at 0,
+  and the paper's cost inputs (perturbation and step): the planner starts from doing nothing
+  and spends its ``K`` samples where the expert's plans depart from the warm start. On the
+  figure-of-8 the same planner flew worse in three trainings, which keep white perturbations.
 - ``TrainConfig.batch_size``: 512 samples (PI-Net 64, its rollouts being ``B K`` rows;
   recurrent policies 16 episodes).
 - ``ExpertConfig``: the task's expert (``Task.expert``, :mod:`octoolbox.experts`) with ``H = 20``.
@@ -73,11 +75,11 @@ _BATCH = {False: 512, True: 64}  # minibatch size: others, PI-Net (its rollouts 
 _MAX_STEPS = {("quick", "mpc-rnn", None): 5000, ("quick", "pinet", "quad"): 1500,
               **{("smoke", p, None): 20 for p in POLICY_NAMES}}
 # PI-Net's planner noise [input units] by task (see the module docstring)
-_PINET_NOISE = {"swingup": 1.25, "circle": 1.0, "fig8": 1.0}
-# PI-Net's planner on the quadcopter (see the module docstring; docs/reproduction.md)
-_QUAD_PLANNER = {"antithetic": True, "cost_init": "zero", "noise_knots": (0, 1, 3, 7, 19),
-                 "cost_inputs": "paper"}
-_PINET_PLANNER = {"circle": _QUAD_PLANNER, "fig8": _QUAD_PLANNER}
+_PINET_NOISE = {"swingup": 1.25, "circle": 1.0, "fig8": 0.25}
+# PI-Net's planner options by task (see the module docstring; docs/reproduction.md, "PI-Net's
+# planner": better on the circle, worse on the figure-of-8 in three trainings)
+_PINET_PLANNER = {"circle": {"antithetic": True, "cost_init": "zero",
+                             "noise_knots": (0, 1, 3, 7, 19), "cost_inputs": "paper"}}
 # quick: optimizer overrides by policy (tuned on the cart-pole; docs/reproduction.md)
 _QUICK_TRAIN = {"mpc-fnn": {"epochs": 300, "lr": 3e-3, "lr_min": 1e-5}}
 # quick: data-collection settings by task (see the module docstring)

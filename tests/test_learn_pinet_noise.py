@@ -248,11 +248,11 @@ def test_paper_cost_inputs_fused_rollout_equals_the_readable_loop_and_its_gradie
         PolicyConfig("pinet", cost_inputs="all")
 
 
-@pytest.mark.parametrize("task_name", ["circle", "fig8"])
-def test_the_quadcopter_presets_untrained_pinet_returns_its_warm_start(task_name):
-    """The quick preset's quadcopter PI-Net (antithetic knotted perturbations, zero-initialized
+def test_the_circle_presets_untrained_pinet_returns_its_warm_start():
+    """The quick preset's circle PI-Net (antithetic knotted perturbations, zero-initialized
     cost output, the paper's cost inputs) builds on the task's spec and, before training,
     leaves a hover sequence exactly where it is, for any state."""
+    task_name = "circle"
     from learn.dagger import spec_for
     from learn.presets import resolve
     from octoolbox.tasks import make_task
