@@ -108,7 +108,8 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
                                  "(measurements: docs/benchmarks.md).")
 @click.option("--planner-noise", "planner_noise", type=click.FloatRange(min=0.0, min_open=True),
               default=None, help="PI-Net's planner sampling noise std [input units] (pinet "
-                                 "only; default: the task's, 1.25 cart-pole, 1.0 circle, 0.25 fig-8).")
+                                 "only; default: the task's, 1.25 cart-pole, 1.0 circle, "
+                                 "0.25 fig-8).")
 @click.option("--planner-temperature", "planner_temperature",
               type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="PI-Net's MPPI temperature lambda (pinet only; default 1).")
@@ -180,7 +181,8 @@ def imitate(
                          planner_cost_init=planner_cost_init,
                          planner_noise_knots=planner_noise_knots,
                          planner_cost_inputs=planner_cost_inputs,
-                         sequence_noise_std=sequence_noise, max_steps=max_steps, seed=seed, device=device)
+                         sequence_noise_std=sequence_noise, max_steps=max_steps, seed=seed,
+                         device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))
         return

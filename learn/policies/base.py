@@ -196,7 +196,7 @@ class PolicyConfig:
             raise ValueError(f"PolicyConfig.antithetic must be True or False; got "
                              f"{self.antithetic!r}")
         knots = tuple(int(k) for k in self.noise_knots)
-        if knots and (knots[0] != 0 or any(b <= a for a, b in zip(knots, knots[1:]))
+        if knots and (knots[0] != 0 or any(b <= a for a, b in zip(knots, knots[1:], strict=False))
                       or len(knots) < 2):
             raise ValueError(f"PolicyConfig.noise_knots must be empty or at least two "
                              f"increasing steps starting at 0; got {self.noise_knots!r}")

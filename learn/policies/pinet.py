@@ -349,7 +349,7 @@ class PINet(Policy):
         (``config.noise_knots``; the identity when they are every step)."""
         knots = self.config.noise_knots
         A = torch.zeros(self.spec.horizon, len(knots))
-        for i, (a, b) in enumerate(zip(knots, knots[1:])):
+        for i, (a, b) in enumerate(zip(knots, knots[1:], strict=False)):
             f = torch.arange(b - a + 1, dtype=torch.float32) / (b - a)
             A[a:b + 1, i] = 1 - f
             A[a:b + 1, i + 1] = f
