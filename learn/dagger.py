@@ -40,6 +40,7 @@ from a seed derived from ``(seed, i)``.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import time
 from collections.abc import Callable
@@ -207,7 +208,8 @@ class RunConfig:
         check_combination(self.policy.name, self.dagger.algo)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The configuration as ``config.json`` holds it (plain JSON types: tuples are lists)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunConfig:

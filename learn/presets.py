@@ -58,6 +58,7 @@ from learn.dagger import DaggerConfig, RunConfig, default_algorithm
 from learn.experts import ExpertConfig
 from learn.names import ALGORITHMS, POLICY_NAMES, PRESETS
 from learn.policies import PolicyConfig, policy_kind
+from learn.policies.base import check_noise_knots
 from learn.training import TrainConfig
 
 _EPOCHS = {  # (preset, is_pinet) -> epochs per iteration
@@ -160,15 +161,13 @@ def resolve(
             raise ValueError(f"{name} applies to policy 'pinet' only; got {policy!r}")
     noise = planner_noise_std if planner_noise_std is not None else _PINET_NOISE.get(task)
     horizon = 20
-    if planner_noise_knots and tuple(planner_noise_knots)[-1] != horizon - 1:
-        raise ValueError(f"planner_noise_knots must end at the last step H - 1 = {horizon - 1}; "
-                         f"got {tuple(planner_noise_knots)}")
+    check_noise_knots(tuple(planner_noise_knots or ()), horizon)
     planner = dict(_PINET_PLANNER.get(task, {})) if pinet else {}
     for key, value in (("antithetic", planner_antithetic), ("cost_init", planner_cost_init),
                        ("noise_knots", planner_noise_knots),
                        ("cost_inputs", planner_cost_inputs)):
         if value is not None:
-            planner[key] = tuple(value) if key == "noise_knots" else value
+            planner[key] = value  # PolicyConfig makes the knots a tuple
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          temperature=planner_temperature or 1.0,
                          rollout_dtype=rollout_dtype or "float32", **planner)

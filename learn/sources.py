@@ -61,6 +61,7 @@ def run_source(
     """
     from learn.controllers import PolicyController
     from learn.policies import load_policy
+    from learn.policies.base import check_antithetic_samples
 
     run_dir = Path(run_dir)
     config_path, policy_path = run_dir / "config.json", run_dir / "policy.pt"
@@ -76,9 +77,8 @@ def run_source(
     policy = load_policy(policy_path)
     if (samples or iterations) and policy.config.name != "pinet":
         raise ValueError(f"K/U apply to PI-Net runs only; this run is {policy.config.name!r}")
-    if samples and policy.config.antithetic and samples % 2:
-        raise ValueError(f"K={samples}: this PI-Net draws its samples in antithetic pairs, so K "
-                         f"must be even")
+    if samples:
+        check_antithetic_samples(policy.config.antithetic, samples)
 
     def make(trials: int) -> Any:
         return PolicyController(policy, samples=samples, iterations=iterations)

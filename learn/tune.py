@@ -31,7 +31,6 @@ best trial, its run directory and its full configuration.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import re
@@ -479,7 +478,6 @@ def _check_request(out: Path, request: dict[str, Any]) -> None:
     saved_path = out / "search.json"
     if saved_path.exists():
         saved = read_json(saved_path)
-        request = json.loads(json.dumps(request))  # as saved: tuples are lists in JSON
         if saved != request:
             keys = sorted(k for k in request if saved.get(k) != request[k])
             raise SpaceError(f"{str(out)!r} holds a search with another {', '.join(keys)}; "

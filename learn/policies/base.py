@@ -207,9 +207,21 @@ class PolicyConfig:
         if self.cost_init not in COST_INITS:
             raise ValueError(f"PolicyConfig.cost_init must be one of "
                              f"{', '.join(map(repr, COST_INITS))}; got {self.cost_init!r}")
-        if self.antithetic and self.samples % 2:
-            raise ValueError(f"PolicyConfig.antithetic needs an even number of samples "
-                             f"(pairs eps, -eps); got samples={self.samples}")
+        check_antithetic_samples(self.antithetic, self.samples)
+
+
+def check_antithetic_samples(antithetic: bool, samples: int) -> None:
+    """``ValueError`` unless ``samples`` is even where perturbations come in pairs."""
+    if antithetic and samples % 2:
+        raise ValueError(f"antithetic PI-Net needs an even number of samples; got {samples} "
+                         f"(pairs eps, -eps)")
+
+
+def check_noise_knots(knots: tuple[int, ...], horizon: int) -> None:
+    """``ValueError`` unless ``knots`` is empty or ends at the last step ``horizon - 1``."""
+    if knots and knots[-1] != horizon - 1:
+        raise ValueError(f"noise_knots must end at the last step H - 1 = {horizon - 1}; "
+                         f"got {tuple(knots)}")
 
 
 class Normalizer(nn.Module):

@@ -62,7 +62,13 @@ import math
 import torch
 from torch import nn
 
-from learn.policies.base import Policy, PolicyConfig, PolicySpec
+from learn.policies.base import (
+    Policy,
+    PolicyConfig,
+    PolicySpec,
+    check_antithetic_samples,
+    check_noise_knots,
+)
 from learn.policies.fnn import sequence_examples, sequence_loss
 
 _sigmoid_backward = torch.ops.aten.sigmoid_backward
@@ -112,6 +118,17 @@ def rollout_costs(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor, dtype:
                 torch.mm(X, W[:, n:], out=q).sigmoid_()
             acc[start:start + r].add_(q)
     return acc
+
+
+def _knot_basis(knots: tuple[int, ...], horizon: int) -> torch.Tensor:
+    """``(horizon, len(knots))``: linear interpolation of knot values to every step (the
+    identity when the knots are every step; ``(horizon, 0)`` for no knots)."""
+    A = torch.zeros(horizon, len(knots))
+    for i, (a, b) in enumerate(zip(knots, knots[1:], strict=False)):
+        f = torch.arange(b - a + 1, dtype=torch.float32) / (b - a)
+        A[a:b + 1, i] = 1 - f
+        A[a:b + 1, i + 1] = f
+    return A
 
 
 class _Rollout(torch.autograd.Function):
@@ -202,9 +219,7 @@ class PINet(Policy):
                 f"PI-Net hidden={n} must be >= {spec.n_features} state features: the abstract "
                 f"state starts as [features(x), 0]"
             )
-        if config.noise_knots and config.noise_knots[-1] != spec.horizon - 1:
-            raise ValueError(f"PI-Net noise_knots must end at the last step H - 1 = "
-                             f"{spec.horizon - 1}; got {config.noise_knots}")
+        check_noise_knots(config.noise_knots, spec.horizon)
         if config.noise_std is None and not all(
             math.isfinite(hi - lo) for lo, hi in zip(spec.u_min, spec.u_max, strict=True)
         ):
@@ -224,6 +239,9 @@ class PINet(Policy):
         if config.cost_inputs == "paper":  # the cost also reads eps_j and j / (H - 1)
             self.cost_E = nn.Parameter(torch.empty(nu, m))
             self.cost_T = nn.Parameter(torch.empty(m))
+        # not in the state dict: derived from the config, so checkpoints stay as they were
+        self.register_buffer("knot_basis", _knot_basis(config.noise_knots, spec.horizon),
+                             persistent=False)
         self.reset_parameters()
 
     @torch.no_grad()
@@ -344,17 +362,6 @@ class PINet(Policy):
         span = torch.as_tensor(self.spec.u_max) - torch.as_tensor(self.spec.u_min)
         return (DEFAULT_NOISE_FRACTION * span).float()
 
-    def knot_basis(self) -> torch.Tensor:
-        """``(H, n_knots)``: linear interpolation of knot values to every step
-        (``config.noise_knots``; the identity when they are every step)."""
-        knots = self.config.noise_knots
-        A = torch.zeros(self.spec.horizon, len(knots))
-        for i, (a, b) in enumerate(zip(knots, knots[1:], strict=False)):
-            f = torch.arange(b - a + 1, dtype=torch.float32) / (b - a)
-            A[a:b + 1, i] = 1 - f
-            A[a:b + 1, i + 1] = f
-        return A
-
     def noise_scale(self) -> torch.Tensor:
         """``(nu,)``: :meth:`noise_std` in normalized control units (``/ u_scale``)."""
         scale = self.normalizer.u_scale
@@ -402,15 +409,13 @@ class PINet(Policy):
         if eps is None:
             B, H, nu = Un.shape
             antithetic = self.config.antithetic
-            if antithetic and samples % 2:
-                raise ValueError(f"antithetic PI-Net needs an even number of samples; got "
-                                 f"{samples}")
+            check_antithetic_samples(antithetic, samples)
             drawn = samples // 2 if antithetic else samples
             knots = self.config.noise_knots
             eps = torch.randn((B, drawn, len(knots) or H, nu), generator=generator,
                               dtype=Un.dtype, device=Un.device)
             if knots:
-                eps = torch.einsum("hk,bski->bshi", self.knot_basis().to(eps), eps)
+                eps = torch.einsum("hk,bski->bshi", self.knot_basis.to(eps), eps)
             eps.mul_(self.noise_scale().to(Un.dtype))
             if antithetic:
                 eps = torch.cat([eps, -eps], 1)
