@@ -138,6 +138,9 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
               default=None, help="Radius [m] of random initial-position offsets of the collected "
                                  "episodes, uniform in the ball (quick preset: 0.5 for the "
                                  "fig-8 MPC-RNN, else 0 = protocol).")
+@click.option("--collect-x0-axes", "collect_x0_axes", type=click.Choice(["xyz", "xy", "z"]),
+              default=None, help="The axes those offsets move along: the ball (default), the "
+                                 "horizontal disc or the vertical segment.")
 @click.option("--sequence-noise", "sequence_noise", type=click.FloatRange(min=0.0), default=None,
               help="MPC-type policies: std [input units] of the perturbation added to the "
                    "input sequences while training, half constant, half white (default 0 = "
@@ -161,7 +164,7 @@ def imitate(
     planner_antithetic: bool | None, planner_cost_init: str | None,
     planner_noise_knots: tuple[int, ...] | None, planner_cost_inputs: str | None,
     collect_noise: float | None, collect_x0_offset: float | None,
-    sequence_noise: float | None, max_steps: int | None,
+    collect_x0_axes: str | None, sequence_noise: float | None, max_steps: int | None,
     device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
@@ -175,7 +178,8 @@ def imitate(
     config = resolve_run(plant, task, policy, algo, preset, iterations=iterations,
                          epochs=epochs, episodes=episodes, samples=samples,
                          collect_noise_std=collect_noise, collect_x0_offset=collect_x0_offset,
-                         rollout_dtype=rollout_dtype, planner_noise_std=planner_noise,
+                         collect_x0_axes=collect_x0_axes, rollout_dtype=rollout_dtype,
+                         planner_noise_std=planner_noise,
                          planner_temperature=planner_temperature,
                          planner_antithetic=planner_antithetic,
                          planner_cost_init=planner_cost_init,

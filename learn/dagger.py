@@ -60,6 +60,7 @@ from learn.rundir import RunDir, RunDirError  # noqa: F401 - run raises RunDirEr
 from learn.training import TrainConfig, make_optimizer, train
 from octoolbox.controllers import RecedingHorizon
 from octoolbox.evaluation import CellResult, evaluate, position_offsets, score
+from octoolbox.perturbations import OFFSET_AXES
 from octoolbox.simulation import simulate_batch
 from octoolbox.tasks import make_task
 
@@ -149,6 +150,9 @@ class DaggerConfig:
         episode, uniform inside the ball (plants whose first three states are a
         position; the quadcopter), so that the data show recoveries onto the
         reference; 0 is the paper's protocol (episodes start on the curve).
+    collect_x0_axes : str
+        The position axes those offsets move along (``octoolbox.perturbations.OFFSET_AXES``):
+        ``"xyz"`` the ball, ``"xy"`` the horizontal disc, ``"z"`` the vertical segment.
     """
 
     algo: str
@@ -160,6 +164,7 @@ class DaggerConfig:
     state_bound: float | None = None
     collect_noise_std: float = 0.0
     collect_x0_offset: float = 0.0
+    collect_x0_axes: str = "xyz"
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -181,6 +186,10 @@ class DaggerConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not 0.0 <= v < np.inf:
                 raise ValueError(f"DaggerConfig.{name} must be a number >= 0; got {v!r}")
+        if self.collect_x0_axes not in OFFSET_AXES:
+            allowed = ", ".join(map(repr, OFFSET_AXES))
+            raise ValueError(f"DaggerConfig.collect_x0_axes must be one of {allowed}; got "
+                             f"{self.collect_x0_axes!r}")
         v = self.state_bound
         if v is not None and (not isinstance(v, (int, float)) or not v > 0 or not np.isfinite(v)):
             raise ValueError(f"DaggerConfig.state_bound must be None or a number > 0; got {v!r}")
@@ -301,13 +310,15 @@ def collect(
     progress: Callable[[int], None] | None = None,
     noise_std: float = 0.0,
     x0_offset: float = 0.0,
+    x0_axes: str = "xyz",
 ) -> tuple[Dataset, CellResult]:
     """Roll out ``episodes`` training episodes of iteration ``iteration`` as one batch.
 
     Returns the new episodes (tagged ``iteration``) and their protocol score
     (:func:`octoolbox.evaluation.score`; ``success_rate`` a fraction).
     ``noise_std`` is added to every applied control (input units); ``x0_offset``
-    [m] moves every initial position by a random offset inside that ball.
+    [m] moves every initial position by a random offset inside that ball (disc, segment:
+    ``x0_axes``, a key of ``octoolbox.perturbations.OFFSET_AXES``).
     """
     s_x0, s_mix, s_expert, s_learner, s_noise, s_offset = _iteration_seeds(
         seed, iteration).spawn(6)
@@ -318,7 +329,8 @@ def collect(
                              f"(Task.position_indices); task {task.name!r} has none")
         X0 = X0.copy()
         X0[:, list(task.position_indices)] += position_offsets(
-            episodes, x0_offset, np.random.default_rng(s_offset), inside=True)
+            episodes, x0_offset, np.random.default_rng(s_offset), OFFSET_AXES[x0_axes],
+            inside=True)
     expert.reset(int(s_expert.generate_state(1)[0] % 2**31))
     mixer = MixingController(expert, learner, beta, np.random.default_rng(s_mix), progress)
     mixer.reset([int(s) for s in s_learner.generate_state(episodes)])
@@ -546,7 +558,7 @@ class _Loop:
                   disable=not self.progress, leave=False) as bar:
             return collect(self.task, expert, PolicyController(self.policy, device=self.device),
                            self.betas[i], d.episodes, i, self.config.seed, bar.update,
-                           d.collect_noise_std, d.collect_x0_offset)
+                           d.collect_noise_std, d.collect_x0_offset, d.collect_x0_axes)
 
     def train(self, i: int) -> list[float]:
         """Train on the whole dataset (iteration ``i``'s seeds); each epoch's mean loss."""

@@ -112,6 +112,7 @@ def resolve(
     planner_noise_knots: tuple[int, ...] | None = None,
     planner_cost_inputs: str | None = None,
     collect_x0_offset: float | None = None,
+    collect_x0_axes: str | None = None,
     sequence_noise_std: float | None = None,
     max_steps: int | None = None,
     seed: int = 0,
@@ -132,6 +133,7 @@ def resolve(
     ``planner_noise_knots`` the steps PI-Net's perturbations are drawn at (default: every step);
     ``planner_cost_inputs`` what PI-Net's cost reads (``"control"``, default, or ``"paper"``);
     ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets;
+    ``collect_x0_axes`` the axes they move along (``"xyz"``, default, ``"xy"`` or ``"z"``);
     ``sequence_noise_std`` the training perturbation of MPC-type policies' input sequences
     [input units] (:class:`learn.training.TrainConfig`; default 0); ``max_steps`` the cap on
     minibatch updates per iteration (default: the preset's, ``_MAX_STEPS``).
@@ -185,6 +187,14 @@ def resolve(
         collection["collect_x0_offset"] = _QUICK_X0_OFFSET[(policy, task)]
     if collect_x0_offset is not None:
         collection["collect_x0_offset"] = float(collect_x0_offset)
+    if collect_x0_axes is not None:
+        if not collection.get("collect_x0_offset"):
+            raise ValueError(f"collect_x0_axes={collect_x0_axes!r} moves nothing without a "
+                             f"collect_x0_offset > 0 (--collect-x0-offset)")
+        collection["collect_x0_axes"] = collect_x0_axes
+    if collection.get("collect_x0_offset") and not _has_positions(plant, task):
+        raise ValueError(f"collect_x0_offset={collection['collect_x0_offset']} m needs a task "
+                         f"whose state has a position; {plant!r} task {task!r} has none")
     if collect_noise_std is not None:
         collection["collect_noise_std"] = float(collect_noise_std)
     return RunConfig(
@@ -206,14 +216,27 @@ def resolve(
     )
 
 
-def _task_expert(plant: str, task: str) -> str:
-    """The task's own expert (``Task.expert``; the one source, :mod:`octoolbox.experts`), or
-    the ``"lqr"`` stand-in for a name no registered task has."""
+def _registered_task(plant: str, task: str):
+    """The registered :class:`octoolbox.tasks.Task`, or None for a name no task has."""
     from octoolbox.tasks import make_task, task_names, task_plant_names
 
     if plant not in task_plant_names() or task not in task_names(plant):
-        return "lqr"
-    return make_task(plant, task).expert
+        return None
+    return make_task(plant, task)
+
+
+def _has_positions(plant: str, task: str) -> bool:
+    """Whether the task has position states (True for a name no task has: the run itself
+    reports it)."""
+    known = _registered_task(plant, task)
+    return known is None or bool(known.position_indices)
+
+
+def _task_expert(plant: str, task: str) -> str:
+    """The task's own expert (``Task.expert``; the one source, :mod:`octoolbox.experts`), or
+    the ``"lqr"`` stand-in for a name no registered task has."""
+    known = _registered_task(plant, task)
+    return "lqr" if known is None else known.expert
 
 
 def describe(config: RunConfig) -> dict[str, Any]:

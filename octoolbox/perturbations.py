@@ -40,6 +40,10 @@ from octoolbox.tasks import Task, make_task, task_plant_names
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
+#: Named sets of position axes an initial-position offset moves along: the protocol's
+#: sphere, the horizontal disc, the vertical segment.
+OFFSET_AXES: dict[str, tuple[int, ...]] = {"xyz": (0, 1, 2), "xy": (0, 1), "z": (2,)}
+
 
 @dataclasses.dataclass(frozen=True)
 class Perturbation:
@@ -138,7 +142,7 @@ def parse_perturbation(spec: str, task: Task | Plant) -> Perturbation:
     if m := re.fullmatch(rf"x0(|xy|z)\+({_NUMBER})", spec):
         if not positions:
             raise fail("x0 offsets need a task whose state has a position (position_indices)")
-        axes = {"": (0, 1, 2), "xy": (0, 1), "z": (2,)}[m.group(1)]
+        axes = OFFSET_AXES[m.group(1) or "xyz"]
         return Perturbation(spec, x0_offset=float(m.group(2)), x0_axes=axes,
                             positions=positions)
     if m := re.fullmatch(rf"([A-Za-z])([+\-*/])({_NUMBER})", spec):

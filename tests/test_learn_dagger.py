@@ -291,7 +291,8 @@ def test_resume_accepts_a_run_started_before_an_option_existed(tmp_path):
     go(tiny(iterations=1), tmp_path / "r")
     path = tmp_path / "r" / "config.json"
     saved = json.loads(path.read_text())
-    for key in ("collect_noise_std", "state_bound", "normalizer_relative_floor"):
+    for key in ("collect_noise_std", "state_bound", "normalizer_relative_floor",
+                "collect_x0_axes"):
         del saved["dagger"][key]  # as written before these options were added
     path.write_text(json.dumps(saved))
     go(tiny(iterations=1), tmp_path / "r", resume=True)  # same config: accepted, nothing redone
@@ -318,10 +319,21 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
     r = np.linalg.norm(offsets, axis=1)
     assert r.max() <= 0.5 + 1e-6 and r.min() > 0
     np.testing.assert_array_equal(moved.states[:, 0, 3:], plain.states[:, 0, 3:])
+    # along z only: the horizontal positions stay, the heights spread over [-0.5, 0.5] m
+    vertical, _ = collect(short, expert, learner, 1.0, 16, 0, 0, x0_offset=0.5, x0_axes="z")
+    dz = vertical.states[:, 0, :3] - plain.states[:, 0, :3]
+    np.testing.assert_array_equal(dz[:, :2], 0.0)
+    assert np.abs(dz[:, 2]).max() <= 0.5 and (dz[:, 2] > 0).any() and (dz[:, 2] < 0).any()
+    np.testing.assert_array_equal(vertical.states[:, 0, 3:], plain.states[:, 0, 3:])
     assert cfg.dagger.collect_x0_offset == 0.5  # the quick preset's, fig-8 MPC-RNN only
     assert resolve("quad", "circle", "mpc-rnn").dagger.collect_x0_offset == 0.0
     with pytest.raises(ValueError, match="collect_x0_offset must be a number >= 0"):
         dataclasses.replace(cfg.dagger, collect_x0_offset=-1.0)
+    with pytest.raises(ValueError, match="collect_x0_axes must be one of 'xyz', 'xy', 'z'; "
+                                         "got 'x'"):
+        dataclasses.replace(cfg.dagger, collect_x0_axes="x")
+    assert resolve("quad", "circle", "pinet", collect_x0_offset=0.25,
+                   collect_x0_axes="z").dagger.collect_x0_axes == "z"
     # a task without position states (Task.position_indices = ()) refuses an offset by name
     no_positions = dataclasses.replace(short, position_indices=())
     with pytest.raises(ValueError, match="x0_offset=0.5 m needs a task with position states"):
