@@ -72,6 +72,7 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
     for flag, key in (("--samples (PI-Net's K)", "samples"), ("--rollout-dtype", "rollout_dtype"),
                       ("--planner-noise", "planner_noise_std"),
                       ("--planner-temperature", "planner_temperature"),
+                      ("--planner-iterations", "planner_iterations"),
                       ("--planner-antithetic", "planner_antithetic"),
                       ("--planner-cost-init", "planner_cost_init"),
                       ("--planner-noise-knots", "planner_noise_knots"),
@@ -113,6 +114,10 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
 @click.option("--planner-temperature", "planner_temperature",
               type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="PI-Net's MPPI temperature lambda (pinet only; default 1).")
+@click.option("--planner-iterations", "planner_iterations", type=click.IntRange(min=1),
+              default=None, help="PI-Net's planning iterations U per call while training, "
+                                 "and so its default at test time (pinet only; default 1, the "
+                                 "protocol's training U; the protocol tests at U = 2).")
 @click.option("--planner-antithetic/--no-planner-antithetic", "planner_antithetic",
               default=None, help="PI-Net's planner perturbations in antithetic pairs (eps, "
                                  "-eps) (pinet only; needs an even --samples; default: the "
@@ -161,6 +166,7 @@ def imitate(
     plant: str, task: str | None, policy: str, algo: str | None, preset: str,
     iterations: int | None, epochs: int | None, episodes: int | None, samples: int | None,
     rollout_dtype: str | None, planner_noise: float | None, planner_temperature: float | None,
+    planner_iterations: int | None,
     planner_antithetic: bool | None, planner_cost_init: str | None,
     planner_noise_knots: tuple[int, ...] | None, planner_cost_inputs: str | None,
     collect_noise: float | None, collect_x0_offset: float | None,
@@ -181,6 +187,7 @@ def imitate(
                          collect_x0_axes=collect_x0_axes, rollout_dtype=rollout_dtype,
                          planner_noise_std=planner_noise,
                          planner_temperature=planner_temperature,
+                         planner_iterations=planner_iterations,
                          planner_antithetic=planner_antithetic,
                          planner_cost_init=planner_cost_init,
                          planner_noise_knots=planner_noise_knots,

@@ -107,6 +107,7 @@ def resolve(
     rollout_dtype: str | None = None,
     planner_noise_std: float | None = None,
     planner_temperature: float | None = None,
+    planner_iterations: int | None = None,
     planner_antithetic: bool | None = None,
     planner_cost_init: str | None = None,
     planner_noise_knots: tuple[int, ...] | None = None,
@@ -128,6 +129,8 @@ def resolve(
     :class:`learn.policies.PolicyConfig`); ``planner_noise_std`` PI-Net's
     sampling noise [input units] (default: the task's, ``_PINET_NOISE``);
     ``planner_temperature`` PI-Net's MPPI temperature ``lambda`` (default 1);
+    ``planner_iterations`` PI-Net's planning iterations ``U`` per call in training, and so
+    the test-time default (protocol: 1 in training, 2 at test);
     ``planner_antithetic`` PI-Net's perturbations in antithetic pairs (default False);
     ``planner_cost_init`` PI-Net's cost initialization (``"uniform"``, default, or ``"zero"``);
     ``planner_noise_knots`` the steps PI-Net's perturbations are drawn at (default: every step);
@@ -155,6 +158,7 @@ def resolve(
     for name, value in (("rollout_dtype", rollout_dtype),
                         ("planner_noise_std", planner_noise_std),
                         ("planner_temperature", planner_temperature),
+                        ("planner_iterations", planner_iterations),
                         ("planner_antithetic", planner_antithetic),
                         ("planner_cost_init", planner_cost_init),
                         ("planner_noise_knots", planner_noise_knots),
@@ -172,6 +176,7 @@ def resolve(
             planner[key] = value  # PolicyConfig makes the knots a tuple
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          temperature=planner_temperature or 1.0,
+                         iterations=planner_iterations or 1,
                          rollout_dtype=rollout_dtype or "float32", **planner)
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch

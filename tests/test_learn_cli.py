@@ -28,6 +28,8 @@ from cli.imitate import imitate
     (["--policy", "fnn", "--plant", "quad", "--collect-x0-axes", "x"],
      "Invalid value for '--collect-x0-axes'"),
     (["--policy", "fnn", "--planner-temperature", "0.1"], "--planner-temperature applies to"),
+    (["--policy", "fnn", "--planner-iterations", "2"], "--planner-iterations applies to"),
+    (["--policy", "pinet", "--planner-iterations", "0"], "0 is not in the range x>=1"),
     (["--policy", "mpc-fnn", "--planner-antithetic"], "--planner-antithetic applies to"),
     (["--policy", "pinet", "--planner-antithetic", "--samples", "9"], "even number of samples"),
     (["--policy", "fnn", "--planner-cost-init", "zero"], "--planner-cost-init applies to"),

@@ -358,3 +358,26 @@ def test_collect_pads_a_batch_whose_every_episode_diverged():
     assert result.successes == 0
     empty = Dataset.empty(TASK.train_steps, 4, 20, 1)
     assert empty.concat(data).size == 0
+
+
+def test_pinet_trained_with_two_planning_iterations_keeps_them_as_its_default(tmp_path):
+    """``planner_iterations`` (``--planner-iterations``) is PI-Net's U in training, stored in
+    the checkpoint, and so the U a loaded policy plans with unless told otherwise."""
+    from learn.policies import load_policy
+
+    cfg = tiny("pinet", iterations=1, epochs=1, samples=8, planner_iterations=2)
+    assert cfg.policy.iterations == 2
+    go(cfg, tmp_path / "r", task=dataclasses.replace(TASK, steps=20, train_steps=20))
+    policy = load_policy(tmp_path / "r" / "policy.pt")
+    assert policy.config.iterations == 2
+    xn = policy.normalizer.state(torch.zeros(1, policy.spec.nx))
+    Un = torch.zeros(1, policy.spec.horizon, policy.spec.nu)
+    eps = torch.zeros(1, 8, policy.spec.horizon, policy.spec.nu)
+    with pytest.raises(ValueError, match="noise must hold 2 tensors"):
+        policy.plan_normalized(xn, Un, noise=[eps])
+    # two calls of one iteration each, with the same draws, are the default's two iterations
+    gen = [torch.randn(1, 8, policy.spec.horizon, policy.spec.nu) for _ in range(2)]
+    once = policy.plan_normalized(xn, policy.plan_normalized(xn, Un, noise=gen[:1],
+                                                             iterations=1),
+                                  noise=gen[1:], iterations=1)
+    torch.testing.assert_close(policy.plan_normalized(xn, Un, noise=gen), once)
