@@ -79,9 +79,11 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
                       ("--planner-cost-inputs", "planner_cost_inputs")):
         if overrides.get(key) is not None and policy != "pinet":
             raise click.UsageError(f"{flag} applies to --policy pinet only; got {policy!r}")
-    if overrides.get("sequence_noise_std") and policy_kind(policy) != "sequence":
-        raise click.UsageError(f"--sequence-noise applies to the MPC-type policies (pinet, "
-                               f"mpc-rnn, mpc-fnn) only; got {policy!r}")
+    for flag, key, default in (("--sequence-noise", "sequence_noise_std", 0.0),
+                               ("--first-control-weight", "first_control_weight", 1.0)):
+        if overrides.get(key) not in (None, default) and policy_kind(policy) != "sequence":
+            raise click.UsageError(f"{flag} applies to the MPC-type policies (pinet, mpc-rnn, "
+                                   f"mpc-fnn) only; got {policy!r}")
     try:
         return resolve(plant, task, policy, algo, preset, **overrides)
     except ValueError as exc:
@@ -150,6 +152,10 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
               help="MPC-type policies: std [input units] of the perturbation added to the "
                    "input sequences while training, half constant, half white (default 0 = "
                    "protocol).")
+@click.option("--first-control-weight", "first_control_weight",
+              type=click.FloatRange(min=0.0, min_open=True), default=None,
+              help="MPC-type policies: loss weight of the first (applied) control against each "
+                   "later step of the sequence, weights scaled to mean 1 (default 1 = protocol).")
 @click.option("--max-steps", "max_steps", type=click.IntRange(min=1), default=None,
               help="Cap on the minibatch updates per DAgger iteration (default: the preset's; "
                    "quick: 1500 for the quadcopter PI-Net, 5000 for MPC-RNN).")
@@ -170,7 +176,8 @@ def imitate(
     planner_antithetic: bool | None, planner_cost_init: str | None,
     planner_noise_knots: tuple[int, ...] | None, planner_cost_inputs: str | None,
     collect_noise: float | None, collect_x0_offset: float | None,
-    collect_x0_axes: str | None, sequence_noise: float | None, max_steps: int | None,
+    collect_x0_axes: str | None, sequence_noise: float | None,
+    first_control_weight: float | None, max_steps: int | None,
     device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
@@ -192,7 +199,8 @@ def imitate(
                          planner_cost_init=planner_cost_init,
                          planner_noise_knots=planner_noise_knots,
                          planner_cost_inputs=planner_cost_inputs,
-                         sequence_noise_std=sequence_noise, max_steps=max_steps, seed=seed,
+                         sequence_noise_std=sequence_noise,
+                         first_control_weight=first_control_weight, max_steps=max_steps, seed=seed,
                          device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))

@@ -115,6 +115,7 @@ def resolve(
     collect_x0_offset: float | None = None,
     collect_x0_axes: str | None = None,
     sequence_noise_std: float | None = None,
+    first_control_weight: float | None = None,
     max_steps: int | None = None,
     seed: int = 0,
     device: str = "cpu",
@@ -138,7 +139,8 @@ def resolve(
     ``collect_x0_offset`` the radius [m] of the collected episodes' initial-position offsets;
     ``collect_x0_axes`` the axes they move along (``"xyz"``, default, ``"xy"`` or ``"z"``);
     ``sequence_noise_std`` the training perturbation of MPC-type policies' input sequences
-    [input units] (:class:`learn.training.TrainConfig`; default 0); ``max_steps`` the cap on
+    [input units] (:class:`learn.training.TrainConfig`; default 0); ``first_control_weight``
+    the MPC-type policies' loss weight of the first control (default 1); ``max_steps`` the cap on
     minibatch updates per iteration (default: the preset's, ``_MAX_STEPS``).
     """
     if preset not in PRESETS:
@@ -150,9 +152,11 @@ def resolve(
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algo {algo!r}; allowed: {', '.join(map(repr, ALGORITHMS))}")
     pinet = policy == "pinet"
-    if sequence_noise_std and policy_kind(policy) != "sequence":
-        raise ValueError(f"sequence_noise_std applies to the MPC-type policies (pinet, mpc-rnn, "
-                         f"mpc-fnn) only; got {policy!r}")
+    for name, value, default in (("sequence_noise_std", sequence_noise_std, 0.0),
+                                 ("first_control_weight", first_control_weight, 1.0)):
+        if value not in (None, default) and policy_kind(policy) != "sequence":
+            raise ValueError(f"{name} applies to the MPC-type policies (pinet, mpc-rnn, "
+                             f"mpc-fnn) only; got {policy!r}")
     if samples is not None and not pinet:
         raise ValueError(f"samples (PI-Net's K) applies to policy 'pinet' only; got {policy!r}")
     for name, value in (("rollout_dtype", rollout_dtype),
@@ -217,7 +221,8 @@ def resolve(
                           batch_size=batch, lr=tuned.get("lr", 1e-3),
                           lr_min=tuned.get("lr_min"), max_steps=max_steps or _MAX_STEPS.get(
                               (preset, policy, plant), _MAX_STEPS.get((preset, policy, None))),
-                          sequence_noise_std=float(sequence_noise_std or 0.0)),
+                          sequence_noise_std=float(sequence_noise_std or 0.0),
+                          first_control_weight=float(first_control_weight or 1.0)),
     )
 
 

@@ -49,6 +49,11 @@ class TrainConfig:
         so the perturbed example keeps its label, and the policy learns to
         return to the plan from a sequence that has drifted. 0 (the protocol):
         the recorded sequences as they are.
+    first_control_weight : float
+        MPC-type policies: weight of the first control's squared error against each later
+        step's, the weights scaled to mean 1 over the horizon. The first control is the one
+        applied, and it carries the expert's feedback to what the state did; the later
+        steps mostly repeat the warm start. 1 (the protocol): the plain mean.
     """
 
     epochs: int = 500
@@ -57,6 +62,7 @@ class TrainConfig:
     lr_min: float | None = None
     max_steps: int | None = None
     sequence_noise_std: float = 0.0
+    first_control_weight: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
@@ -77,12 +83,24 @@ class TrainConfig:
                 and noise >= 0):
             raise ValueError(f"TrainConfig.sequence_noise_std must be a finite number >= 0; "
                              f"got {noise!r}")
+        w = self.first_control_weight
+        if not (isinstance(w, (int, float, np.floating)) and np.isfinite(w) and w > 0):
+            raise ValueError(f"TrainConfig.first_control_weight must be a finite number > 0; "
+                             f"got {w!r}")
         lr_min = self.lr_min
         if lr_min is not None and not (np.isfinite(lr_min) and 0 < lr_min <= self.lr):
             raise ValueError(
                 f"TrainConfig.lr_min must be None or a number in (0, lr={self.lr}]; "
                 f"got {self.lr_min!r}"
             )
+
+    def step_weights(self, horizon: int) -> torch.Tensor | None:
+        """The loss weights ``(horizon,)`` of a sequence's steps, mean 1 (None: uniform)."""
+        if self.first_control_weight == 1:
+            return None
+        w = torch.ones(horizon)
+        w[0] = self.first_control_weight
+        return w * (horizon / w.sum())
 
     def epochs_for(self, examples: int) -> int:
         """Epochs of an iteration over ``examples`` examples (``max_steps`` applied)."""
@@ -131,6 +149,8 @@ def train(
     if len(set(sizes.values())) != 1 or N == 0:
         raise ValueError(f"examples must share a non-zero leading dimension; got {sizes}")
     device = next(iter(examples.values())).device
+    weights = config.step_weights(policy.spec.horizon)  # reactive policies refuse weights
+    weights = None if weights is None else weights.to(device)
     policy.train()
     losses = []
     epochs = config.epochs_for(N)
@@ -145,7 +165,7 @@ def train(
             batch = {k: v[idx] for k, v in examples.items()}
             if config.sequence_noise_std > 0 and "U" in batch:
                 batch["U"] = perturbed_sequences(batch["U"], config.sequence_noise_std, generator)
-            loss = policy.loss(batch)
+            loss = policy.loss(batch, weights)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

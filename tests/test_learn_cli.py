@@ -36,6 +36,8 @@ from cli.imitate import imitate
     (["--policy", "pinet", "--planner-noise-knots", "0,x"], "not a comma-separated list"),
     (["--policy", "pinet", "--planner-noise-knots", "0,5"], "must end at the last step H - 1"),
     (["--policy", "fnn", "--sequence-noise", "0.3"], "--sequence-noise applies to the MPC-type"),
+    (["--policy", "rnn", "--first-control-weight", "10"], "--first-control-weight applies to"),
+    (["--policy", "mpc-rnn", "--first-control-weight", "0"], "0.0 is not in the range x>0"),
 ])
 def test_usage_errors(tmp_path, args, message):
     result = CliRunner().invoke(imitate, [*args, "--out", str(tmp_path / "r")])

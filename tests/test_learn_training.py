@@ -109,3 +109,55 @@ def test_perturbed_sequences_split_the_variance_between_a_constant_and_white_noi
     assert constant.var().item() == pytest.approx(0.18 + 0.018, rel=0.05)
     with pytest.raises(ValueError, match="sequence_noise_std must be a finite number >= 0"):
         TrainConfig(sequence_noise_std=-0.1)
+
+
+def _step_errors(first_control_weight: float) -> tuple[float, float]:
+    """A small MPC-FNN whose labels copy the input sequence except the first control, a
+    linear feedback of the state: its RMS error on the first control and on the rest,
+    after a short training with ``first_control_weight``."""
+    spec = PolicySpec(nx=3, nu=1, horizon=10, u_min=(-10.0,), u_max=(10.0,))
+    policy = build_policy(spec, PolicyConfig("mpc-fnn", hidden=8), seed=0)
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(4096, 3, generator=gen)
+    U = torch.randn(4096, 10, 1, generator=gen)
+    E = U.clone()
+    E[:, 0, 0] = x @ torch.tensor([1.0, -0.7, 0.4])
+    policy.normalizer.fit(x.numpy(), E.reshape(-1, 1).numpy())
+    config = TrainConfig(epochs=6, batch_size=128, lr=3e-3,
+                         first_control_weight=first_control_weight)
+    train(policy, {"x": x, "U": U, "target": E}, make_optimizer(policy, config), config, gen)
+    with torch.no_grad():
+        err = (policy(x, U) - E).square()
+    return err[:, 0].mean().sqrt().item(), err[:, 1:].mean().sqrt().item()
+
+
+def test_first_control_weight_trades_the_later_steps_for_the_applied_control():
+    """Outcome: with too few updates for both, the uniform loss spends them on the 9 copied
+    steps and leaves the first control's feedback poorly fitted (measured: RMS 0.45 against
+    0.54 on the rest); weighting the first control turns that around (0.16 against 0.71)."""
+    first_plain, rest_plain = _step_errors(1.0)
+    first_weighted, rest_weighted = _step_errors(30.0)
+    assert first_weighted < 0.6 * first_plain, (first_weighted, first_plain)
+    assert rest_weighted > rest_plain, (rest_weighted, rest_plain)
+
+
+def test_step_weights_have_mean_one_and_the_reactive_policies_refuse_them():
+    w = TrainConfig(first_control_weight=10.0).step_weights(20)
+    assert w.mean().item() == pytest.approx(1.0) and w[0].item() == pytest.approx(10 * w[1])
+    assert TrainConfig().step_weights(20) is None  # the protocol's plain mean
+    # the weighted sequence loss, computed by hand
+    spec = PolicySpec(nx=2, nu=1, horizon=4, u_min=(-1.0,), u_max=(1.0,))
+    policy = build_policy(spec, PolicyConfig("mpc-fnn", hidden=4), seed=0)
+    gen = torch.Generator().manual_seed(1)
+    batch = {"x": torch.randn(5, 2, generator=gen), "U": torch.randn(5, 4, 1, generator=gen),
+             "target": torch.randn(5, 4, 1, generator=gen)}
+    w4 = TrainConfig(first_control_weight=3.0).step_weights(4)
+    with torch.no_grad():
+        err = ((policy(batch["x"], batch["U"]) - batch["target"]) / policy.normalizer.u_scale)
+        by_hand = sum(w4[j] * err[:, j].square().mean() for j in range(4)) / 4
+        assert policy.loss(batch, w4).item() == pytest.approx(by_hand.item(), rel=1e-6)
+    fnn = build_policy(spec, PolicyConfig("fnn", hidden=4), seed=0)
+    with pytest.raises(ValueError, match="step weights apply to sequence policies; 'fnn'"):
+        fnn.loss({"x": batch["x"], "target": batch["target"][:, 0]}, w4)
+    with pytest.raises(ValueError, match="first_control_weight must be a finite number > 0"):
+        TrainConfig(first_control_weight=0.0)

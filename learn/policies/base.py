@@ -326,9 +326,22 @@ class Policy(nn.Module):
         """Training tensors from a :class:`learn.datasets.Dataset`, equal leading dims."""
         raise NotImplementedError
 
-    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Mean squared error in normalized control units over a minibatch of examples."""
+    def loss(
+        self, batch: dict[str, torch.Tensor], step_weights: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Mean squared error in normalized control units over a minibatch of examples.
+
+        ``step_weights (H,)``, mean 1, weigh each step of a sequence policy's horizon
+        (None: the plain mean); reactive policies, which predict one control, refuse them
+        (``ValueError``).
+        """
         raise NotImplementedError
+
+    def refuse_step_weights(self, step_weights: torch.Tensor | None) -> None:
+        """``ValueError`` unless ``step_weights`` is None (for policies without a horizon)."""
+        if step_weights is not None:
+            raise ValueError(f"step weights apply to sequence policies; {self.config.name!r} "
+                             f"predicts one control per step")
 
     def scaled_error(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """``(pred - target) / u_scale`` squared, elementwise (controls on the last axis)."""

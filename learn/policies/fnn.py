@@ -25,7 +25,9 @@ class FNNPolicy(Policy):
         steps = data.steps()
         return {"x": steps["states"], "target": steps["expert"][:, 0]}
 
-    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    def loss(self, batch: dict[str, torch.Tensor],
+             step_weights: torch.Tensor | None = None) -> torch.Tensor:
+        self.refuse_step_weights(step_weights)
         return self.scaled_error(self(batch["x"]), batch["target"]).mean()
 
 
@@ -47,8 +49,9 @@ class MPCFNNPolicy(Policy):
     def examples(self, data) -> dict[str, torch.Tensor]:
         return sequence_examples(data)
 
-    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        return sequence_loss(self, batch)
+    def loss(self, batch: dict[str, torch.Tensor],
+             step_weights: torch.Tensor | None = None) -> torch.Tensor:
+        return sequence_loss(self, batch, step_weights)
 
 
 def sequence_examples(data) -> dict[str, torch.Tensor]:
@@ -57,6 +60,11 @@ def sequence_examples(data) -> dict[str, torch.Tensor]:
     return {"x": steps["states"], "U": steps["learner"], "target": steps["expert"]}
 
 
-def sequence_loss(policy: Policy, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-    """Mean squared (scaled) error over the whole control sequence."""
-    return policy.scaled_error(policy(batch["x"], batch["U"]), batch["target"]).mean()
+def sequence_loss(policy: Policy, batch: dict[str, torch.Tensor],
+                  step_weights: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean squared (scaled) error over the whole control sequence, each step weighted by
+    ``step_weights (H,)`` (mean 1; None: the plain mean)."""
+    err = policy.scaled_error(policy(batch["x"], batch["U"]), batch["target"])
+    if step_weights is not None:
+        err = err * step_weights[:, None]
+    return err.mean()

@@ -440,5 +440,6 @@ class PINet(Policy):
     def examples(self, data) -> dict[str, torch.Tensor]:
         return sequence_examples(data)
 
-    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        return sequence_loss(self, batch)
+    def loss(self, batch: dict[str, torch.Tensor],
+             step_weights: torch.Tensor | None = None) -> torch.Tensor:
+        return sequence_loss(self, batch, step_weights)

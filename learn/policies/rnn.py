@@ -35,8 +35,9 @@ class MPCRNNPolicy(Policy):
     def examples(self, data) -> dict[str, torch.Tensor]:
         return sequence_examples(data)
 
-    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        return sequence_loss(self, batch)
+    def loss(self, batch: dict[str, torch.Tensor],
+             step_weights: torch.Tensor | None = None) -> torch.Tensor:
+        return sequence_loss(self, batch, step_weights)
 
 
 class RNNPolicy(Policy):
@@ -73,7 +74,9 @@ class RNNPolicy(Policy):
             "mask": episodes["valid"].to(episodes["states"].dtype),
         }
 
-    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    def loss(self, batch: dict[str, torch.Tensor],
+             step_weights: torch.Tensor | None = None) -> torch.Tensor:
+        self.refuse_step_weights(step_weights)
         pred, _ = self(batch["X"])
         err = self.scaled_error(pred, batch["target"]).mean(-1)
         return (err * batch["mask"]).sum() / batch["mask"].sum().clamp_min(1.0)
