@@ -67,6 +67,35 @@ def collect(evaluations: list[dict[str, Any]]) -> tuple[dict, dict]:
     return cells, sweeps
 
 
+def pinet_setting(evaluation: dict[str, Any]) -> tuple[Any, Any]:
+    """PI-Net's test-time ``(K, U)`` of an evaluation: the ones it was run with, else the
+    trained run's own (its ``config.json``), else ``None``."""
+    source = evaluation["source"]
+    K, U = source.get("K"), source.get("U")
+    run = run_directory(evaluation)
+    if (K is None or U is None) and run is not None and (run / "config.json").exists():
+        policy = read_json(run / "config.json").get("policy", {})
+        K = K if K is not None else policy.get("samples")
+        U = U if U is not None else policy.get("iterations")
+    return K, U
+
+
+def pinet_settings_line(evaluations: list[dict[str, Any]]) -> str | None:
+    """One sentence naming PI-Net's test-time ``K`` and ``U`` per task (None: no PI-Net)."""
+    settings = {}
+    for ev in evaluations:  # a later evaluation replaces an earlier one, as in collect
+        if ev["source"].get("policy") == "pinet":
+            settings[ev["task"]] = pinet_setting(ev)
+    if not settings:
+        return None
+    order = list(TASK_TITLES)
+    tasks = sorted(settings, key=lambda t: order.index(t) if t in order else len(order))
+    parts = [f"{TASK_TITLES.get(t, t)} K = {settings[t][0]}, U = {settings[t][1]}"
+             for t in tasks]
+    return ("PI-Net's test-time setting (the paper's: K = 2000 to 6000, U = 2): "
+            + "; ".join(parts) + ".")
+
+
 def format_ours(cell: dict[str, Any] | None) -> str:
     """``"rate / mean±std"`` of one of our cells, or *not run*."""
     if cell is None:
@@ -222,6 +251,8 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
         table_markdown(cells),
         "",
     ]
+    if line := pinet_settings_line(evaluations):
+        parts += [line, ""]
     for task, name in SWEEPS:
         if any((task, name, p) in sweeps for p in POLICIES):
             figure = plot_sweep(task, name, sweeps, out / f"sweep_{task}_{name}.png")

@@ -88,3 +88,25 @@ def test_reproduce_driver_resumes_and_skips_finished_pieces(tmp_path):
     reproduce(tmp_path, **kwargs)
     assert not any(line.startswith("evaluating") for line in lines)  # nothing redone
     assert (tmp_path / "runs" / "swingup-fnn" / "evaluation.json").read_text() == first
+
+
+def test_report_names_pinet_test_setting_from_the_evaluation_or_the_run(tmp_path):
+    """K and U come from the evaluation when it set them (octool evaluate --K/--U), else from
+    the trained run's config.json; a later evaluation of a task replaces an earlier one."""
+    from learn.report import pinet_settings_line
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"policy": {"samples": 100, "iterations": 2}}))
+    (run / "policy.pt").write_bytes(b"")
+
+    def evaluation(task, K=None, U=None):
+        return {"task": task, "cells": [], "loaded_from": str(run),
+                "source": {"kind": "policy", "policy": "pinet", "K": K, "U": U}}
+
+    line = pinet_settings_line([evaluation("swingup", K=2000), evaluation("circle")])
+    assert line.endswith("Quad circle K = 100, U = 2; Cart-pole K = 2000, U = 2.")
+    line = pinet_settings_line([evaluation("circle"), evaluation("circle", U=1)])
+    assert line.endswith("Quad circle K = 100, U = 1.")
+    assert pinet_settings_line([{"task": "circle", "cells": [],
+                                 "source": {"kind": "expert", "policy": "expert"}}]) is None
