@@ -22,7 +22,7 @@ preset) with the user's overrides. What each preset sets, and why:
   ``normalizer_relative_floor = 0.1`` and ``state_bound = 20``: the expert's noise-free data
   hardly vary in altitude, yaw or attitude, and policies trained on them flip over under any
   perturbation. The cart-pole's collection stays the protocol's.
-- Figure-of-8 ``mpc-rnn`` (``_QUICK_X0_OFFSET``): ``collect_x0_offset = 0.5`` m, so that
+- Figure-of-8 ``mpc-rnn`` (``_QUICK_RUN_COLLECTION``): ``collect_x0_offset = 0.5`` m, so that
   its data show recoveries from starts off the curve.
 
 Both presets:
@@ -87,9 +87,9 @@ _QUICK_TRAIN = {"mpc-fnn": {"epochs": 300, "lr": 3e-3, "lr_min": 1e-5}}
 _QUAD_COLLECTION = {"collect_noise_std": 0.5, "normalizer_relative_floor": 0.1,
                     "state_bound": 20.0}
 _QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
-# quick: (policy, task) -> radius [m] of the collected episodes' initial-position offsets
-# (helped the fig-8 MPC-RNN only; docs/reproduction.md, "Failed variants")
-_QUICK_X0_OFFSET = {("mpc-rnn", "fig8"): 0.5}
+# quick: (policy, task) -> collection settings of that run only: initial-position offsets
+# (helped the fig-8 MPC-RNN; docs/reproduction.md, "Failed variants")
+_QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5}}
 
 
 def resolve(
@@ -192,8 +192,8 @@ def resolve(
     if preset == "smoke":
         tuned = {k: v for k, v in tuned.items() if k != "epochs"}
     collection = dict(_QUICK_DAGGER.get(task, {})) if quick else {}
-    if quick and (policy, task) in _QUICK_X0_OFFSET:
-        collection["collect_x0_offset"] = _QUICK_X0_OFFSET[(policy, task)]
+    if quick:
+        collection.update(_QUICK_RUN_COLLECTION.get((policy, task), {}))
     if collect_x0_offset is not None:
         collection["collect_x0_offset"] = float(collect_x0_offset)
     if collect_x0_axes is not None:
