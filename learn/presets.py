@@ -23,19 +23,24 @@ preset) with the user's overrides. What each preset sets, and why:
   hardly vary in altitude, yaw or attitude, and policies trained on them flip over under any
   perturbation. The cart-pole's collection stays the protocol's.
 - Figure-of-8 ``mpc-rnn`` (``_QUICK_RUN_COLLECTION``): ``collect_x0_offset = 0.5`` m, so that
-  its data show recoveries from starts off the curve.
+  its data show recoveries from starts off the curve; circle ``pinet``: offsets of up to
+  0.25 m along ``z`` only (``collect_x0_axes = "z"``), so that its learned cost sees altitude
+  errors (without them it flew 8 cm low under ``m+0.3``).
 
 Both presets:
 
 - ``PolicyConfig.noise_std`` (PI-Net's planner noise, input units, ``_PINET_NOISE``): 1.25 N on
   the cart-pole, 1 N per rotor on the circle, 0.25 N on the figure-of-8, so that one planner
   call can reach the expert's corrections; PI-Net trains with ``K = 100`` samples and one
-  planning iteration.
+  planning iteration, except on the circle.
 - PI-Net's planner on the circle (``_PINET_PLANNER``): antithetic perturbations drawn at the
   steps 0, 1, 3, 7, 19 and interpolated linearly, the cost FNN's output weights starting at 0,
   and the paper's cost inputs (perturbation and step): the planner starts from doing nothing
-  and spends its ``K`` samples where the expert's plans depart from the warm start. On the
-  figure-of-8 the same planner flew worse in three trainings, which keep white perturbations.
+  and spends its ``K`` samples where the expert's plans depart from the warm start; and two
+  planning iterations while training (``iterations = 2``, the protocol's test-time ``U``, so
+  also the run's test default): one call reached half the expert's first-control
+  correction. On the figure-of-8 the same planner flew worse in four trainings, which keep
+  white perturbations and one iteration.
 - ``TrainConfig.batch_size``: 512 samples (PI-Net 64, its rollouts being ``B K`` rows;
   recurrent policies 16 episodes).
 - ``ExpertConfig``: the task's expert (``Task.expert``, :mod:`octoolbox.experts`) with ``H = 20``.
@@ -80,7 +85,8 @@ _PINET_NOISE = {"swingup": 1.25, "circle": 1.0, "fig8": 0.25}
 # PI-Net's planner options by task (see the module docstring; docs/reproduction.md, "PI-Net's
 # planner": better on the circle, worse on the figure-of-8 in three trainings)
 _PINET_PLANNER = {"circle": {"antithetic": True, "cost_init": "zero",
-                             "noise_knots": (0, 1, 3, 7, 19), "cost_inputs": "paper"}}
+                             "noise_knots": (0, 1, 3, 7, 19), "cost_inputs": "paper",
+                             "iterations": 2}}
 # quick: optimizer overrides by policy (tuned on the cart-pole; docs/reproduction.md)
 _QUICK_TRAIN = {"mpc-fnn": {"epochs": 300, "lr": 3e-3, "lr_min": 1e-5}}
 # quick: data-collection settings by task (see the module docstring)
@@ -88,8 +94,11 @@ _QUAD_COLLECTION = {"collect_noise_std": 0.5, "normalizer_relative_floor": 0.1,
                     "state_bound": 20.0}
 _QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
 # quick: (policy, task) -> collection settings of that run only: initial-position offsets
-# (helped the fig-8 MPC-RNN; docs/reproduction.md, "Failed variants")
-_QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5}}
+# (helped the fig-8 MPC-RNN, and along z the circle PI-Net under m+0.3; docs/reproduction.md,
+# "Failed variants" and "Altitude in the data")
+_QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5},
+                         ("pinet", "circle"): {"collect_x0_offset": 0.25,
+                                               "collect_x0_axes": "z"}}
 
 
 def resolve(
@@ -174,13 +183,13 @@ def resolve(
     check_noise_knots(tuple(planner_noise_knots or ()), horizon)
     planner = dict(_PINET_PLANNER.get(task, {})) if pinet else {}
     for key, value in (("antithetic", planner_antithetic), ("cost_init", planner_cost_init),
+                       ("iterations", planner_iterations),
                        ("noise_knots", planner_noise_knots),
                        ("cost_inputs", planner_cost_inputs)):
         if value is not None:
             planner[key] = value  # PolicyConfig makes the knots a tuple
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          temperature=planner_temperature or 1.0,
-                         iterations=planner_iterations or 1,
                          rollout_dtype=rollout_dtype or "float32", **planner)
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
