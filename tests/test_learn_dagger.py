@@ -334,6 +334,13 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
         dataclasses.replace(cfg.dagger, collect_x0_axes="x")
     assert resolve("quad", "circle", "pinet", collect_x0_offset=0.25,
                    collect_x0_axes="z").dagger.collect_x0_axes == "z"
+    # the quick preset's circle PI-Net: offsets along z, two planning iterations; the
+    # figure-of-8's keeps neither
+    circle, fig8 = resolve("quad", "circle", "pinet"), resolve("quad", "fig8", "pinet")
+    assert (circle.dagger.collect_x0_offset, circle.dagger.collect_x0_axes) == (0.25, "z")
+    assert circle.policy.iterations == 2 and fig8.policy.iterations == 1
+    assert fig8.dagger.collect_x0_offset == 0.0
+    assert resolve("quad", "circle", "pinet", "mpc-dagger", "paper").dagger.collect_x0_offset == 0
     # a task without position states (Task.position_indices = ()) refuses an offset by name
     no_positions = dataclasses.replace(short, position_indices=())
     with pytest.raises(ValueError, match="x0_offset=0.5 m needs a task with position states"):
