@@ -83,7 +83,7 @@ _MAX_STEPS = {("quick", "mpc-rnn", None): 5000, ("quick", "pinet", "quad"): 1500
 # PI-Net's planner noise [input units] by task (see the module docstring)
 _PINET_NOISE = {"swingup": 1.25, "circle": 1.0, "fig8": 0.25}
 # PI-Net's planner options by task (see the module docstring; docs/reproduction.md, "PI-Net's
-# planner": better on the circle, worse on the figure-of-8 in three trainings)
+# planner": better on the circle, worse on the figure-of-8 in four trainings)
 _PINET_PLANNER = {"circle": {"antithetic": True, "cost_init": "zero",
                              "noise_knots": (0, 1, 3, 7, 19), "cost_inputs": "paper",
                              "iterations": 2}}
