@@ -210,7 +210,8 @@ def resolve(
             raise ValueError(f"collect_x0_axes={collect_x0_axes!r} moves nothing without a "
                              f"collect_x0_offset > 0 (--collect-x0-offset)")
         collection["collect_x0_axes"] = collect_x0_axes
-    if collection.get("collect_x0_offset") and not _has_positions(plant, task):
+    known = _registered_task(plant, task)
+    if collection.get("collect_x0_offset") and known is not None and not known.position_indices:
         raise ValueError(f"collect_x0_offset={collection['collect_x0_offset']} m needs a task "
                          f"whose state has a position; {plant!r} task {task!r} has none")
     if collect_noise_std is not None:
@@ -222,7 +223,8 @@ def resolve(
         seed=seed,
         device=device,
         policy=pconf,
-        expert=ExpertConfig(name=expert or _task_expert(plant, task), horizon=horizon),
+        expert=ExpertConfig(name=expert or ("lqr" if known is None else known.expert),
+                            horizon=horizon),
         dagger=DaggerConfig(algo=algo, iterations=n_iter,
                             episodes=episodes or _EPISODES.get(preset, 64),
                             val_episodes=_VAL_EPISODES.get(preset, 32), **collection),
@@ -236,26 +238,13 @@ def resolve(
 
 
 def _registered_task(plant: str, task: str):
-    """The registered :class:`octoolbox.tasks.Task`, or None for a name no task has."""
+    """The registered :class:`octoolbox.tasks.Task`, or None for a name no task has (its
+    expert is then the ``"lqr"`` stand-in, and a missing position is the run's to report)."""
     from octoolbox.tasks import make_task, task_names, task_plant_names
 
     if plant not in task_plant_names() or task not in task_names(plant):
         return None
     return make_task(plant, task)
-
-
-def _has_positions(plant: str, task: str) -> bool:
-    """Whether the task has position states (True for a name no task has: the run itself
-    reports it)."""
-    known = _registered_task(plant, task)
-    return known is None or bool(known.position_indices)
-
-
-def _task_expert(plant: str, task: str) -> str:
-    """The task's own expert (``Task.expert``; the one source, :mod:`octoolbox.experts`), or
-    the ``"lqr"`` stand-in for a name no registered task has."""
-    known = _registered_task(plant, task)
-    return "lqr" if known is None else known.expert
 
 
 def describe(config: RunConfig) -> dict[str, Any]:

@@ -88,8 +88,7 @@ def pinet_settings_line(evaluations: list[dict[str, Any]]) -> str | None:
             settings[ev["task"]] = pinet_setting(ev)
     if not settings:
         return None
-    order = list(TASK_TITLES)
-    tasks = sorted(settings, key=lambda t: order.index(t) if t in order else len(order))
+    tasks = [t for t in TASK_TITLES if t in settings] + sorted(set(settings) - set(TASK_TITLES))
     parts = [f"{TASK_TITLES.get(t, t)} K = {settings[t][0]}, U = {settings[t][1]}"
              for t in tasks]
     return ("PI-Net's test-time setting (the paper's: K = 2000 to 6000, U = 2): "

@@ -15,7 +15,7 @@ and applies the toolbox's MPPI update ``U <- U + sum_k softmax(-S / lambda)_k ep
 (:func:`octoolbox.controllers.path_integral.mppi_update`, the paper's eq. ``finalcontrol``),
 ``U`` times. The result is denormalized to input units.
 
-Options of the planner (``PolicyConfig``, all off by default, on in the quadcopter presets):
+Options of the planner (``PolicyConfig``, all off by default, on in the circle's presets):
 ``antithetic`` draws ``eps`` in pairs ``(eps, -eps)``; ``noise_knots`` draws it at a few
 steps and interpolates linearly in between; ``cost_init = "zero"`` starts the cost's output
 weights at 0 (the untrained planner does nothing); ``cost_inputs = "paper"`` lets the cost
