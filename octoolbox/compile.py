@@ -54,6 +54,10 @@ class CompilerNotFoundError(RuntimeError):
     """``mode="jit"`` was requested but no C compiler is on the ``PATH``."""
 
 
+class CompilerTimeoutError(RuntimeError):
+    """The C compiler ran past ``_COMPILE_TIMEOUT_S``; other flags are not tried."""
+
+
 @dataclasses.dataclass(frozen=True)
 class CompileResult:
     """The outcome of :func:`compile_function`.
@@ -208,8 +212,8 @@ def compile_function(
     try:
         try:
             _build_library(fn, compiler, flags, library)
-        except RuntimeError:
-            if flags == PORTABLE_FLAGS:
+        except RuntimeError as exc:
+            if flags == PORTABLE_FLAGS or isinstance(exc, CompilerTimeoutError):
                 raise
             return compile_function(fn, mode, PORTABLE_FLAGS)
         loaded = ca.external(fn.name(), str(library))
@@ -244,11 +248,17 @@ def _compile_shared(
     compiler: str, flags: tuple[str, ...], source: str, target: Path, libs: tuple[str, ...]
 ) -> None:
     """Compile the C file ``source`` to the shared library ``target``, written under a
-    temporary name and renamed into place; ``RuntimeError`` with the compiler's message."""
+    temporary name and renamed into place; ``RuntimeError`` with the compiler's message, or
+    when it runs past ``_COMPILE_TIMEOUT_S``."""
 
     def build(partial: str) -> None:
         cmd = [compiler, *flags, "-fPIC", "-shared", source, "-o", partial, *libs]
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S)
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S)
+        except subprocess.TimeoutExpired as exc:
+            raise CompilerTimeoutError(
+                f"{compiler} did not finish within {_COMPILE_TIMEOUT_S} s"
+            ) from exc
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr.strip()[-2000:] or f"exit status {proc.returncode}")
 
@@ -285,7 +295,8 @@ def source_library(
     CompilerNotFoundError
         Without a C compiler on the ``PATH``.
     RuntimeError
-        If the compiler rejects the source or flags (its message included).
+        If the compiler rejects the source or flags (its message included);
+        :class:`CompilerTimeoutError` if it runs past ``_COMPILE_TIMEOUT_S``.
     """
     compiler = find_compiler()
     if compiler is None:
@@ -305,6 +316,7 @@ def source_library(
 __all__ = [
     "CompileResult",
     "CompilerNotFoundError",
+    "CompilerTimeoutError",
     "cache_dir",
     "compile_function",
     "compiled",

@@ -374,12 +374,27 @@ def _c_scatters(prog: Any, outs: Sequence[Any], stores: dict[tuple[int, int], in
     return c
 
 
+def _load_kernel(name: str, source: str, flags: tuple[str, ...], libs: tuple[str, ...]) -> Any:
+    """``octo_kernel`` of the library built from ``source`` (or cached); a cached file that
+    does not load (truncated, or not a library) is removed and built again, once."""
+    path, cached = _compile.source_library(name, source, flags, libs)
+    try:
+        return ctypes.CDLL(str(path)).octo_kernel
+    except (OSError, AttributeError) as exc:
+        if not cached:
+            raise OSError(f"{path} built but does not load: {exc}") from exc
+    path.unlink(missing_ok=True)
+    path, _ = _compile.source_library(name, source, flags, libs)
+    return ctypes.CDLL(str(path)).octo_kernel
+
+
 def build(
     fn: casadi.Function, prog: Any, ins: Sequence[Any], outs: Sequence[Any], dtype: np.dtype
 ) -> Any:
     """Compile (or load from the cache) the ``dtype`` kernel of ``fn``; a ctypes function.
 
-    Tries OpenMP threads first, then SIMD pragmas only, then the portable flags.
+    Tries OpenMP threads first, then SIMD pragmas only, then the portable flags (not after
+    a compiler timeout, which other flags would only repeat).
 
     Raises
     ------
@@ -392,10 +407,9 @@ def build(
     for flags in attempts:
         libs = _LIBS + tuple(f for f in flags if f == "-fopenmp")
         try:
-            path, _ = _compile.source_library(name + "_" + _C_TYPES[dtype], source, flags, libs)
-            kernel = ctypes.CDLL(str(path)).octo_kernel
+            kernel = _load_kernel(name + "_" + _C_TYPES[dtype], source, flags, libs)
         except (RuntimeError, OSError) as exc:
-            if isinstance(exc, _compile.CompilerNotFoundError):
+            if isinstance(exc, (_compile.CompilerNotFoundError, _compile.CompilerTimeoutError)):
                 raise
             errors.append(f"{' '.join(flags)}: {exc}")
             continue

@@ -193,6 +193,65 @@ def test_failed_build_falls_back(monkeypatch, capsys):
 
 
 @needs_compiler
+def test_compiler_timeout_falls_back_in_auto_mode(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("OCTOOLBOX_CACHE", str(tmp_path))  # nothing cached: every call compiles
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("times_out", [x], [ca.sin(x) * 2])
+    clear_cache()
+
+    real_run = octo_compile.subprocess.run
+    compiler = octo_compile.find_compiler()
+
+    def hangs(cmd, **kwargs):
+        """The compiler runs past its timeout; every other command runs."""
+        if cmd[0] != compiler:
+            return real_run(cmd, **kwargs)
+        compiles.append(cmd)
+        raise octo_compile.subprocess.TimeoutExpired(cmd, kwargs.get("timeout"))
+
+    compiles = []
+
+    monkeypatch.setattr(octo_compile.subprocess, "run", hangs)
+    native._NOTICES.clear()
+    xs = np.random.default_rng(1).normal(size=(7, 2))
+    np.testing.assert_array_equal(lower(fn, "auto")(xs)[0], 2 * np.sin(xs))
+    assert "did not finish within 600 s" in capsys.readouterr().err
+    assert len(compiles) == 1  # a timeout is not retried with other flags
+    with pytest.warns(RuntimeWarning, match="did not finish within 600 s"):
+        result = octo_compile.compile_function(fn, "auto")
+    assert result.function is fn and not result.native and len(compiles) == 2
+    with pytest.raises(RuntimeError, match="did not finish within 600 s"):
+        octo_compile.compile_function(fn, "jit")
+    clear_cache()
+
+
+@needs_compiler
+def test_corrupt_cached_kernel_is_rebuilt(tmp_path, monkeypatch):
+    monkeypatch.setenv("OCTOOLBOX_CACHE", str(tmp_path))
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("rebuilt_after_corruption", [x], [3 * ca.cos(x)])
+    clear_cache()
+    real = octo_compile.source_library
+    paths = []
+
+    def corrupt_first(name, source, flags, libs=("-lm",)):
+        """The first call leaves a file that is not a library where the cache keeps it."""
+        path, cached = real(name, source, flags, libs)
+        if not paths:
+            path.write_bytes(b"not a shared library")
+            cached = True
+        paths.append(path)
+        return path, cached
+
+    monkeypatch.setattr(octo_compile, "source_library", corrupt_first)
+    xs = np.random.default_rng(2).normal(size=(9, 2))
+    np.testing.assert_allclose(lower(fn, "c")(xs)[0], 3 * np.cos(xs), rtol=1e-14, atol=1e-15)
+    assert len(paths) == 2 and paths[0] == paths[1]
+    assert paths[1].read_bytes()[:4] == b"\x7fELF"
+    clear_cache()
+
+
+@needs_compiler
 @pytest.mark.parametrize("experts", [1, 3])
 def test_mppi_compiled_rollout_gives_the_same_update(experts):
     task = make_task("cartpole")
