@@ -205,6 +205,8 @@ def resolve(
         collection.update(_QUICK_RUN_COLLECTION.get((policy, task), {}))
     if collect_x0_offset is not None:
         collection["collect_x0_offset"] = float(collect_x0_offset)
+        if not collect_x0_offset:  # no offsets: the preset's axes would move nothing
+            collection.pop("collect_x0_axes", None)
     if collect_x0_axes is not None:
         if not collection.get("collect_x0_offset"):
             raise ValueError(f"collect_x0_axes={collect_x0_axes!r} moves nothing without a "

@@ -340,6 +340,9 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
     assert (circle.dagger.collect_x0_offset, circle.dagger.collect_x0_axes) == (0.25, "z")
     assert circle.policy.iterations == 2 and fig8.policy.iterations == 1
     assert fig8.dagger.collect_x0_offset == 0.0
+    # turning the preset's offsets off leaves the default axes, the config of a run without
+    offsets_off = resolve("quad", "circle", "pinet", collect_x0_offset=0).dagger
+    assert (offsets_off.collect_x0_offset, offsets_off.collect_x0_axes) == (0.0, "xyz")
     assert resolve("quad", "circle", "pinet", "mpc-dagger", "paper").dagger.collect_x0_offset == 0
     # a task without position states (Task.position_indices = ()) refuses an offset by name
     no_positions = dataclasses.replace(short, position_indices=())
