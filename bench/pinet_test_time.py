@@ -61,8 +61,8 @@ def main() -> None:
         policy.config = dataclasses.replace(trained, **changes)
         for pert in perturbations:
             start = time.perf_counter()
-            cell = evaluate(task, PolicyController(policy, samples=K, iterations=U), pert,
-                            trials=args.trials, seed=args.seed)
+            controller = PolicyController(policy, samples=K, iterations=U, task=task)
+            cell = evaluate(task, controller, pert, trials=args.trials, seed=args.seed)
             print(f"{policy.config.temperature:7.2f} {policy.config.noise_std:6.2f} "
                   f"{K or trained.samples:5d} {U or trained.iterations:3d}  {pert.label:<12} "
                   f"{cell.success_percent:7.1f}% {cell.cost_mean:7.1f} "

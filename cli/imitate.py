@@ -159,6 +159,12 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
 @click.option("--max-steps", "max_steps", type=click.IntRange(min=1), default=None,
               help="Cap on the minibatch updates per DAgger iteration (default: the preset's; "
                    "quick: 1500 for the quadcopter PI-Net, 5000 for MPC-RNN).")
+@click.option("--reference-preview", "reference_preview", type=click.IntRange(min=0),
+              default=None,
+              help="Rows of the task's reference the policy reads after the state: at the "
+                   "current time and the next steps, relative to the state (default 0 = "
+                   "protocol, the state alone; an extension, not the paper's setting). "
+                   "Tracking tasks only.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), default=None,
@@ -177,7 +183,7 @@ def imitate(
     planner_noise_knots: tuple[int, ...] | None, planner_cost_inputs: str | None,
     collect_noise: float | None, collect_x0_offset: float | None,
     collect_x0_axes: str | None, sequence_noise: float | None,
-    first_control_weight: float | None, max_steps: int | None,
+    first_control_weight: float | None, max_steps: int | None, reference_preview: int | None,
     device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
@@ -200,8 +206,8 @@ def imitate(
                          planner_noise_knots=planner_noise_knots,
                          planner_cost_inputs=planner_cost_inputs,
                          sequence_noise_std=sequence_noise,
-                         first_control_weight=first_control_weight, max_steps=max_steps, seed=seed,
-                         device=device)
+                         first_control_weight=first_control_weight, max_steps=max_steps,
+                         reference_preview=reference_preview, seed=seed, device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))
         return

@@ -6,7 +6,9 @@ It keeps each trial's warm start (sequence policies: the last output,
 shifted by one and padded with its last control, Alg. 2) or hidden state
 (the ``rnn`` policy); :meth:`reset` starts new episodes. A single state
 ``x (nx,)`` is accepted as a batch of one, so it also works with
-``simulate``. Outputs are clamped to the plant's input bounds.
+``simulate``. Outputs are clamped to the plant's input bounds. A policy that reads the
+previewed reference (``PolicyConfig.reference_preview``) gets it from the task's reference
+at each trial's time ``t`` (:func:`policy_inputs`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,24 @@ import torch
 
 from learn.policies import Policy
 from octoolbox.controllers import RecedingHorizon
+from octoolbox.observations import reference_observation
+
+
+def policy_inputs(policy: Policy, task: Any, X: Any, times: Any) -> np.ndarray:
+    """The input ``x (..., spec.n_inputs)`` of ``policy`` at states ``X (..., nx)``: the
+    states, then (``reference_preview > 0``) ``task``'s reference previewed from each
+    state's reference time ``times (...)`` [s], relative to the state."""
+    preview = policy.config.reference_preview
+    X = np.asarray(X, float)
+    if not preview:
+        return X
+    if task is None or times is None:
+        missing = "the task" if task is None else "the time t of each state"
+        raise ValueError(f"this {policy.config.name} policy reads {preview} row(s) of the "
+                         f"task's reference (reference_preview); pass {missing}")
+    return reference_observation(X, np.broadcast_to(np.asarray(times, float), X.shape[:-1]),
+                                 task.reference_fn, preview, task.dt, True,
+                                 task.plant.periodic_states)
 
 
 class PolicyController(RecedingHorizon):
@@ -33,6 +53,9 @@ class PolicyController(RecedingHorizon):
         Where the policy runs; default: where its parameters are.
     seed : int
         Seeds PI-Net's sampling on :meth:`reset` without seeds.
+    task : Task, optional
+        Required by a policy that reads the previewed reference (its ``reference_fn``,
+        ``dt`` and plant); ignored otherwise.
 
     Attributes
     ----------
@@ -51,7 +74,11 @@ class PolicyController(RecedingHorizon):
         iterations: int | None = None,
         device: str | torch.device | None = None,
         seed: int = 0,
+        task: Any = None,
     ) -> None:
+        if policy.config.reference_preview and task is None:
+            policy_inputs(policy, None, np.zeros(policy.spec.nx), 0.0)  # raises: no task
+        self.task = task
         self.policy = policy.eval()
         self.device = torch.device(device) if device is not None else _device_of(policy)
         self.policy.to(self.device)
@@ -109,7 +136,8 @@ class PolicyController(RecedingHorizon):
                 f"this {self.policy.config.name} policy was built for a plant with {nx} states: "
                 f"states must have shape (B, {nx}) or ({nx},); got {X.shape}"
             )
-        x = torch.as_tensor(np.atleast_2d(X), dtype=torch.float32, device=self.device)
+        inputs = policy_inputs(self.policy, self.task, np.atleast_2d(X), t)
+        x = torch.as_tensor(inputs, dtype=torch.float32, device=self.device)
         if self.kind == "sequence":
             self.step(x, t)  # sets last_output
             u = self.last_output[:, 0]

@@ -51,7 +51,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from learn.controllers import PolicyController
+from learn.controllers import PolicyController, policy_inputs
 from learn.datasets import Dataset
 from learn.experts import ExpertConfig, SequenceExpert, make_expert
 from learn.names import ALGORITHMS
@@ -292,7 +292,8 @@ class MixingController(RecedingHorizon):
     def __call__(self, X: np.ndarray, t: np.ndarray) -> np.ndarray:
         u_expert = self.step(X, t)
         u_learner = self.learner(X, t)
-        self.records.append((X.copy(), self._plan, self.learner.last_input))
+        self.records.append((X.copy(), self._plan, self.learner.last_input,
+                             np.broadcast_to(np.asarray(t, float), X.shape[:1]).copy()))
         use_expert = self.rng.random(X.shape[0]) < self.beta
         if self.progress is not None:
             self.progress(1)
@@ -337,7 +338,9 @@ def collect(
     batch = simulate_batch(task.plant, mixer, X0, task.train_steps, task.dt, t0=t0,
                            noise_std=noise_std,
                            seeds=[int(s) for s in s_noise.generate_state(episodes)])
-    states = np.stack([r[0] for r in mixer.records], 1)
+    # the learner's inputs: the states, then (reference_preview) the previewed reference
+    states = policy_inputs(learner.policy, task, np.stack([r[0] for r in mixer.records], 1),
+                           np.stack([r[3] for r in mixer.records], 1))
     plans = np.stack([r[1] for r in mixer.records], 1)
     if mixer.records[0][2] is None:
         learner_in = np.zeros_like(plans)
@@ -388,7 +391,7 @@ def _int_seed(ss: np.random.SeedSequence) -> int:
 def validation_seed(seed: int) -> int:
     """The evaluation seed of a run's validation episodes (one per run, every iteration).
 
-    ``octoolbox.evaluation.evaluate(task, PolicyController(policy), None,
+    ``octoolbox.evaluation.evaluate(task, PolicyController(policy, task=task), None,
     config.dagger.val_episodes, validation_seed(config.seed))`` reproduces the
     ``val_success`` / ``val_cost`` that a run recorded for ``policy``.
     """
@@ -407,8 +410,9 @@ class RunResult:
 
 
 def spec_for(config: RunConfig, task: Any) -> PolicySpec:
-    """The policy's signature for ``task`` at the expert's horizon."""
-    return PolicySpec.from_task(task, config.expert.horizon)
+    """The policy's signature for ``task`` at the expert's horizon (with the reference
+    rows of ``config.policy.reference_preview`` in its inputs)."""
+    return PolicySpec.from_task(task, config.expert.horizon, config.policy.reference_preview)
 
 
 def run(
@@ -516,7 +520,7 @@ class _Loop:
         self.spec = spec_for(config, task)
         self.policy = build_policy(self.spec, config.policy, seed=config.seed).to(self.device)
         self.optimizer = make_optimizer(self.policy, config.train)
-        self.data = Dataset.empty(task.train_steps, self.spec.nx, self.spec.horizon,
+        self.data = Dataset.empty(task.train_steps, self.spec.n_inputs, self.spec.horizon,
                                   self.spec.nu)
         self.metrics: list[dict[str, Any]] = []
         self.best: dict[str, Any] | None = None
@@ -556,7 +560,8 @@ class _Loop:
         d = self.config.dagger
         with tqdm(total=self.task.train_steps, desc=f"iter {i} collect (beta={self.betas[i]:.2f})",
                   disable=not self.progress, leave=False) as bar:
-            return collect(self.task, expert, PolicyController(self.policy, device=self.device),
+            return collect(self.task, expert, PolicyController(self.policy, device=self.device,
+                                                                  task=self.task),
                            self.betas[i], d.episodes, i, self.config.seed, bar.update,
                            d.collect_noise_std, d.collect_x0_offset, d.collect_x0_axes)
 
@@ -575,8 +580,8 @@ class _Loop:
 
     def validate(self) -> CellResult:
         """The policy alone on the fixed validation episodes."""
-        return evaluate(self.task, PolicyController(self.policy, device=self.device), None,
-                        self.config.dagger.val_episodes, self.val_seed)
+        learner = PolicyController(self.policy, device=self.device, task=self.task)
+        return evaluate(self.task, learner, None, self.config.dagger.val_episodes, self.val_seed)
 
     def record(
         self, i: int, losses: list[float], val: CellResult, collected: CellResult, clock: _Clock
@@ -615,8 +620,9 @@ def _fit_normalizer(policy: Policy, data: Dataset, config: RunConfig, task: Any)
     n_init = config.dagger.normalizer_initial_states
     if n_init:
         rng = np.random.default_rng(np.random.SeedSequence([config.seed, _NORMALIZER_STREAM]))
-        X0, _ = task.sample_initial_states(n_init, rng)
-        states = np.concatenate([states, np.asarray(X0, states.dtype)])
+        X0, t0 = task.sample_initial_states(n_init, rng)
+        inputs = policy_inputs(policy, task, X0, t0)
+        states = np.concatenate([states, np.asarray(inputs, states.dtype)])
     policy.normalizer.fit(states, steps["expert"].reshape(-1, policy.spec.nu).numpy(),
                           relative_floor=config.dagger.normalizer_relative_floor)
 

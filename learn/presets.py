@@ -62,7 +62,7 @@ from typing import Any
 from learn.dagger import DaggerConfig, RunConfig, default_algorithm
 from learn.experts import ExpertConfig
 from learn.names import ALGORITHMS, POLICY_NAMES, PRESETS
-from learn.policies import PolicyConfig, policy_kind
+from learn.policies import PolicyConfig, PolicySpec, policy_kind
 from learn.policies.base import check_noise_knots
 from learn.training import TrainConfig
 
@@ -126,6 +126,7 @@ def resolve(
     sequence_noise_std: float | None = None,
     first_control_weight: float | None = None,
     max_steps: int | None = None,
+    reference_preview: int | None = None,
     seed: int = 0,
     device: str = "cpu",
     expert: str | None = None,
@@ -150,7 +151,9 @@ def resolve(
     ``sequence_noise_std`` the training perturbation of MPC-type policies' input sequences
     [input units] (:class:`learn.training.TrainConfig`; default 0); ``first_control_weight``
     the MPC-type policies' loss weight of the first control (default 1); ``max_steps`` the cap on
-    minibatch updates per iteration (default: the preset's, ``_MAX_STEPS``).
+    minibatch updates per iteration (default: the preset's, ``_MAX_STEPS``);
+    ``reference_preview`` the rows of the task's reference every policy reads after the state
+    (default 0, the protocol's state alone; an extension, :class:`learn.policies.PolicyConfig`).
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
@@ -190,7 +193,8 @@ def resolve(
             planner[key] = value  # PolicyConfig makes the knots a tuple
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          temperature=planner_temperature or 1.0,
-                         rollout_dtype=rollout_dtype or "float32", **planner)
+                         rollout_dtype=rollout_dtype or "float32",
+                         reference_preview=reference_preview or 0, **planner)
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:
@@ -216,6 +220,8 @@ def resolve(
     if collection.get("collect_x0_offset") and known is not None and not known.position_indices:
         raise ValueError(f"collect_x0_offset={collection['collect_x0_offset']} m needs a task "
                          f"whose state has a position; {plant!r} task {task!r} has none")
+    if reference_preview and known is not None:
+        PolicySpec.from_task(known, horizon, reference_preview)  # a task without a reference
     if collect_noise_std is not None:
         collection["collect_noise_std"] = float(collect_noise_std)
     return RunConfig(

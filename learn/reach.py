@@ -135,6 +135,6 @@ def collect_records(run_config: Any, policy: Policy, beta: float, episodes: int,
 
     task = make_task(run_config.plant, run_config.task)
     expert = make_expert(task, run_config.expert, episodes)
-    data, _ = collect(task, expert, PolicyController(policy), beta, episodes, 1, seed,
+    data, _ = collect(task, expert, PolicyController(policy, task=task), beta, episodes, 1, seed,
                       noise_std=run_config.dagger.collect_noise_std)
     return data

@@ -81,7 +81,7 @@ def run_source(
         check_antithetic_samples(policy.config.antithetic, samples)
 
     def make(trials: int) -> Any:
-        return PolicyController(policy, samples=samples, iterations=iterations)
+        return PolicyController(policy, samples=samples, iterations=iterations, task=task)
 
     source = {"kind": "policy", "policy": policy.config.name, "run_dir": str(run_dir),
               "algo": config.get("dagger", {}).get("algo"), "K": samples, "U": iterations}

@@ -38,6 +38,9 @@ from cli.imitate import imitate
     (["--policy", "fnn", "--sequence-noise", "0.3"], "--sequence-noise applies to the MPC-type"),
     (["--policy", "rnn", "--first-control-weight", "10"], "--first-control-weight applies to"),
     (["--policy", "mpc-rnn", "--first-control-weight", "0"], "0.0 is not in the range x>0"),
+    (["--policy", "fnn", "--reference-preview", "1"], "task 'swingup' has nr = 0"),
+    (["--policy", "fnn", "--plant", "quad", "--reference-preview", "-1"],
+     "-1 is not in the range x>=0"),
 ])
 def test_usage_errors(tmp_path, args, message):
     result = CliRunner().invoke(imitate, [*args, "--out", str(tmp_path / "r")])

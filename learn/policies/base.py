@@ -51,6 +51,11 @@ class PolicySpec:
     periodic_states : tuple of int
         Indices of angle-like states (period ``2 pi``), fed to the networks as
         ``(sin, cos)`` pairs (the plant's ``periodic_states``).
+    n_reference : int
+        Inputs after the state: the previewed reference
+        (:attr:`PolicyConfig.reference_preview` rows of the task's ``nr``), 0 for the
+        protocol's state-only policies. The policies' input ``x`` is then the observation
+        ``(B, nx + n_reference)`` of :func:`octoolbox.observations.reference_observation`.
     """
 
     nx: int
@@ -59,6 +64,7 @@ class PolicySpec:
     u_min: tuple[float, ...]
     u_max: tuple[float, ...]
     periodic_states: tuple[int, ...] = ()
+    n_reference: int = 0
 
     def __post_init__(self) -> None:
         for name in ("nx", "nu", "horizon"):
@@ -77,16 +83,32 @@ class PolicySpec:
                 f"got {self.periodic_states!r}"
             )
         object.__setattr__(self, "periodic_states", tuple(sorted(periodic)))
+        if not isinstance(self.n_reference, (int, np.integer)) or self.n_reference < 0:
+            raise ValueError(f"PolicySpec.n_reference must be an integer >= 0; got "
+                             f"{self.n_reference!r}")
+
+    @property
+    def n_inputs(self) -> int:
+        """Width of the policies' input ``x``: the state, then the previewed reference."""
+        return self.nx + self.n_reference
 
     @property
     def n_features(self) -> int:
-        """Width of the networks' state input: ``nx`` plus one per periodic state."""
-        return self.nx + len(self.periodic_states)
+        """Width of the networks' state input: ``n_inputs`` plus one per periodic state."""
+        return self.n_inputs + len(self.periodic_states)
 
     @classmethod
-    def from_task(cls, task: Any, horizon: int) -> PolicySpec:
-        """The spec of ``task``'s nominal plant with sequences of length ``horizon``."""
+    def from_task(cls, task: Any, horizon: int, reference_preview: int = 0) -> PolicySpec:
+        """The spec of ``task``'s nominal plant with sequences of length ``horizon``, and
+        ``reference_preview`` rows of its reference in the inputs (``ValueError`` for a
+        task without a reference)."""
         plant = task.plant
+        nr = 0 if task.cost is None else int(task.cost.nr)
+        if reference_preview and nr < plant.nx:
+            raise ValueError(
+                f"reference_preview={reference_preview} needs a task whose reference is a "
+                f"state (nr >= nx = {plant.nx}); task {task.name!r} has nr = {nr}"
+            )
         return cls(
             nx=int(plant.nx),
             nu=int(plant.nu),
@@ -94,6 +116,7 @@ class PolicySpec:
             u_min=tuple(np.asarray(plant.u_min, float).reshape(-1)),
             u_max=tuple(np.asarray(plant.u_max, float).reshape(-1)),
             periodic_states=tuple(int(i) for i in getattr(plant, "periodic_states", ())),
+            n_reference=int(reference_preview) * nr,
         )
 
 
@@ -157,6 +180,12 @@ class PolicyConfig:
         perturbation ``eps_j`` and the step ``j / (H - 1)``, as the paper's cost
         ``q(x_j, u_j, eps_j, j)`` does (a stage cost that can weigh the first, applied
         controls apart from the rest of the horizon).
+    reference_preview : int
+        Every policy: rows of the task's reference, at the current time and the next
+        ``reference_preview - 1`` steps, that the policy reads after the state (each row
+        ``r[:nx] - x`` then the reference's feed-forward inputs, as the environments'
+        observation). 0, the default and the protocol's, gives the state alone; more is
+        an extension of the paper (docs/reproduction.md, *Reference in the inputs*).
     """
 
     name: str
@@ -170,6 +199,7 @@ class PolicyConfig:
     cost_init: str = "uniform"
     noise_knots: tuple[int, ...] = ()
     cost_inputs: str = "control"
+    reference_preview: int = 0
 
     def __post_init__(self) -> None:
         if self.name not in POLICY_NAMES:
@@ -208,6 +238,9 @@ class PolicyConfig:
             raise ValueError(f"PolicyConfig.cost_init must be one of "
                              f"{', '.join(map(repr, COST_INITS))}; got {self.cost_init!r}")
         check_antithetic_samples(self.antithetic, self.samples)
+        if not isinstance(self.reference_preview, (int, np.integer)) or self.reference_preview < 0:
+            raise ValueError(f"PolicyConfig.reference_preview must be an integer >= 0; got "
+                             f"{self.reference_preview!r}")
 
 
 def check_antithetic_samples(antithetic: bool, samples: int) -> None:
@@ -314,7 +347,7 @@ class Policy(nn.Module):
         super().__init__()
         self.spec = spec
         self.config = config
-        self.normalizer = Normalizer(spec.nx, spec.nu, spec.periodic_states)
+        self.normalizer = Normalizer(spec.n_inputs, spec.nu, spec.periodic_states)
 
     @property
     def parameter_count(self) -> int:

@@ -44,7 +44,7 @@ import numpy as np
 from octoolbox.costs import Cost
 from octoolbox.errors import as_matrix, as_vector, check_positive
 from octoolbox.evaluation import offset_initial_states
-from octoolbox.metrics import wrap_angle
+from octoolbox.observations import reference_observation
 from octoolbox.perturbations import Perturbation, parse_perturbation
 from octoolbox.plant import Plant
 from octoolbox.simulation import _diverged, _noise_std
@@ -408,7 +408,6 @@ class EpisodeBatch:
         if spec.step_cost_fn is None:
             self._running = _batched(spec.cost.running, vectorized)
             self._terminal = _batched(spec.cost.terminal, vectorized)
-        self._periodic = [i for i in plant.periodic_states if spec.relative]
         self.X = np.zeros((self.n, plant.nx))
         self.X_reached = self.X.copy()
         self.t0 = np.zeros(self.n)
@@ -438,17 +437,9 @@ class EpisodeBatch:
     def observe(self) -> np.ndarray:
         """Observations ``(n, obs_size)`` (layout in the module docstring)."""
         spec = self.spec
-        if spec.preview == 0 or spec.nr == 0:
-            return self.X.copy()
-        times = self.times[:, None] + spec.dt * np.arange(spec.preview)[None, :]
-        R = np.array(spec.reference_fn(times.reshape(-1)), float)
-        R = R.reshape(self.n, spec.preview, spec.nr)
-        if spec.relative:
-            nx = spec.plant.nx
-            R[..., :nx] -= self.X[:, None, :]
-            for i in self._periodic:
-                R[..., i] = wrap_angle(R[..., i])
-        return np.concatenate([self.X, R.reshape(self.n, -1)], axis=1)
+        preview = spec.preview if spec.nr else 0
+        return reference_observation(self.X, self.times, spec.reference_fn, preview, spec.dt,
+                                     spec.relative, spec.plant.periodic_states)
 
     def step(
         self, U: np.ndarray, rngs: Sequence[np.random.Generator], active: np.ndarray
