@@ -5,7 +5,10 @@ sequence the learner was given there (its warm start: the augmented state of
 MPC-DAgger). Episodes keep their time order, so the recurrent policy trains
 on whole episodes; steps after a divergence are marked invalid. Arrays::
 
-    states   (E, T, nx)     float32   x_t (NaN where invalid)
+    states   (E, T, n)      float32   the learner's input at x_t: the state (n = nx), or
+                                      with PolicyConfig.reference_preview the state and
+                                      its previewed reference (n = nx + n_reference);
+                                      NaN where invalid
     expert   (E, T, H, nu)  float32   the expert's plan at x_t
     learner  (E, T, H, nu)  float32   the learner's input sequence at x_t (0 for
                                       policies without one)
