@@ -23,9 +23,11 @@ preset) with the user's overrides. What each preset sets, and why:
   hardly vary in altitude, yaw or attitude, and policies trained on them flip over under any
   perturbation. The cart-pole's collection stays the protocol's.
 - Figure-of-8 ``mpc-rnn`` (``_QUICK_RUN_COLLECTION``): ``collect_x0_offset = 0.5`` m, so that
-  its data show recoveries from starts off the curve; circle ``pinet``: offsets of up to
-  0.25 m along ``z`` only (``collect_x0_axes = "z"``), so that its learned cost sees altitude
-  errors (without them it flew 8 cm low under ``m+0.3``).
+  its data show recoveries from starts off the curve; figure-of-8 ``mpc-fnn``: offsets of up
+  to 0.5 m along ``z`` only (``collect_x0_axes = "z"``; without them it flipped from every
+  start above or below the curve and fell under ``m+0.3``); circle ``pinet``: offsets of up to
+  0.25 m along ``z``, so that its learned cost sees altitude errors (without them it flew 8 cm
+  low under ``m+0.3``).
 
 Both presets:
 
@@ -94,9 +96,12 @@ _QUAD_COLLECTION = {"collect_noise_std": 0.5, "normalizer_relative_floor": 0.1,
                     "state_bound": 20.0}
 _QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
 # quick: (policy, task) -> collection settings of that run only: initial-position offsets
-# (helped the fig-8 MPC-RNN, and along z the circle PI-Net under m+0.3; docs/reproduction.md,
-# "Failed variants" and "Altitude in the data")
+# (helped the fig-8 MPC-RNN, and along z the fig-8 MPC-FNN and the circle PI-Net under m+0.3;
+# docs/reproduction.md, "Failed variants", "Altitude in the data" and "Altitude offsets for
+# the figure-of-8 MPC-FNN")
 _QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5},
+                         ("mpc-fnn", "fig8"): {"collect_x0_offset": 0.5,
+                                               "collect_x0_axes": "z"},
                          ("pinet", "circle"): {"collect_x0_offset": 0.25,
                                                "collect_x0_axes": "z"}}
 

@@ -111,3 +111,20 @@ def test_an_interrupted_evaluation_keeps_its_finished_cells_and_resumes(tmp_path
     other = evaluate_source(task, lambda n: _Zero(1), source, perts, 3, 6, partial=partial)
     assert _Zero.built == 5  # another seed: nothing reused
     assert other["seed"] == 6
+
+
+# The quadcopter runs whose settings the quick preset was last changed for: the preset must
+# resolve to exactly the configuration each was trained with (a drift would make Table 1 a
+# record of settings the toolbox no longer gives).
+PRESET_RUNS = ("circle-pinet", "fig8-pinet", "fig8-mpc-rnn", "fig8-mpc-fnn")
+
+
+@pytest.mark.parametrize("name", PRESET_RUNS)
+def test_the_quick_preset_resolves_to_the_committed_quadcopter_runs(name):
+    from learn.dagger import RunConfig
+    from learn.presets import resolve
+
+    saved = RunConfig.from_dict(json.loads((RUNS / name / "config.json").read_text()))
+    dtype = saved.policy.rollout_dtype if saved.policy.name == "pinet" else None
+    assert resolve(saved.plant, saved.task, saved.policy.name, saved.dagger.algo, saved.preset,
+                   rollout_dtype=dtype) == saved
