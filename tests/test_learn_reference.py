@@ -106,3 +106,16 @@ def test_reference_preview_is_refused_without_a_reference():
     with pytest.raises(ValueError, match="task 'swingup' has nr = 0"):
         resolve("cartpole", "swingup", "fnn", reference_preview=1)
     assert resolve("quad", "fig8", "pinet").policy.reference_preview == 0  # the protocol's
+
+
+def test_policy_inputs_are_the_environments_observation():
+    from octoolbox.envs.episodes import EpisodeBatch, task_spec
+
+    config = resolve("quad", "fig8", "fnn", reference_preview=2)
+    policy = build_policy(spec_for(config, make_task("quad", "fig8")), config.policy, seed=0)
+    task = make_task("quad", "fig8")
+    batch = EpisodeBatch(task_spec(task, preview=2), 3, vectorized=True)
+    batch.start([0, 1, 2], [np.random.default_rng(i) for i in range(3)])
+    batch.step(np.full((3, 4), 2.6), [np.random.default_rng(9)] * 3, np.ones(3, bool))
+    np.testing.assert_array_equal(policy_inputs(policy, task, batch.X, batch.times),
+                                  batch.observe())
