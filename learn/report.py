@@ -8,7 +8,10 @@ like Table 1 (rows task x perturbation, columns PI-Net .. Expert), each cell
 than inventing a number; :func:`plot_sweep` draws success rate against the
 swept parameter, ours solid and the paper's dashed; :func:`plot_offset_paths`
 flies trained figure-of-8 policies from offset initial positions (the paper's
-Figure 6).
+Figure 6). Runs whose policies read the previewed reference (an extension,
+``PolicyConfig.reference_preview > 0``) are indexed as ``"POLICY+reference"``: they never
+replace a Table 1 cell and are laid out in a table of their own
+(:func:`extension_markdown`).
 """
 
 from __future__ import annotations
@@ -50,15 +53,36 @@ def run_directory(evaluation: dict[str, Any]) -> Path | None:
     return None
 
 
+EXTENSION_SUFFIX = "+reference"
+
+
+def policy_key(evaluation: dict[str, Any]) -> str:
+    """The evaluation's policy name (``"expert"`` for an expert), with
+    :data:`EXTENSION_SUFFIX` when its run reads the previewed reference."""
+    policy = evaluation["source"].get("policy", "expert")
+    run = run_directory(evaluation)
+    if run is not None and (run / "config.json").exists():
+        if read_json(run / "config.json").get("policy", {}).get("reference_preview", 0):
+            return policy + EXTENSION_SUFFIX
+    return policy
+
+
+def policy_title(key: str) -> str:
+    """``POLICY_TITLES`` of a :func:`policy_key` (``"MPC-RNN + reference"``)."""
+    base = key.removesuffix(EXTENSION_SUFFIX)
+    return POLICY_TITLES[base] + (" + reference" if base != key else "")
+
+
 def collect(evaluations: list[dict[str, Any]]) -> tuple[dict, dict]:
-    """Index cells by ``(task, label, policy)`` and sweeps by ``(task, name, policy)``.
+    """Index cells by ``(task, label, policy)`` and sweeps by ``(task, name, policy)``
+    (``policy`` as :func:`policy_key` names it).
 
     A later evaluation of the same cell replaces an earlier one.
     """
     cells: dict[tuple[str, str, str], dict[str, Any]] = {}
     sweeps: dict[tuple[str, str, str], dict[str, Any]] = {}
     for ev in evaluations:
-        policy = ev["source"].get("policy", "expert")
+        policy = policy_key(ev)
         for cell in ev["cells"]:
             cells[(ev["task"], cell["label"], policy)] = cell
         if "sweep" in ev:
@@ -84,7 +108,7 @@ def pinet_settings_line(evaluations: list[dict[str, Any]]) -> str | None:
     """One sentence naming PI-Net's test-time ``K`` and ``U`` per task (None: no PI-Net)."""
     settings = {}
     for ev in evaluations:  # a later evaluation replaces an earlier one, as in collect
-        if ev["source"].get("policy") == "pinet":
+        if policy_key(ev) == "pinet":
             settings[ev["task"]] = pinet_setting(ev)
     if not settings:
         return None
@@ -123,6 +147,27 @@ def table_markdown(cells: dict) -> str:
             for policy in POLICIES:
                 ours = format_ours(cells.get((task, pert, policy)))
                 entries.append(f"{ours} ({format_paper(TABLE1[(task, pert)][policy])})")
+            title = TASK_TITLES[task] if i == 0 else ""
+            lines.append(f"| {title} | {pert} | " + " | ".join(entries) + " |")
+    return "\n".join(lines)
+
+
+def extension_markdown(cells: dict) -> str | None:
+    """The runs that read the reference, by task and perturbation: each cell ours with the
+    same policy's Table 1 cell (the state alone) in parentheses; None without such runs."""
+    keys = sorted({policy for (_, _, policy) in cells if policy.endswith(EXTENSION_SUFFIX)},
+                  key=lambda k: POLICIES.index(k.removesuffix(EXTENSION_SUFFIX)))
+    if not keys:
+        return None
+    lines = ["| task | params | " + " | ".join(policy_title(k) for k in keys) + " |",
+             "|" + "---|" * (len(keys) + 2)]
+    for task, perts in PERTURBATIONS.items():
+        if not any((task, pert, k) in cells for pert in perts for k in keys):
+            continue
+        for i, pert in enumerate(perts):
+            entries = [f"{format_ours(cells.get((task, pert, k)))} (state only: "
+                       f"{format_ours(cells.get((task, pert, k.removesuffix(EXTENSION_SUFFIX))))})"
+                       for k in keys]
             title = TASK_TITLES[task] if i == 0 else ""
             lines.append(f"| {title} | {pert} | " + " | ".join(entries) + " |")
     return "\n".join(lines)
@@ -222,8 +267,8 @@ def wall_times_markdown(evaluations: list[dict[str, Any]]) -> str:
     """Training and evaluation wall times per source (``metrics.jsonl``, ``evaluation.json``)."""
     lines = ["| task | policy | iterations | training [min] | evaluation [min] |",
              "|---|---|---|---|---|"]
-    for ev in sorted(evaluations, key=lambda e: (e["task"], e["source"].get("policy", ""))):
-        policy = ev["source"].get("policy", "expert")
+    for ev in sorted(evaluations, key=lambda e: (e["task"], policy_key(e))):
+        policy = policy_key(ev)
         run_dir = run_directory(ev)
         iterations, training = "-", "-"
         if run_dir is not None and (run_dir / "metrics.jsonl").exists():
@@ -231,7 +276,7 @@ def wall_times_markdown(evaluations: list[dict[str, Any]]) -> str:
             iterations = str(len(rows))
             training = f"{sum(r['seconds'] for r in rows) / 60:.1f}"
         evaluation = f"{ev['seconds'] / 60:.1f}" if "seconds" in ev else "-"
-        lines.append(f"| {TASK_TITLES.get(ev['task'], ev['task'])} | {POLICY_TITLES[policy]} | "
+        lines.append(f"| {TASK_TITLES.get(ev['task'], ev['task'])} | {policy_title(policy)} | "
                      f"{iterations} | {training} | {evaluation} |")
     return "\n".join(lines)
 
@@ -252,17 +297,22 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
     ]
     if line := pinet_settings_line(evaluations):
         parts += [line, ""]
+    if extension := extension_markdown(cells):
+        parts += ["## Extension: the previewed reference in the policies' inputs", "",
+                  "Not the protocol (its policies read the state alone): runs trained with "
+                  "`--reference-preview`, each cell with the same policy's Table 1 cell.", "",
+                  extension, ""]
     for task, name in SWEEPS:
         if any((task, name, p) in sweeps for p in POLICIES):
             figure = plot_sweep(task, name, sweeps, out / f"sweep_{task}_{name}.png")
             parts += [f"![{task} {name} sweep]({figure.name})", ""]
-    fig8_runs = {ev["source"].get("policy"): run_directory(ev) for ev in evaluations
+    fig8_runs = {policy_key(ev): run_directory(ev) for ev in evaluations
                  if ev["task"] == "fig8"}
     offset_runs = {p: fig8_runs[p] for p in OFFSET_FIGURE_POLICIES if fig8_runs.get(p)}
     if offset_runs:
         figure = plot_offset_paths(offset_runs, out / "paths_fig8_x0.png")
         parts += [f"![figure-of-8 from offset initial positions]({figure.name})", ""]
-    sources = sorted({(ev["task"], ev["source"].get("policy", "expert"),
+    sources = sorted({(ev["task"], policy_key(ev),
                        ev.get("loaded_from") or ev["source"].get("run_dir", ""))
                       for ev in evaluations})
     parts += ["## Wall times", "", wall_times_markdown(evaluations), ""]

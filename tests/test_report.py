@@ -110,3 +110,26 @@ def test_report_names_pinet_test_setting_from_the_evaluation_or_the_run(tmp_path
     assert line.endswith("Quad circle K = 100, U = 1.")
     assert pinet_settings_line([{"task": "circle", "cells": [],
                                  "source": {"kind": "expert", "policy": "expert"}}]) is None
+
+
+def test_runs_that_read_the_reference_get_their_own_table(tmp_path):
+    """An extension run (reference_preview > 0) never replaces the same policy's Table 1 cell."""
+    from learn.report import extension_markdown
+
+    def evaluation(name, rate, preview):
+        run = tmp_path / name
+        run.mkdir()
+        (run / "policy.pt").write_bytes(b"")
+        (run / "config.json").write_text(json.dumps({"policy": {"reference_preview": preview}}))
+        cell = {"label": "x0+0.5", "success_rate": rate, "cost_mean": 7.0, "cost_std": 2.0}
+        return {"task": "circle", "source": {"policy": "mpc-rnn", "run_dir": str(run)},
+                "cells": [cell]}
+
+    state_only, with_reference = evaluation("a", 25.0, 0), evaluation("b", 100.0, 1)
+    cells, _ = collect([state_only, with_reference])  # the extension comes last
+    assert cells[("circle", "x0+0.5", "mpc-rnn")]["success_rate"] == 25.0
+    assert "25.0 / 7.0±2.0 (96 / 23±11)" in table_markdown(cells)
+    extension = extension_markdown(cells)
+    assert "| x0+0.5 | 100.0 / 7.0±2.0 (state only: 25.0 / 7.0±2.0) |" in extension
+    assert "MPC-RNN + reference" in extension and "Quad fig-8" not in extension
+    assert extension_markdown(collect([state_only])[0]) is None
