@@ -33,12 +33,16 @@ def policy_inputs(policy: Policy, task: Any, X: Any, times: Any) -> np.ndarray:
     if not preview:
         return X
     if task is None or times is None:
-        missing = "the task" if task is None else "the time t of each state"
-        raise ValueError(f"this {policy.config.name} policy reads {preview} row(s) of the "
-                         f"task's reference (reference_preview); pass {missing}")
+        raise _missing(policy, "the task" if task is None else "the time t of each state")
     return reference_observation(X, np.broadcast_to(np.asarray(times, float), X.shape[:-1]),
                                  task.reference_fn, preview, task.dt, True,
                                  task.plant.periodic_states)
+
+
+def _missing(policy: Policy, what: str) -> ValueError:
+    return ValueError(f"this {policy.config.name} policy reads "
+                      f"{policy.config.reference_preview} row(s) of the task's reference "
+                      f"(reference_preview); pass {what}")
 
 
 class PolicyController(RecedingHorizon):
@@ -77,7 +81,7 @@ class PolicyController(RecedingHorizon):
         task: Any = None,
     ) -> None:
         if policy.config.reference_preview and task is None:
-            policy_inputs(policy, None, np.zeros(policy.spec.nx), 0.0)  # raises: no task
+            raise _missing(policy, "the task")
         self.task = task
         self.policy = policy.eval()
         self.device = torch.device(device) if device is not None else _device_of(policy)
