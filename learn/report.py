@@ -56,15 +56,21 @@ def run_directory(evaluation: dict[str, Any]) -> Path | None:
 EXTENSION_SUFFIX = "+reference"
 
 
+def run_policy_config(evaluation: dict[str, Any]) -> dict[str, Any]:
+    """The ``policy`` section of the trained run's ``config.json``; ``{}`` for an expert or
+    a run whose files are not at hand."""
+    run = run_directory(evaluation)
+    if run is None or not (run / "config.json").exists():
+        return {}
+    return read_json(run / "config.json").get("policy", {})
+
+
 def policy_key(evaluation: dict[str, Any]) -> str:
     """The evaluation's policy name (``"expert"`` for an expert), with
     :data:`EXTENSION_SUFFIX` when its run reads the previewed reference."""
     policy = evaluation["source"].get("policy", "expert")
-    run = run_directory(evaluation)
-    if run is not None and (run / "config.json").exists():
-        if read_json(run / "config.json").get("policy", {}).get("reference_preview", 0):
-            return policy + EXTENSION_SUFFIX
-    return policy
+    extension = run_policy_config(evaluation).get("reference_preview", 0)
+    return policy + EXTENSION_SUFFIX if extension else policy
 
 
 def policy_title(key: str) -> str:
@@ -96,9 +102,8 @@ def pinet_setting(evaluation: dict[str, Any]) -> tuple[Any, Any]:
     trained run's own (its ``config.json``), else ``None``."""
     source = evaluation["source"]
     K, U = source.get("K"), source.get("U")
-    run = run_directory(evaluation)
-    if (K is None or U is None) and run is not None and (run / "config.json").exists():
-        policy = read_json(run / "config.json").get("policy", {})
+    if K is None or U is None:
+        policy = run_policy_config(evaluation)
         K = K if K is not None else policy.get("samples")
         U = U if U is not None else policy.get("iterations")
     return K, U
