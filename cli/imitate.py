@@ -165,6 +165,13 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
                    "current time and the next steps, relative to the state (default 0 = "
                    "protocol, the state alone; an extension, not the paper's setting). "
                    "Tracking tasks only.")
+@click.option("--expert-reference", "expert_reference", type=click.Choice(["clock", "path"]),
+              default=None,
+              help="How the expert times the task's reference: at each episode's time "
+                   "(clock, the protocol's default), or re-timed at every step to the "
+                   "reference point nearest the state in position and velocity (path: the "
+                   "expert follows the path from wherever it is, so its plans depend on the "
+                   "state alone). Tracking tasks only.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), default=None,
@@ -184,7 +191,8 @@ def imitate(
     collect_noise: float | None, collect_x0_offset: float | None,
     collect_x0_axes: str | None, sequence_noise: float | None,
     first_control_weight: float | None, max_steps: int | None, reference_preview: int | None,
-    device: str, seed: int, out: str | None, resume: bool, quiet: bool, print_config: bool,
+    expert_reference: str | None, device: str, seed: int, out: str | None, resume: bool,
+    quiet: bool, print_config: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
     from learn.dagger import RunDirError, run
@@ -207,7 +215,8 @@ def imitate(
                          planner_cost_inputs=planner_cost_inputs,
                          sequence_noise_std=sequence_noise,
                          first_control_weight=first_control_weight, max_steps=max_steps,
-                         reference_preview=reference_preview, seed=seed, device=device)
+                         reference_preview=reference_preview,
+                         expert_reference_timing=expert_reference, seed=seed, device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))
         return

@@ -31,6 +31,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 EXPERT_NAMES = ("mppi", "ilqg", "lqr")
+REFERENCE_TIMINGS = ("clock", "path")
+"""How an expert times its reference (:attr:`ExpertConfig.reference_timing`)."""
 
 
 @runtime_checkable
@@ -53,21 +55,27 @@ class SequenceExpert(Protocol):
         ...
 
 
-def _references(task: Any, t: np.ndarray, horizon: int) -> np.ndarray | None:
-    """``(B, H+1, nr)`` references of the task's cost at times ``t (B,)``, ``None`` if nr = 0."""
-    if task.cost.nr == 0:
-        return None
-    return np.stack([task.reference(float(ti), horizon) for ti in np.asarray(t, float)])
-
-
 class _PlannerAdapter:
-    """What both planner adapters share: the planner, its horizon and first warm start."""
+    """What both planner adapters share: the planner, its horizon, first warm start and
+    references (``reference_timing``: :attr:`ExpertConfig.reference_timing`)."""
 
-    def __init__(self, planner: Any, task: Any) -> None:
+    def __init__(self, planner: Any, task: Any, reference_timing: str = "clock") -> None:
         self.planner = planner
         self.task = task
         self.horizon = int(planner.horizon)
         self.nu = int(task.plant.nu)
+        self.reference_timing = reference_timing
+
+    def references(self, X: np.ndarray, t: np.ndarray) -> np.ndarray | None:
+        """``(B, H+1, nr)`` references of the task's cost for states ``X (B, nx)`` at times
+        ``t (B,)`` (re-timed to ``task.path_time(X)`` when timed by the path); ``None`` if
+        the cost has no reference."""
+        if self.task.cost.nr == 0:
+            return None
+        if self.reference_timing == "path":
+            t = self.task.path_time(X)
+        return np.stack([self.task.reference(float(ti), self.horizon)
+                         for ti in np.asarray(t, float)])
 
     def initial_sequence(self, batch: int) -> np.ndarray:
         """The planner's default inputs (or zeros), one ``(H, nu)`` copy per episode."""
@@ -83,7 +91,7 @@ class PlannerExpert(_PlannerAdapter):
         self.planner.reset(int(seed))
 
     def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
-        R = _references(self.task, t, self.horizon)
+        R = self.references(X, t)
         out = np.empty((X.shape[0], self.horizon, self.nu))
         for b in range(X.shape[0]):
             plan = self.planner.plan(X[b], U_init[b], None if R is None else R[b])
@@ -99,7 +107,7 @@ class BatchPlannerExpert(_PlannerAdapter):
         self.planner.reset([int(seed) * 1009 + e for e in range(batch)])
 
     def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
-        R = _references(self.task, t, self.horizon)
+        R = self.references(X, t)
         return np.asarray(self.planner.plan_batch(X, U_init, R), float)
 
 
@@ -160,11 +168,18 @@ class ExpertConfig:
         ``H`` (protocol: 20), shared with the MPC-type policies.
     samples : int or None
         MPPI samples ``K``; ``None`` keeps the toolbox's tuned default.
+    reference_timing : {"clock", "path"}
+        ``"clock"`` (protocol): the expert tracks the reference at each trial's time.
+        ``"path"``: at the time whose reference best matches the state
+        (:meth:`octoolbox.tasks.Task.path_time`), so the expert follows the path from
+        wherever the state is, and its plans are a function of the state alone, as the
+        state-only policies that copy them are.
     """
 
     name: str
     horizon: int = 20
     samples: int | None = None
+    reference_timing: str = "clock"
 
     def __post_init__(self) -> None:
         if self.name not in EXPERT_NAMES:
@@ -179,13 +194,30 @@ class ExpertConfig:
             not isinstance(self.samples, (int, np.integer)) or self.samples < 1
         ):
             raise ValueError(f"ExpertConfig.samples must be None or >= 1; got {self.samples!r}")
+        if self.reference_timing not in REFERENCE_TIMINGS:
+            raise ValueError(f"ExpertConfig.reference_timing must be one of "
+                             f"{', '.join(map(repr, REFERENCE_TIMINGS))}; got "
+                             f"{self.reference_timing!r}")
 
 
 def make_expert(task: Any, config: ExpertConfig, batch: int, device: str = "cpu") -> SequenceExpert:
     """Build the expert named by ``config`` for ``batch`` parallel trials of ``task``.
 
     Solver iterations per label: the task's ``label_iterations`` (module docstring).
+
+    Raises
+    ------
+    ValueError
+        ``reference_timing="path"`` for the ``"lqr"`` stand-in (it tracks no reference) or
+        for a task without a path (``Task.path_time_fn`` is None).
     """
+    if config.reference_timing == "path":
+        if config.name == "lqr":
+            raise ValueError("reference_timing='path' needs a planner expert ('ilqg' or "
+                             "'mppi'); the 'lqr' stand-in tracks no reference")
+        if getattr(task, "path_time_fn", None) is None:
+            raise ValueError(f"reference_timing='path': task {task.name!r} has no path to "
+                             f"re-time its reference to; allowed: 'clock'")
     if config.name == "lqr":
         return FeedbackExpert(task, config.horizon)
     from octoolbox.experts import expert_defaults
@@ -197,8 +229,9 @@ def make_expert(task: Any, config: ExpertConfig, batch: int, device: str = "cpu"
         extra = {} if label_iterations is None else {"iterations": label_iterations}
         planner = mppi_expert(task, horizon=config.horizon, samples=config.samples,
                               batch=batch, device=device, **extra)
-        return BatchPlannerExpert(planner, task)
+        return BatchPlannerExpert(planner, task, config.reference_timing)
     from octoolbox.controllers.ilqg import ILQG, ILQGConfig
 
     ilqg = ILQGConfig() if label_iterations is None else ILQGConfig(max_iterations=label_iterations)
-    return PlannerExpert(ILQG(task.model(), task.cost, config.horizon, ilqg), task)
+    return PlannerExpert(ILQG(task.model(), task.cost, config.horizon, ilqg), task,
+                         config.reference_timing)

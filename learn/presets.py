@@ -132,6 +132,7 @@ def resolve(
     first_control_weight: float | None = None,
     max_steps: int | None = None,
     reference_preview: int | None = None,
+    expert_reference_timing: str | None = None,
     seed: int = 0,
     device: str = "cpu",
     expert: str | None = None,
@@ -158,7 +159,9 @@ def resolve(
     the MPC-type policies' loss weight of the first control (default 1); ``max_steps`` the cap on
     minibatch updates per iteration (default: the preset's, ``_MAX_STEPS``);
     ``reference_preview`` the rows of the task's reference every policy reads after the state
-    (default 0, the protocol's state alone; an extension, :class:`learn.policies.PolicyConfig`).
+    (default 0, the protocol's state alone; an extension, :class:`learn.policies.PolicyConfig`);
+    ``expert_reference_timing`` how the expert times its reference, ``"clock"`` (default,
+    protocol) or ``"path"`` (:class:`learn.experts.ExpertConfig`).
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
@@ -227,6 +230,10 @@ def resolve(
                          f"whose state has a position; {plant!r} task {task!r} has none")
     if reference_preview and known is not None:
         PolicySpec.from_task(known, horizon, reference_preview)  # a task without a reference
+    if expert_reference_timing == "path" and known is not None and known.path_time_fn is None:
+        raise ValueError(f"expert_reference_timing='path' (--expert-reference path): {plant!r} "
+                         f"task {task!r} has no path to re-time its reference to; allowed: "
+                         f"'clock'")
     if collect_noise_std is not None:
         collection["collect_noise_std"] = float(collect_noise_std)
     return RunConfig(
@@ -237,7 +244,8 @@ def resolve(
         device=device,
         policy=pconf,
         expert=ExpertConfig(name=expert or ("lqr" if known is None else known.expert),
-                            horizon=horizon),
+                            horizon=horizon,
+                            reference_timing=expert_reference_timing or "clock"),
         dagger=DaggerConfig(algo=algo, iterations=n_iter,
                             episodes=episodes or _EPISODES.get(preset, 64),
                             val_episodes=_VAL_EPISODES.get(preset, 32), **collection),

@@ -118,6 +118,9 @@ class Task:
     position_indices : tuple of int
         The state indices of the position ``(x, y, z)`` [m], or ``()`` when the state has
         none: ``x0+R`` offsets move them and :meth:`tracking_errors` measures them.
+    path_time_fn : callable or None
+        ``states (B, nx) -> times (B,)`` [s]: the time whose reference best matches each
+        state (:meth:`path_time`), or ``None`` for a task whose reference is not a path.
     """
 
     name: str
@@ -138,6 +141,7 @@ class Task:
     perturbation_symbols: Mapping[str, str] = dataclasses.field(default_factory=dict)
     protocol_perturbations: tuple[str, ...] = ("baseline", "sigma+0.9")
     position_indices: tuple[int, ...] = ()
+    path_time_fn: Callable[[np.ndarray], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         check_choice(self.expert, "expert", EXPERT_CONTROLLERS)
@@ -175,6 +179,25 @@ class Task:
     def reference(self, t0: float, horizon: int) -> np.ndarray:
         """Cost references ``(horizon+1, nr)`` at times ``t0 + k dt``, k = 0..horizon."""
         return self.reference_fn(t0 + self.dt * np.arange(horizon + 1))
+
+    def path_time(self, states: Any) -> np.ndarray:
+        """Times ``(B,)`` [s] whose reference best matches each of ``states (B, nx)``: the
+        reference re-timed to follow the path from where the states are, instead of the
+        clock (an expert that tracks it is a path follower; the quadcopter's: the nearest
+        point of the curve in position and velocity, :data:`PATH_VELOCITY_SCALE`).
+
+        Raises
+        ------
+        ValueError
+            The task has no ``path_time_fn``, or ``states`` is not ``(B, nx)``.
+        """
+        if self.path_time_fn is None:
+            raise ValueError(f"task {self.name!r} has no path to re-time its reference to "
+                             f"(path_time_fn is None); only the clock's reference")
+        X = np.asarray(states, float)
+        if X.ndim != 2 or X.shape[1] != self.plant.nx:
+            raise ValueError(f"states must have shape (B, {self.plant.nx}); got {X.shape}")
+        return np.asarray(self.path_time_fn(X), float)
 
     def sample_initial_states(
         self, n: int, rng: np.random.Generator | int | None = None
@@ -229,6 +252,10 @@ QUAD_TRAIN_STEPS = 150  # 3 s
 QUAD_STATE_WEIGHTS = np.array([50, 50, 50, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1], float)
 QUAD_INPUT_WEIGHT = 0.01
 QUAD_TERMINAL_FACTOR = 5.0
+PATH_VELOCITY_SCALE = 0.5
+"""[s] Weight of the velocity in the quadcopter's :meth:`Task.path_time`: the
+figure-of-8's branches cross at the origin with velocities 0.84 m/s apart, which this
+scale makes 0.42 m of distance."""
 
 
 def quad_reference_states(curve: Curve, times, mass: float, gravity: float) -> np.ndarray:
@@ -303,6 +330,7 @@ def quad_task(kind: str = "circle", plant: Plant | None = None) -> Task:
         perturbation_symbols={"m": "mass", "l": "arm_length"},
         protocol_perturbations=("baseline", "sigma+0.9", "x0+0.5", "l/2", "m+0.3"),
         position_indices=(0, 1, 2),
+        path_time_fn=lambda X: curve.nearest_time(X[:, 0:3], X[:, 6:9], PATH_VELOCITY_SCALE),
     )
 
 

@@ -119,6 +119,41 @@ class Curve:
         att[:, 1] = np.arctan2(lift[:, 0], lift[:, 2])
         return att, mass * norm / 4
 
+    def nearest_time(self, positions, velocities=None, velocity_scale: float = 0.0) -> np.ndarray:
+        """Times ``(N,)`` in ``[0, period)`` [s] of the reference point nearest each state.
+
+        "Nearest" minimises ``|p - p(t)|^2 + velocity_scale^2 |v - v(t)|^2`` over the
+        :meth:`points` grid of one lap (4096 times, ``period / 4096`` apart): positions
+        ``(N, 3)`` [m], velocities ``(N, 3)`` [m/s] (needed when ``velocity_scale > 0``),
+        ``velocity_scale`` [s]. A velocity term tells apart the figure-of-8's two branches,
+        which cross at the same position.
+
+        Raises
+        ------
+        ValueError
+            A negative ``velocity_scale``, or one above 0 without velocities, or shapes
+            that are not ``(N, 3)``.
+        """
+        if not np.isfinite(velocity_scale) or velocity_scale < 0:
+            raise ValueError(f"velocity_scale must be >= 0 [s]; got {velocity_scale!r}")
+        P = np.asarray(positions, float)
+        if P.ndim != 2 or P.shape[1] != 3:
+            raise ValueError(f"positions must have shape (N, 3); got {P.shape}")
+        times = np.arange(self._vertices.shape[0]) * self.period / self._vertices.shape[0]
+        grid, query = self._vertices, P
+        if velocity_scale > 0:
+            if velocities is None:
+                raise ValueError("velocity_scale > 0 needs the velocities")
+            V = np.asarray(velocities, float)
+            if V.shape != P.shape:
+                raise ValueError(f"velocities must have the positions' shape {P.shape}; got "
+                                 f"{V.shape}")
+            grid = np.hstack([grid, velocity_scale * self.velocity(times)])
+            query = np.hstack([P, velocity_scale * V])
+        # |q - g|^2 up to the per-query constant |q|^2, as one matrix product
+        nearest = np.argmin((grid * grid).sum(1)[None, :] - 2.0 * (query @ grid.T), axis=1)
+        return times[nearest]
+
     def phase_time(self, phase) -> np.ndarray:
         """Time [s] at which the reference is at ``phase`` [rad] of its lap."""
         return np.asarray(phase, float) / self.omega

@@ -69,3 +69,32 @@ def test_mppi_batch_keeps_its_deprecated_name():
     X = np.zeros((3, 4))
     new = MPPI(task.model(), task.cost, 5, MPPIConfig(samples=8), batch=3)
     np.testing.assert_array_equal(old.plan_batch(X), new.plan_batch(X))  # same seeds
+
+
+def test_path_timed_labels_follow_the_state_not_the_clock():
+    """A state on the circle at phase time tau: the path-timed expert's plan equals the
+    clock-timed plan at tau, whatever the trial's clock says, and a clock-timed plan at
+    another time differs (the ambiguity the state-only policies cannot resolve)."""
+    task = make_task("quad", "circle")
+    X0, tau = task.sample_initial_states(2, 5)
+    clock = make_expert(task, ExpertConfig("ilqg", horizon=10), 2)
+    path = make_expert(task, ExpertConfig("ilqg", horizon=10, reference_timing="path"), 2)
+    U0 = clock.initial_sequence(2)
+    wrong_clock = tau + np.array([2.0, -3.0])
+    at_tau = clock.plan_batch(X0, U0, tau)
+    followed = path.plan_batch(X0, U0, wrong_clock)
+    assert np.abs(followed - at_tau).max() < 1e-2  # path times on a 3.7 ms grid
+    assert np.abs(clock.plan_batch(X0, U0, wrong_clock) - at_tau).max() > 0.1
+
+
+def test_path_timing_is_refused_where_there_is_no_path():
+    with pytest.raises(ValueError, match="reference_timing must be one of 'clock', 'path'"):
+        ExpertConfig("ilqg", reference_timing="nearest")
+    with pytest.raises(ValueError, match="no path to re-time"):
+        make_expert(make_task("cartpole"), ExpertConfig("mppi", reference_timing="path"), 1)
+    with pytest.raises(ValueError, match="the 'lqr' stand-in tracks no reference"):
+        make_expert(make_task("quad", "circle"), ExpertConfig("lqr", reference_timing="path"), 1)
+    with pytest.raises(ValueError, match="has no path"):
+        resolve("cartpole", "swingup", "mpc-rnn", expert_reference_timing="path")
+    assert resolve("quad", "circle", "mpc-rnn",
+                   expert_reference_timing="path").expert.reference_timing == "path"

@@ -41,6 +41,9 @@ from cli.imitate import imitate
     (["--policy", "fnn", "--reference-preview", "1"], "task 'swingup' has nr = 0"),
     (["--policy", "fnn", "--plant", "quad", "--reference-preview", "-1"],
      "-1 is not in the range x>=0"),
+    (["--policy", "mpc-rnn", "--expert-reference", "path"], "(--expert-reference path)"),
+    (["--policy", "mpc-rnn", "--plant", "quad", "--expert-reference", "nearest"],
+     "Invalid value for '--expert-reference'"),
 ])
 def test_usage_errors(tmp_path, args, message):
     result = CliRunner().invoke(imitate, [*args, "--out", str(tmp_path / "r")])

@@ -135,3 +135,60 @@ def test_tracking_errors_are_distances_to_the_reference_at_the_same_time():
     assert task.tracking_rms(states, t0) is None
     with pytest.raises(ValueError, match="no position_indices"):
         make_task("cartpole").tracking_errors(np.zeros((3, 4)))
+
+
+def test_circle_nearest_time_is_the_polar_angle():
+    curve = Curve("circle")
+    rng = np.random.default_rng(0)
+    P = np.c_[rng.uniform(-2, 2, (200, 2)), rng.uniform(0, 2, 200)]
+    P = P[np.hypot(P[:, 0], P[:, 1]) > 0.2]
+    truth = np.mod(np.arctan2(P[:, 1], P[:, 0]), 2 * np.pi) / curve.omega
+    gap = np.mod(curve.nearest_time(P) - truth + curve.period / 2, curve.period) - curve.period / 2
+    assert np.abs(gap).max() <= curve.period / 4096  # the grid's spacing
+
+
+def test_fig8_nearest_time_against_brute_force_and_at_the_crossing():
+    curve = Curve("fig8")
+    rng = np.random.default_rng(1)
+    t_true = rng.uniform(0, curve.period, 100)
+    P = curve.position(t_true) + rng.normal(0, 0.2, (100, 3))
+    V = curve.velocity(t_true) + rng.normal(0, 0.1, (100, 3))
+    fine = np.linspace(0, curve.period, 200_001)
+    Pf, Vf = curve.position(fine), curve.velocity(fine)
+
+    def objective(p, v, t):
+        i = np.rint(t / curve.period * (fine.size - 1)).astype(int)
+        return ((p - Pf[i]) ** 2).sum(-1) + 0.25 * ((v - Vf[i]) ** 2).sum(-1)
+
+    found = curve.nearest_time(P, V, 0.5)
+    for p, v, t in zip(P, V, found, strict=True):
+        best = (((p - Pf) ** 2).sum(-1) + 0.25 * ((v - Vf) ** 2).sum(-1)).min()
+        assert objective(p, v, t) <= best + 1e-5
+    # the branches cross at the origin at t = 0 and at half a lap: the velocity decides
+    origin = np.array([[0.0, 0.0, 1.0]] * 2)
+    times = np.array([0.0, curve.period / 2])
+    got = curve.nearest_time(origin, curve.velocity(times), 0.5)
+    assert np.allclose(got, times, atol=curve.period / 4096)
+
+
+def test_nearest_time_errors_name_the_bad_value():
+    curve = Curve("circle")
+    with pytest.raises(ValueError, match="velocity_scale must be >= 0"):
+        curve.nearest_time(np.zeros((1, 3)), np.zeros((1, 3)), -1.0)
+    with pytest.raises(ValueError, match="needs the velocities"):
+        curve.nearest_time(np.zeros((1, 3)), None, 0.5)
+    with pytest.raises(ValueError, match=r"positions must have shape \(N, 3\)"):
+        curve.nearest_time(np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="velocities must have the positions' shape"):
+        curve.nearest_time(np.zeros((2, 3)), np.zeros((1, 3)), 0.5)
+
+
+def test_path_time_of_the_quad_tasks_and_none_for_the_cartpole():
+    task = make_task("quad", "fig8")
+    X0, t0 = task.sample_initial_states(64, 3)
+    gap = np.mod(task.path_time(X0) - t0 + 7.5, 15.0) - 7.5
+    assert np.abs(gap).max() <= 15.0 / 4096  # states on the curve: their own time
+    with pytest.raises(ValueError, match="no path to re-time"):
+        make_task("cartpole").path_time(np.zeros((1, 4)))
+    with pytest.raises(ValueError, match=r"states must have shape \(B, 12\)"):
+        task.path_time(np.zeros(12))
