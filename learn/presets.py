@@ -28,6 +28,11 @@ preset) with the user's overrides. What each preset sets, and why:
   start above or below the curve and fell under ``m+0.3``); circle ``pinet``: offsets of up to
   0.25 m along ``z``, so that its learned cost sees altitude errors (without them it flew 8 cm
   low under ``m+0.3``).
+- Quadcopter ``mpc-fnn`` (``_QUICK_EXPERT_TIMING``): the label expert follows the path
+  (``ExpertConfig.reference_timing = "path"``): it tracks the reference from the curve point
+  nearest the state instead of the episode's clock, so its plans are a function of the state
+  the policy reads; the clock's labels left the circle MPC-FNN failing 87 % of the starts off
+  the curve and a third of the heavier-mass trials.
 
 Both presets:
 
@@ -104,6 +109,12 @@ _QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5},
                                                "collect_x0_axes": "z"},
                          ("pinet", "circle"): {"collect_x0_offset": 0.25,
                                                "collect_x0_axes": "z"}}
+
+
+# quick: (policy, task) -> the label expert's reference timing of that run ("clock" elsewhere):
+# re-timed to the path, MPC-FNN's labels are a function of the state it reads (docs/
+# reproduction.md, "The expert timed by the path")
+_QUICK_EXPERT_TIMING = {("mpc-fnn", "circle"): "path", ("mpc-fnn", "fig8"): "path"}
 
 
 def resolve(
@@ -245,7 +256,9 @@ def resolve(
         policy=pconf,
         expert=ExpertConfig(name=expert or ("lqr" if known is None else known.expert),
                             horizon=horizon,
-                            reference_timing=expert_reference_timing or "clock"),
+                            reference_timing=expert_reference_timing or (
+                                _QUICK_EXPERT_TIMING.get((policy, task), "clock") if quick
+                                else "clock")),
         dagger=DaggerConfig(algo=algo, iterations=n_iter,
                             episodes=episodes or _EPISODES.get(preset, 64),
                             val_episodes=_VAL_EPISODES.get(preset, 32), **collection),

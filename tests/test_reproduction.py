@@ -116,7 +116,7 @@ def test_an_interrupted_evaluation_keeps_its_finished_cells_and_resumes(tmp_path
 # The quadcopter runs whose settings the quick preset was last changed for: the preset must
 # resolve to exactly the configuration each was trained with (a drift would make Table 1 a
 # record of settings the toolbox no longer gives).
-PRESET_RUNS = ("circle-pinet", "fig8-pinet", "fig8-mpc-rnn", "fig8-mpc-fnn")
+PRESET_RUNS = ("circle-pinet", "fig8-pinet", "fig8-mpc-rnn", "fig8-mpc-fnn", "circle-mpc-fnn")
 
 
 @pytest.mark.parametrize("name", PRESET_RUNS)
