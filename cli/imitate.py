@@ -111,40 +111,42 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
                                  "(measurements: docs/benchmarks.md).")
 @click.option("--planner-noise", "planner_noise", type=click.FloatRange(min=0.0, min_open=True),
               default=None, help="PI-Net's planner sampling noise std [input units] (pinet "
-                                 "only; default: the task's, 1.25 cart-pole, 1.0 circle, "
-                                 "0.25 fig-8).")
+                                 "only; default: the task's, 1.25 cart-pole, 1.0 "
+                                 "quadcopter).")
 @click.option("--planner-temperature", "planner_temperature",
               type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="PI-Net's MPPI temperature lambda (pinet only; default 1).")
 @click.option("--planner-iterations", "planner_iterations", type=click.IntRange(min=1),
               default=None, help="PI-Net's planning iterations U per call while training, "
-                                 "and so its default at test time (pinet only; default 1, the "
-                                 "protocol's training U; the protocol tests at U = 2).")
+                                 "and so its default at test time (pinet only; default: the "
+                                 "preset's, 2 on the quadcopter, else 1, the protocol's "
+                                 "training U; the protocol tests at U = 2).")
 @click.option("--planner-antithetic/--no-planner-antithetic", "planner_antithetic",
               default=None, help="PI-Net's planner perturbations in antithetic pairs (eps, "
                                  "-eps) (pinet only; needs an even --samples; default: the "
-                                 "preset's, on for the circle).")
+                                 "preset's, on for the quadcopter).")
 @click.option("--planner-cost-init", "planner_cost_init", type=click.Choice(["uniform", "zero"]),
               default=None, help="PI-Net's cost output weights at the start (pinet only; "
-                                 "default: the preset's, zero on the circle): zero starts "
+                                 "default: the preset's, zero on the quadcopter): zero starts "
                                  "from a planner that does nothing.")
 @click.option("--planner-noise-knots", "planner_noise_knots", callback=_knots, default=None,
               metavar="K0,K1,...", help="PI-Net's perturbations drawn at these steps (from 0 "
                                         "to H-1) and interpolated linearly in between "
                                         "(pinet only; default: the preset's, 0,1,3,7,19 on the "
-                                        "circle, every step (white) elsewhere).")
+                                        "quadcopter, every step (white) elsewhere).")
 @click.option("--planner-cost-inputs", "planner_cost_inputs",
               type=click.Choice(["control", "paper"]), default=None,
               help="What PI-Net's cost reads besides the abstract state (pinet only): the "
                    "perturbed control, or also the perturbation and the step, as the paper's "
-                   "q(x_j, u_j, eps_j, j) (default: the preset's, paper on the circle).")
+                   "q(x_j, u_j, eps_j, j) (default: the preset's, paper on the quadcopter).")
 @click.option("--collect-noise", "collect_noise", type=click.FloatRange(min=0.0), default=None,
               help="Std of the control noise injected while collecting [input units] "
                    "(quick preset: 0.5 on the quadcopter, 0 on the cart-pole; 0 = protocol).")
 @click.option("--collect-x0-offset", "collect_x0_offset", type=click.FloatRange(min=0.0),
               default=None, help="Radius [m] of random initial-position offsets of the collected "
                                  "episodes, uniform in the ball (quick preset: 0.5 for the "
-                                 "fig-8 MPC-RNN, else 0 = protocol).")
+                                 "fig-8 MPC-RNN and MPC-FNN, 0.25 for the quadcopter "
+                                 "PI-Nets, else 0 = protocol).")
 @click.option("--collect-x0-axes", "collect_x0_axes", type=click.Choice(["xyz", "xy", "z"]),
               default=None, help="The axes those offsets move along: the ball (default), the "
                                  "horizontal disc or the vertical segment.")

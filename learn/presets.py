@@ -25,29 +25,33 @@ preset) with the user's overrides. What each preset sets, and why:
 - Figure-of-8 ``mpc-rnn`` (``_QUICK_RUN_COLLECTION``): ``collect_x0_offset = 0.5`` m, so that
   its data show recoveries from starts off the curve; figure-of-8 ``mpc-fnn``: offsets of up
   to 0.5 m along ``z`` only (``collect_x0_axes = "z"``; without them it flipped from every
-  start above or below the curve and fell under ``m+0.3``); circle ``pinet``: offsets of up to
-  0.25 m along ``z``, so that its learned cost sees altitude errors (without them it flew 8 cm
-  low under ``m+0.3``).
-- Quadcopter ``mpc-fnn`` (``_QUICK_EXPERT_TIMING``): the label expert follows the path
+  start above or below the curve and fell under ``m+0.3``); quadcopter ``pinet``: offsets of
+  up to 0.25 m along ``z``, so that its learned cost sees altitude errors (without them the
+  circle's flew 8 cm low under ``m+0.3``).
+- Quadcopter ``mpc-fnn`` and figure-of-8 ``pinet`` (``_QUICK_EXPERT_TIMING``): the label
+  expert follows the path
   (``ExpertConfig.reference_timing = "path"``): it tracks the reference from the curve point
   nearest the state instead of the episode's clock, so its plans are a function of the state
   the policy reads; the clock's labels left the circle MPC-FNN failing 87 % of the starts off
-  the curve and a third of the heavier-mass trials.
+  the curve and a third of the heavier-mass trials, and the figure-of-8 PI-Net with the
+  circle's planner short of the nominal flight in four trainings.
 
 Both presets:
 
 - ``PolicyConfig.noise_std`` (PI-Net's planner noise, input units, ``_PINET_NOISE``): 1.25 N on
-  the cart-pole, 1 N per rotor on the circle, 0.25 N on the figure-of-8, so that one planner
-  call can reach the expert's corrections; PI-Net trains with ``K = 100`` samples and one
-  planning iteration, except on the circle.
-- PI-Net's planner on the circle (``_PINET_PLANNER``): antithetic perturbations drawn at the
+  the cart-pole, 1 N per rotor on the quadcopter, so that one planner call can reach the
+  expert's corrections; PI-Net trains with ``K = 100`` samples and one planning iteration,
+  except on the quadcopter.
+- PI-Net's planner on the quadcopter (``_PINET_PLANNER``): antithetic perturbations drawn at the
   steps 0, 1, 3, 7, 19 and interpolated linearly, the cost FNN's output weights starting at 0,
   and the paper's cost inputs (perturbation and step): the planner starts from doing nothing
   and spends its ``K`` samples where the expert's plans depart from the warm start; and two
   planning iterations while training (``iterations = 2``, the protocol's test-time ``U``, so
   also the run's test default): one call reached half the expert's first-control
-  correction. On the figure-of-8 the same planner flew worse in four trainings, which keep
-  white perturbations and one iteration.
+  correction. On the figure-of-8 the same planner flew worse than white perturbations of
+  0.25 N in four trainings with the clock's expert, and better with the expert timed by the
+  path (the quick preset's; the paper preset's figure-of-8 PI-Net, with the clock's expert,
+  was never trained).
 - ``TrainConfig.batch_size``: 512 samples (PI-Net 64, its rollouts being ``B K`` rows;
   recurrent policies 16 episodes).
 - ``ExpertConfig``: the task's expert (``Task.expert``, :mod:`octoolbox.experts`) with ``H = 20``.
@@ -88,12 +92,12 @@ _BATCH = {False: 512, True: 64}  # minibatch size: others, PI-Net (its rollouts 
 _MAX_STEPS = {("quick", "mpc-rnn", None): 5000, ("quick", "pinet", "quad"): 1500,
               **{("smoke", p, None): 20 for p in POLICY_NAMES}}
 # PI-Net's planner noise [input units] by task (see the module docstring)
-_PINET_NOISE = {"swingup": 1.25, "circle": 1.0, "fig8": 0.25}
+_PINET_NOISE = {"swingup": 1.25, "circle": 1.0, "fig8": 1.0}
 # PI-Net's planner options by task (see the module docstring; docs/reproduction.md, "PI-Net's
-# planner": better on the circle, worse on the figure-of-8 in four trainings)
-_PINET_PLANNER = {"circle": {"antithetic": True, "cost_init": "zero",
-                             "noise_knots": (0, 1, 3, 7, 19), "cost_inputs": "paper",
-                             "iterations": 2}}
+# planner": better on the circle; on the figure-of-8 only with the expert timed by the path)
+_QUAD_PINET_PLANNER = {"antithetic": True, "cost_init": "zero", "noise_knots": (0, 1, 3, 7, 19),
+                       "cost_inputs": "paper", "iterations": 2}
+_PINET_PLANNER = {"circle": _QUAD_PINET_PLANNER, "fig8": _QUAD_PINET_PLANNER}
 # quick: optimizer overrides by policy (tuned on the cart-pole; docs/reproduction.md)
 _QUICK_TRAIN = {"mpc-fnn": {"epochs": 300, "lr": 3e-3, "lr_min": 1e-5}}
 # quick: data-collection settings by task (see the module docstring)
@@ -108,13 +112,16 @@ _QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5},
                          ("mpc-fnn", "fig8"): {"collect_x0_offset": 0.5,
                                                "collect_x0_axes": "z"},
                          ("pinet", "circle"): {"collect_x0_offset": 0.25,
-                                               "collect_x0_axes": "z"}}
+                                               "collect_x0_axes": "z"},
+                         ("pinet", "fig8"): {"collect_x0_offset": 0.25,
+                                             "collect_x0_axes": "z"}}
 
 
 # quick: (policy, task) -> the label expert's reference timing of that run ("clock" elsewhere):
 # re-timed to the path, MPC-FNN's labels are a function of the state it reads (docs/
 # reproduction.md, "The expert timed by the path")
-_QUICK_EXPERT_TIMING = {("mpc-fnn", "circle"): "path", ("mpc-fnn", "fig8"): "path"}
+_QUICK_EXPERT_TIMING = {("mpc-fnn", "circle"): "path", ("mpc-fnn", "fig8"): "path",
+                        ("pinet", "fig8"): "path"}
 
 
 def resolve(

@@ -334,12 +334,17 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
         dataclasses.replace(cfg.dagger, collect_x0_axes="x")
     assert resolve("quad", "circle", "pinet", collect_x0_offset=0.25,
                    collect_x0_axes="z").dagger.collect_x0_axes == "z"
-    # the quick preset's circle PI-Net: offsets along z, two planning iterations; the
-    # figure-of-8's keeps neither
+    # the quick preset's quadcopter PI-Nets: offsets along z, two planning iterations; the
+    # figure-of-8's expert timed by the path, the circle's by the clock; the cart-pole's none
     circle, fig8 = resolve("quad", "circle", "pinet"), resolve("quad", "fig8", "pinet")
-    assert (circle.dagger.collect_x0_offset, circle.dagger.collect_x0_axes) == (0.25, "z")
-    assert circle.policy.iterations == 2 and fig8.policy.iterations == 1
-    assert fig8.dagger.collect_x0_offset == 0.0
+    for quad in (circle, fig8):
+        assert (quad.dagger.collect_x0_offset, quad.dagger.collect_x0_axes) == (0.25, "z")
+        assert quad.policy.iterations == 2
+    assert (circle.expert.reference_timing, fig8.expert.reference_timing) == ("clock", "path")
+    swingup = resolve("cartpole", "swingup", "pinet")
+    assert swingup.policy.iterations == 1 and swingup.dagger.collect_x0_offset == 0.0
+    assert resolve("quad", "fig8", "pinet", "mpc-dagger", "paper").expert.reference_timing \
+        == "clock"
     # turning the preset's offsets off leaves the default axes, the config of a run without
     offsets_off = resolve("quad", "circle", "pinet", collect_x0_offset=0).dagger
     assert (offsets_off.collect_x0_offset, offsets_off.collect_x0_axes) == (0.0, "xyz")
