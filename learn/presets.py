@@ -115,11 +115,9 @@ _QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5},
                                                "collect_x0_axes": "z"},
                          ("pinet", "fig8"): {"collect_x0_offset": 0.25,
                                              "collect_x0_axes": "z"}}
-
-
 # quick: (policy, task) -> the label expert's reference timing of that run ("clock" elsewhere):
-# re-timed to the path, MPC-FNN's labels are a function of the state it reads (docs/
-# reproduction.md, "The expert timed by the path")
+# re-timed to the path, the labels are a function of the state the policy reads (see the
+# module docstring; docs/reproduction.md, "The expert timed by the path")
 _QUICK_EXPERT_TIMING = {("mpc-fnn", "circle"): "path", ("mpc-fnn", "fig8"): "path",
                         ("pinet", "fig8"): "path"}
 

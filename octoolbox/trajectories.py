@@ -139,7 +139,6 @@ class Curve:
         P = np.asarray(positions, float)
         if P.ndim != 2 or P.shape[1] != 3:
             raise ValueError(f"positions must have shape (N, 3); got {P.shape}")
-        times = np.arange(self._vertices.shape[0]) * self.period / self._vertices.shape[0]
         grid, query = self._vertices, P
         if velocity_scale > 0:
             if velocities is None:
@@ -148,27 +147,48 @@ class Curve:
             if V.shape != P.shape:
                 raise ValueError(f"velocities must have the positions' shape {P.shape}; got "
                                  f"{V.shape}")
-            grid = np.hstack([grid, velocity_scale * self.velocity(times)])
+            grid = np.hstack([grid, velocity_scale * self._vertex_velocities])
             query = np.hstack([P, velocity_scale * V])
-        # |q - g|^2 up to the per-query constant |q|^2, as one matrix product
-        nearest = np.argmin((grid * grid).sum(1)[None, :] - 2.0 * (query @ grid.T), axis=1)
-        return times[nearest]
+        return self._vertex_times[_nearest_vertex(query, grid)]
+
+    @functools.cached_property
+    def _vertex_times(self) -> np.ndarray:
+        """The times ``(4096,)`` [s] of :attr:`_vertices`."""
+        return np.arange(self._vertices.shape[0]) * self.period / self._vertices.shape[0]
+
+    @functools.cached_property
+    def _vertex_velocities(self) -> np.ndarray:
+        """The reference velocities ``(4096, 3)`` [m/s] at :attr:`_vertex_times`."""
+        return self.velocity(self._vertex_times)
 
     def phase_time(self, phase) -> np.ndarray:
         """Time [s] at which the reference is at ``phase`` [rad] of its lap."""
         return np.asarray(phase, float) / self.omega
 
 
+def _nearest_vertex(P: np.ndarray, V: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """Index ``(N,)`` of the row of ``V (M, d)`` nearest each row of ``P (N, d)``.
+
+    ``|p - v|^2`` up to the per-point constant ``|p|^2``, as one matrix product per ``chunk``
+    points (so memory stays ``chunk x M`` however many points).
+    """
+    v2 = (V * V).sum(1)
+    out = np.empty(P.shape[0], dtype=int)
+    for start in range(0, P.shape[0], chunk):
+        pts = P[start : start + chunk]
+        out[start : start + chunk] = np.argmin(v2[None, :] - 2.0 * (pts @ V.T), axis=1)
+    return out
+
+
 def _polyline_distance(P: np.ndarray, V: np.ndarray, chunk: int = 2048) -> np.ndarray:
     """Distance of points ``P (N, 3)`` to the closed polyline through ``V (M, 3)``."""
     n_v = V.shape[0]
     out = np.empty(P.shape[0])
-    v2 = (V * V).sum(1)
     for start in range(0, P.shape[0], chunk):
         pts = P[start : start + chunk]
-        # |p - v|^2 up to the per-point constant |p|^2, as one matrix product (only the
-        # argmin is used; the distance itself is computed exactly on the two segments)
-        nearest = np.argmin(v2[None, :] - 2.0 * (pts @ V.T), axis=1)
+        # only the nearest vertex is searched for; the distance itself is computed exactly
+        # on the two segments that meet there
+        nearest = _nearest_vertex(pts, V, chunk)
         best = np.full(pts.shape[0], np.inf)
         for shift in (-1, 0):  # the two segments that meet at the nearest vertex
             i0 = (nearest + shift) % n_v
