@@ -174,6 +174,12 @@ def _knots(ctx, param, value: str | None) -> tuple[int, ...] | None:
                    "reference point nearest the state in position and velocity (path: the "
                    "expert follows the path from wherever it is, so its plans depend on the "
                    "state alone). Tracking tasks only.")
+@click.option("--control-scaling", "control_scaling",
+              type=click.Choice(["diagonal", "whitened"]), default=None,
+              help="How the policy scales controls for its network and loss: "
+                   "each input by its own std (diagonal, the default), or by the square root "
+                   "of the controls' covariance (whitened: inputs that move together, like "
+                   "the quadcopter's rotors, no longer drown out their differences).")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), default=None,
@@ -193,8 +199,8 @@ def imitate(
     collect_noise: float | None, collect_x0_offset: float | None,
     collect_x0_axes: str | None, sequence_noise: float | None,
     first_control_weight: float | None, max_steps: int | None, reference_preview: int | None,
-    expert_reference: str | None, device: str, seed: int, out: str | None, resume: bool,
-    quiet: bool, print_config: bool,
+    expert_reference: str | None, control_scaling: str | None, device: str, seed: int,
+    out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
     from learn.dagger import RunDirError, run
@@ -218,7 +224,8 @@ def imitate(
                          sequence_noise_std=sequence_noise,
                          first_control_weight=first_control_weight, max_steps=max_steps,
                          reference_preview=reference_preview,
-                         expert_reference_timing=expert_reference, seed=seed, device=device)
+                         expert_reference_timing=expert_reference,
+                         control_scaling=control_scaling, seed=seed, device=device)
     if print_config:
         click.echo(json.dumps(config.to_dict(), indent=2))
         return

@@ -149,6 +149,7 @@ def resolve(
     max_steps: int | None = None,
     reference_preview: int | None = None,
     expert_reference_timing: str | None = None,
+    control_scaling: str | None = None,
     seed: int = 0,
     device: str = "cpu",
     expert: str | None = None,
@@ -177,7 +178,9 @@ def resolve(
     ``reference_preview`` the rows of the task's reference every policy reads after the state
     (default 0, the protocol's state alone; an extension, :class:`learn.policies.PolicyConfig`);
     ``expert_reference_timing`` how the expert times its reference, ``"clock"`` (default,
-    protocol) or ``"path"`` (:class:`learn.experts.ExpertConfig`).
+    protocol) or ``"path"`` (:class:`learn.experts.ExpertConfig`); ``control_scaling`` how
+    every policy but PI-Net scales its controls, ``"diagonal"`` (default, protocol) or
+    ``"whitened"`` (:class:`learn.policies.PolicyConfig`).
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(map(repr, PRESETS))}")
@@ -218,7 +221,8 @@ def resolve(
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          temperature=planner_temperature or 1.0,
                          rollout_dtype=rollout_dtype or "float32",
-                         reference_preview=reference_preview or 0, **planner)
+                         reference_preview=reference_preview or 0,
+                         control_scaling=control_scaling or "diagonal", **planner)
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:

@@ -99,14 +99,14 @@ def reach(policy: Policy, data: Dataset, seed: int = 0, batch: int = 256,
         raise ValueError("reach: the dataset holds no valid record")
     is_pinet = policy.config.name == "pinet"
     gen = torch.Generator().manual_seed(seed)
-    scale = policy.normalizer.u_scale
+    scaled = policy.normalizer.scaled
     sums = np.zeros(7)
     for i in range(0, x.shape[0], batch):
         xb, ub, eb = x[i:i + batch], U_in[i:i + batch], E[i:i + batch]
         kwargs = {"generator": gen, "samples": samples} if is_pinet else {}
         out = policy(xb, ub, **kwargs)
-        sums[0] += ((eb - ub) / scale).square().mean((1, 2)).sum().item()
-        sums[1] += ((out - eb) / scale).square().mean((1, 2)).sum().item()
+        sums[0] += scaled(eb - ub).square().mean((1, 2)).sum().item()
+        sums[1] += scaled(out - eb).square().mean((1, 2)).sum().item()
         sums[2] += (out - ub).square().mean((1, 2)).sum().item()
         sums[3] += (eb - ub).square().mean((1, 2)).sum().item()
         sums[5] += (out - ub)[:, 0].square().mean(1).sum().item()

@@ -123,6 +123,7 @@ class PolicySpec:
 ROLLOUT_DTYPES = ("float32", "bfloat16")
 COST_INITS = ("uniform", "zero")
 COST_INPUTS = ("control", "paper")
+CONTROL_SCALINGS = ("diagonal", "whitened")
 # 2: PolicyConfig.noise_std in input units (format 1, no "format" key: in control scales)
 CHECKPOINT_FORMAT = 2
 
@@ -186,6 +187,16 @@ class PolicyConfig:
         ``r[:nx] - x`` then the reference's feed-forward inputs, as the environments'
         observation). 0, the default and the protocol's, gives the state alone; more is
         an extension of the paper (docs/reproduction.md, *Reference in the inputs*).
+    control_scaling : str
+        Every policy: how controls are scaled for the network and the loss.
+        ``"diagonal"`` (the default): each input by its own standard deviation;
+        ``"whitened"``: by the square root of the controls' covariance, so that the loss
+        is the Mahalanobis distance and the coordinates the data hardly vary in count as
+        much as the others. On the quadcopter the four rotors move mostly together: with
+        altitude recoveries in the data the collective thrust sets every rotor's scale
+        and the differential thrusts that tilt the body weigh several times less
+        PI-Net still draws its planner noise independently per input, in input units
+        (docs/reproduction.md, *Whitened controls*).
     """
 
     name: str
@@ -200,6 +211,7 @@ class PolicyConfig:
     noise_knots: tuple[int, ...] = ()
     cost_inputs: str = "control"
     reference_preview: int = 0
+    control_scaling: str = "diagonal"
 
     def __post_init__(self) -> None:
         if self.name not in POLICY_NAMES:
@@ -238,6 +250,10 @@ class PolicyConfig:
             raise ValueError(f"PolicyConfig.cost_init must be one of "
                              f"{', '.join(map(repr, COST_INITS))}; got {self.cost_init!r}")
         check_antithetic_samples(self.antithetic, self.samples)
+        if self.control_scaling not in CONTROL_SCALINGS:
+            raise ValueError(f"PolicyConfig.control_scaling must be one of "
+                             f"{', '.join(map(repr, CONTROL_SCALINGS))}; got "
+                             f"{self.control_scaling!r}")
         if not isinstance(self.reference_preview, (int, np.integer)) or self.reference_preview < 0:
             raise ValueError(f"PolicyConfig.reference_preview must be an integer >= 0; got "
                              f"{self.reference_preview!r}")
@@ -262,21 +278,29 @@ class Normalizer(nn.Module):
 
     States become features (:meth:`features`: the non-periodic states, then
     ``sin`` and ``cos`` of the periodic ones), scaled as
-    ``z = (f - mean) / scale``; controls as ``(u - mean) / scale``. Buffers
-    ``x_mean, x_scale (n_features,)``, ``u_mean, u_scale (nu,)`` start as the
-    identity and are set by :meth:`fit`; ``fitted`` records whether it was.
+    ``z = (f - mean) / scale``. Controls are scaled as ``(u - mean) / scale``, or,
+    ``whiten=True``, as ``W (u - mean)`` with ``W = C^(-1/2)`` the inverse symmetric
+    square root of their covariance ``C``. Buffers ``x_mean, x_scale (n_features,)``,
+    ``u_mean, u_scale (nu,)`` (and, whitened, ``u_whiten, u_color (nu, nu)``, ``C^(-1/2)``
+    and ``C^(1/2)``) start as the identity and are set by :meth:`fit`; ``fitted``
+    records whether it was.
     """
 
-    def __init__(self, nx: int, nu: int, periodic_states: tuple[int, ...] = ()) -> None:
+    def __init__(self, nx: int, nu: int, periodic_states: tuple[int, ...] = (),
+                 whiten: bool = False) -> None:
         super().__init__()
         self.nx = int(nx)
         self.periodic = tuple(int(i) for i in periodic_states)
         self.plain = tuple(i for i in range(self.nx) if i not in self.periodic)
+        self.whiten = bool(whiten)
         n_features = self.nx + len(self.periodic)
         self.register_buffer("x_mean", torch.zeros(n_features))
         self.register_buffer("x_scale", torch.ones(n_features))
         self.register_buffer("u_mean", torch.zeros(nu))
         self.register_buffer("u_scale", torch.ones(nu))
+        if self.whiten:
+            self.register_buffer("u_whiten", torch.eye(nu))
+            self.register_buffer("u_color", torch.eye(nu))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
@@ -300,6 +324,8 @@ class Normalizer(nn.Module):
         largest scale of its group (state features, controls): a coordinate the
         data hardly varies in (the quadcopter's altitude on a flat circle) is
         then not blown up into huge network inputs when a trial leaves it.
+        Whitened controls floor the square roots of the covariance's eigenvalues
+        the same way.
 
         Parameters
         ----------
@@ -316,23 +342,36 @@ class Normalizer(nn.Module):
             if prefix == "x":
                 data = self.features(torch.as_tensor(data)).numpy()
             getattr(self, f"{prefix}_mean").copy_(torch.as_tensor(data.mean(0)))
-            std = data.std(0)
             getattr(self, f"{prefix}_scale").copy_(
-                torch.as_tensor(np.maximum(std, max(floor, relative_floor * std.max())))
-            )
+                torch.as_tensor(_floored(data.std(0), floor, relative_floor)))
+        if self.whiten:
+            eigval, eigvec = np.linalg.eigh(np.atleast_2d(np.cov(np.asarray(controls, np.float64).T,
+                                                                 bias=True)))
+            root = _floored(np.sqrt(np.clip(eigval, 0.0, None)), floor, relative_floor)
+            self.u_color.copy_(torch.as_tensor((eigvec * root) @ eigvec.T))
+            self.u_whiten.copy_(torch.as_tensor((eigvec / root) @ eigvec.T))
         self.fitted.fill_(True)
 
     def state(self, x: torch.Tensor) -> torch.Tensor:
         """Normalized features ``(..., n_features)`` of states ``(..., nx)``."""
         return (self.features(x) - self.x_mean) / self.x_scale
 
+    def scaled(self, du: torch.Tensor) -> torch.Tensor:
+        """Control differences ``(..., nu)`` in normalized units (no mean removed)."""
+        return du @ self.u_whiten if self.whiten else du / self.u_scale
+
     def control(self, u: torch.Tensor) -> torch.Tensor:
         """Normalized controls, any shape ``(..., nu)``."""
-        return (u - self.u_mean) / self.u_scale
+        return self.scaled(u - self.u_mean)
 
     def uncontrol(self, z: torch.Tensor) -> torch.Tensor:
         """Physical controls from normalized ones, any shape ``(..., nu)``."""
-        return z * self.u_scale + self.u_mean
+        return (z @ self.u_color if self.whiten else z * self.u_scale) + self.u_mean
+
+
+def _floored(scale: np.ndarray, floor: float, relative_floor: float) -> np.ndarray:
+    """``scale`` raised to at least ``floor`` and ``relative_floor * scale.max()``."""
+    return np.maximum(scale, max(floor, relative_floor * scale.max()))
 
 
 class Policy(nn.Module):
@@ -347,7 +386,8 @@ class Policy(nn.Module):
         super().__init__()
         self.spec = spec
         self.config = config
-        self.normalizer = Normalizer(spec.n_inputs, spec.nu, spec.periodic_states)
+        self.normalizer = Normalizer(spec.n_inputs, spec.nu, spec.periodic_states,
+                                     whiten=config.control_scaling == "whitened")
 
     @property
     def parameter_count(self) -> int:
@@ -377,8 +417,9 @@ class Policy(nn.Module):
                              f"predicts one control per step")
 
     def scaled_error(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """``(pred - target) / u_scale`` squared, elementwise (controls on the last axis)."""
-        return ((pred - target) / self.normalizer.u_scale).square()
+        """``pred - target`` in normalized units (:meth:`Normalizer.scaled`) squared,
+        elementwise (controls on the last axis)."""
+        return self.normalizer.scaled(pred - target).square()
 
     def initial_sequence(self, batch: int) -> torch.Tensor:
         """The first warm start ``(batch, H, nu)``: the fitted mean control, repeated."""

@@ -416,7 +416,10 @@ class PINet(Policy):
                               dtype=Un.dtype, device=Un.device)
             if knots:
                 eps = torch.einsum("hk,bski->bshi", self.knot_basis.to(eps), eps)
-            eps.mul_(self.noise_scale().to(Un.dtype))
+            if self.normalizer.whiten:  # iid in input units, correlated once whitened
+                eps = self.normalizer.scaled(eps * self.noise_std().to(eps))
+            else:
+                eps.mul_(self.noise_scale().to(Un.dtype))
             if antithetic:
                 eps = torch.cat([eps, -eps], 1)
         return eps, self.path_costs(h0, Un.unsqueeze(1) + eps, eps)
