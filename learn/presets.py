@@ -23,9 +23,9 @@ preset) with the user's overrides. What each preset sets, and why:
   hardly vary in altitude, yaw or attitude, and policies trained on them flip over under any
   perturbation. The cart-pole's collection stays the protocol's.
 - Figure-of-8 ``mpc-rnn`` (``_QUICK_RUN_COLLECTION``): ``collect_x0_offset = 0.5`` m, so that
-  its data show recoveries from starts off the curve; figure-of-8 ``mpc-fnn``: offsets of up
-  to 0.5 m along ``z`` only (``collect_x0_axes = "z"``; without them it flipped from every
-  start above or below the curve and fell under ``m+0.3``); quadcopter ``pinet``: offsets of
+  its data show recoveries from starts off the curve; quadcopter ``mpc-fnn``: the same offsets
+  (in the ball; without them it flipped from starts above or below the curve, and offsets
+  along ``z`` alone cost the circle's horizontal recoveries); quadcopter ``pinet``: offsets of
   up to 0.25 m along ``z``, so that its learned cost sees altitude errors (without them the
   circle's flew 8 cm low under ``m+0.3``).
 - Quadcopter ``mpc-fnn`` and figure-of-8 ``pinet`` (``_QUICK_EXPERT_TIMING``): the label
@@ -35,6 +35,11 @@ preset) with the user's overrides. What each preset sets, and why:
   the policy reads; the clock's labels left the circle MPC-FNN failing 87 % of the starts off
   the curve and a third of the heavier-mass trials, and the figure-of-8 PI-Net with the
   circle's planner short of the nominal flight in four trainings.
+- Quadcopter ``mpc-fnn`` (``_QUICK_CONTROL_SCALING``): whitened controls
+  (``PolicyConfig.control_scaling = "whitened"``): the loss is the Mahalanobis distance under
+  the controls' covariance, so the differential thrusts count as much as the collective thrust
+  that the offsets' altitude recoveries move (with per-rotor scales the figure-of-8's offsets
+  in the ball cost it 3 % of its offset trials and four times its nominal cost).
 
 Both presets:
 
@@ -105,12 +110,12 @@ _QUAD_COLLECTION = {"collect_noise_std": 0.5, "normalizer_relative_floor": 0.1,
                     "state_bound": 20.0}
 _QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
 # quick: (policy, task) -> collection settings of that run only: initial-position offsets
-# (helped the fig-8 MPC-RNN, and along z the fig-8 MPC-FNN and the circle PI-Net under m+0.3;
-# docs/reproduction.md, "Failed variants", "Altitude in the data" and "Altitude offsets for
-# the figure-of-8 MPC-FNN")
+# (helped the fig-8 MPC-RNN, in the ball the quadcopter MPC-FNN with whitened controls and
+# the path-timed expert, along z the circle PI-Net under m+0.3; docs/reproduction.md,
+# "Failed variants", "Altitude in the data" and "Whitened controls")
 _QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5},
-                         ("mpc-fnn", "fig8"): {"collect_x0_offset": 0.5,
-                                               "collect_x0_axes": "z"},
+                         ("mpc-fnn", "circle"): {"collect_x0_offset": 0.5},
+                         ("mpc-fnn", "fig8"): {"collect_x0_offset": 0.5},
                          ("pinet", "circle"): {"collect_x0_offset": 0.25,
                                                "collect_x0_axes": "z"},
                          ("pinet", "fig8"): {"collect_x0_offset": 0.25,
@@ -120,6 +125,10 @@ _QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5},
 # module docstring; docs/reproduction.md, "The expert timed by the path")
 _QUICK_EXPERT_TIMING = {("mpc-fnn", "circle"): "path", ("mpc-fnn", "fig8"): "path",
                         ("pinet", "fig8"): "path"}
+# quick: (policy, task) -> the control scaling of that run ("diagonal" elsewhere): whitened, the
+# loss weighs the differential thrusts that tilt the quadcopter as much as the collective one
+# its offsets in the ball need (docs/reproduction.md, "Whitened controls")
+_QUICK_CONTROL_SCALING = {("mpc-fnn", "circle"): "whitened", ("mpc-fnn", "fig8"): "whitened"}
 
 
 def resolve(
@@ -222,7 +231,9 @@ def resolve(
                          temperature=planner_temperature or 1.0,
                          rollout_dtype=rollout_dtype or "float32",
                          reference_preview=reference_preview or 0,
-                         control_scaling=control_scaling or "diagonal", **planner)
+                         control_scaling=control_scaling or (
+                             _QUICK_CONTROL_SCALING.get((policy, task), "diagonal")
+                             if preset in ("quick", "smoke") else "diagonal"), **planner)
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:
