@@ -67,6 +67,7 @@ def _summary(task, traj, mpc, options: dict[str, Any]) -> dict[str, Any]:
         "plant": task.plant.name,
         "task": task.name,
         "controller": options["controller"],
+        "reference": options["reference"],
         "horizon": int(mpc.horizon),
         "iterations": options["iterations"],
         "steps": int(traj.steps),
@@ -109,7 +110,8 @@ def _table(summary: dict[str, Any]) -> str:
     success = "yes" if s["success"] else "no"
     rows = [
         ("episode", f"{s['plant']} {s['task']}, {s['steps']} steps ({s['duration']:.2f} s)"),
-        ("expert", f"{s['controller']}, H={s['horizon']}, {s['iterations']} iteration(s)/step"),
+        ("expert", f"{s['controller']}, H={s['horizon']}, {s['iterations']} iteration(s)/step, "
+                   f"reference timed by the {s['reference']}"),
         ("protocol cost", f"{fmt(s['cost'])}  (success: {success}; success means "
                           f"{success_rule(s['success_threshold'])})"),
     ]
@@ -185,9 +187,15 @@ def _animate(path: str, traj, plant, task) -> None:
               help="Directory for config.json, metrics.json and trajectory.npz.")
 @click.option("--trials", type=click.IntRange(min=1), default=None,
               help="Evaluate N seeded protocol initial states (one batch) instead of one episode.")
+@click.option("--reference", "reference_timing", type=click.Choice(["clock", "path"]),
+              default="clock", show_default=True,
+              help="Track the task's reference at the trial's time (clock, the protocol's), or "
+                   "from the curve point nearest the state in position and velocity (path: "
+                   "the expert follows the path from wherever it is). Tracking tasks only.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as one JSON object.")
 def expert(plant_name, task_name, controller, horizon, duration, iterations, seed, noise,
-           params, compile_mode, plot, animation_path, out, trials, as_json) -> None:
+           params, compile_mode, plot, animation_path, out, trials, reference_timing,
+           as_json) -> None:
     """Run one episode of an expert controller and report protocol cost and solve times."""
     from octoolbox.experts import build_expert, default_controller, expert_defaults
     from octoolbox.simulation import simulate
@@ -214,22 +222,26 @@ def expert(plant_name, task_name, controller, horizon, duration, iterations, see
     controller = controller or default_controller(task)
     iterations = iterations or expert_defaults(task, controller).iterations
     steps = task.steps if duration is None else max(1, int(round(duration / task.dt)))
+    if reference_timing == "path" and task.path_time_fn is None:
+        raise click.BadParameter(f"'path': task {task.name!r} of {plant_name!r} has no path to "
+                                 f"follow; allowed: 'clock'", param_hint="'--reference'")
     if trials is not None:
         _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, changes,
-                         noise, trials, steps, out, as_json)
+                         noise, trials, steps, out, as_json, reference_timing)
         return
     try:
-        mpc = build_expert(task, controller, horizon, iterations, seed, compile_mode)
+        mpc = build_expert(task, controller, horizon, iterations, seed, compile_mode,
+                           reference_timing)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="'--controller'") from exc
     traj = simulate(simulated, mpc, task.nominal_x0, steps, task.dt, noise_std=noise, rng=seed)
     options = {"controller": controller, "iterations": iterations, "seed": seed,
-               "noise": noise, "params": changes}
+               "noise": noise, "params": changes, "reference": reference_timing}
     summary = _summary(task, traj, mpc, options)
     if out is not None:
         directory = Path(out)
         directory.mkdir(parents=True, exist_ok=True)
-        config = dict(summary_keys(summary, ("plant", "task", "controller", "horizon",
+        config = dict(summary_keys(summary, ("plant", "task", "controller", "reference", "horizon",
                                              "iterations", "steps", "dt", "seed", "noise",
                                              "params")),
                       compile=compile_mode, x0=task.nominal_x0.tolist())
@@ -248,7 +260,7 @@ def expert(plant_name, task_name, controller, horizon, duration, iterations, see
 
 
 def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, changes, noise,
-                     trials, steps, out, as_json) -> None:
+                     trials, steps, out, as_json, reference_timing="clock") -> None:
     """``--trials N``: N seeded protocol trials as one batch; success rate and cost."""
     import time
 
@@ -262,7 +274,7 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
     perturbation = Perturbation(label, params=changes, noise_std=noise)
     start = time.perf_counter()
     ctrl = build_trial_controllers(task, controller, trials, horizon, iterations, seed,
-                                   compile_mode)
+                                   compile_mode, reference_timing)
     from tqdm import tqdm
 
     with tqdm(total=steps, desc=f"{trials} trials", disable=as_json, leave=False) as bar:
@@ -272,6 +284,7 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
     solve_ms = batch.solve_time[np.isfinite(batch.solve_time)] * 1e3
     summary = {
         "plant": task.plant.name, "task": task.name, "controller": controller,
+        "reference": reference_timing,
         "horizon": horizon or expert_defaults(task, controller).horizon, "steps": steps,
         "trials": trials, "seed": seed, "perturbation": label,
         "success_rate": cell.success_percent,

@@ -30,9 +30,9 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from octoolbox.experts import REFERENCE_TIMINGS  # how ExpertConfig.reference_timing may read
+
 EXPERT_NAMES = ("mppi", "ilqg", "lqr")
-REFERENCE_TIMINGS = ("clock", "path")
-"""How an expert times its reference (:attr:`ExpertConfig.reference_timing`)."""
 
 
 @runtime_checkable

@@ -40,6 +40,9 @@ if TYPE_CHECKING:
     from octoolbox.controllers.mppi import MPPI, MPPIConfig
 
 CONTROLLERS = EXPERT_CONTROLLERS
+REFERENCE_TIMINGS = ("clock", "path")
+"""How an expert times its reference: at the trial's clock, or from the path point nearest
+the state (``Task.path_time``)."""
 ExpertDefaults = ExpertSettings  # the former name, kept for callers
 SWINGUP_SAMPLES = 4000
 """``K`` of the MPPI swing-up expert."""
@@ -84,6 +87,7 @@ def build_expert(
     iterations: int | None = None,
     seed: int | None = 0,
     compile: str = "auto",
+    reference_timing: str = "clock",
 ) -> MPC:
     """A receding-horizon expert for ``task``.
 
@@ -99,6 +103,10 @@ def build_expert(
         Seed of the planner's randomness (MPPI; iLQG is deterministic).
     compile : {"auto", "jit", "none"}
         Native code for iLQG (see :mod:`octoolbox.compile`).
+    reference_timing : {"clock", "path"}
+        ``"clock"`` (the protocol's) tracks ``task.reference`` at the trial's time;
+        ``"path"`` previews it from ``task.path_time(x)``, the curve point nearest the
+        state: the expert follows the path from wherever it is.
 
     Returns
     -------
@@ -109,8 +117,10 @@ def build_expert(
     Raises
     ------
     ValueError
-        Unknown controller, or ``"mppi"`` when its module cannot be imported.
+        Unknown controller, or ``"mppi"`` when its module cannot be imported; unknown
+        ``reference_timing``, or ``"path"`` for a task without a path.
     """
+    path_time = _path_time(task, reference_timing)
     controller = default_controller(task) if controller is None else controller
     defaults = expert_defaults(task, controller)
     horizon = defaults.horizon if horizon is None else horizon
@@ -133,7 +143,7 @@ def build_expert(
             ) from exc
         seed0 = 0 if seed is None else seed
         planner = mppi_expert(task, horizon=horizon, seed=seed0, iterations=iterations)
-    mpc = MPC(planner, reference=task.reference, U_init=U_init)
+    mpc = MPC(planner, reference=task.reference, U_init=U_init, path_time=path_time)
     mpc.reset(seed)
     return mpc
 
@@ -146,17 +156,21 @@ def build_trial_controllers(
     iterations: int | None = None,
     seed: int = 0,
     compile: str = "auto",
+    reference_timing: str = "clock",
 ) -> Any:
     """Controllers for ``trials`` protocol trials, in the form ``evaluation.run_trials`` takes.
 
     MPPI: one batch controller stepping ``trials`` experts at once (the paper's
     64 parallel experts). iLQG: a factory ``make(i) -> MPC``, one shell per trial
     (the compiled CasADi functions are shared through the on-disk cache).
+    ``reference_timing``: see :func:`build_expert`.
     """
+    path_time = _path_time(task, reference_timing)
     controller = default_controller(task) if controller is None else controller
     check_choice(controller, "controller", CONTROLLERS)
     if controller == "ilqg":
-        return lambda i: build_expert(task, "ilqg", horizon, iterations, seed, compile)
+        return lambda i: build_expert(task, "ilqg", horizon, iterations, seed, compile,
+                                      reference_timing)
     defaults = expert_defaults(task, controller)
     planner = mppi_expert(
         task,
@@ -165,7 +179,19 @@ def build_trial_controllers(
         seed=seed,
         iterations=defaults.iterations if iterations is None else iterations,
     )
-    return planner.controller(task.reference if task.cost.nr else None)
+    return planner.controller(task.reference if task.cost.nr else None, path_time)
+
+
+def _path_time(task: Task, reference_timing: str) -> Any:
+    """``task.path_time`` for ``"path"``, None for ``"clock"`` (``ValueError`` otherwise, or
+    for a task without a path)."""
+    check_choice(reference_timing, "reference_timing", REFERENCE_TIMINGS)
+    if reference_timing == "clock":
+        return None
+    if task.path_time_fn is None:
+        raise ValueError(f"reference_timing='path': task {task.name!r} has no path to re-time "
+                         f"its reference to; allowed: 'clock'")
+    return task.path_time
 
 
 def mppi_expert(
@@ -212,6 +238,7 @@ def mppi_expert(
 
 __all__ = [
     "CONTROLLERS",
+    "REFERENCE_TIMINGS",
     "SWINGUP_PUSH",
     "ExpertDefaults",
     "ExpertSettings",

@@ -124,6 +124,16 @@ def shift_and_pad(U: np.ndarray, steps: int = 1) -> np.ndarray:
     return np.concatenate([U[..., steps:, :], tail], axis=-2)
 
 
+def reference_times(
+    path_time: Callable[[np.ndarray], np.ndarray] | None, X: np.ndarray, t: Any
+) -> np.ndarray:
+    """Times ``(B,)`` [s] to preview the reference from for states ``X (B, nx)`` at clock
+    times ``t`` (scalar or ``(B,)``): ``t`` itself, or ``path_time(X)`` when given."""
+    if path_time is None:
+        return np.broadcast_to(np.asarray(t, float), (X.shape[0],))
+    return np.asarray(path_time(X), float)
+
+
 class RecedingHorizon:
     """The receding-horizon step of Alg. 2, shared by every controller that plans sequences.
 
@@ -175,6 +185,11 @@ class MPC(RecedingHorizon):
     U_init : array_like, shape (H, nu), optional
         First warm start; defaults to ``planner.default_inputs()`` if it has
         one, else zeros.
+    path_time : callable, optional
+        ``(B, nx) -> (B,)`` times [s] (e.g. ``task.path_time``): the reference is then
+        previewed from the time this returns for the state, not from the trial's
+        clock, so the controller follows the path from wherever it is. ``None`` (the
+        default): the clock.
 
     Attributes
     ----------
@@ -194,9 +209,11 @@ class MPC(RecedingHorizon):
         reference: Callable[[float, int], np.ndarray] | None = None,
         U_init: Any = None,
         keep_plans: bool = False,
+        path_time: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
         self.planner = planner
         self.reference = reference
+        self.path_time = path_time
         self.horizon = int(planner.horizon)
         self._U_first = None if U_init is None else np.asarray(U_init, float)
         self.keep_plans = keep_plans
@@ -230,7 +247,9 @@ class MPC(RecedingHorizon):
 
     def solve(self, X: np.ndarray, U: np.ndarray, t: Any) -> np.ndarray:
         """The planner's plan from ``x (nx,)`` at time ``t`` [s]; timed and kept."""
-        ref = None if self.reference is None else self.reference(t, self.horizon)
+        ref = None
+        if self.reference is not None:
+            ref = self.reference(reference_times(self.path_time, X[None], t)[0], self.horizon)
         start = time.perf_counter()
         plan = self.planner.plan(X, U, ref)
         self.solve_times.append(time.perf_counter() - start)

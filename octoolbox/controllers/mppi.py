@@ -104,7 +104,7 @@ except ImportError as exc:  # the core installs without torch; MPPI is in the `l
 
     raise missing_torch("MPPI (octoolbox.controllers.mppi)") from exc
 
-from octoolbox.controllers.base import Plan, PlanStatus, RecedingHorizon
+from octoolbox.controllers.base import Plan, PlanStatus, RecedingHorizon, reference_times
 from octoolbox.controllers.path_integral import (
     color_noise,
     mppi_update,
@@ -556,10 +556,12 @@ class MPPI:
         return self.model.dt
 
     def controller(
-        self, reference: Callable[[float, int], np.ndarray] | None = None
+        self, reference: Callable[[float, int], np.ndarray] | None = None,
+        path_time: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> MPPIBatchController:
-        """A batch controller over the ``E`` experts for ``simulate_batch``."""
-        return MPPIBatchController(self, reference)
+        """A batch controller over the ``E`` experts for ``simulate_batch`` (``path_time``:
+        see :class:`MPPIBatchController`)."""
+        return MPPIBatchController(self, reference, path_time)
 
     # ------------------------------------------------------------------ internals
     def _references(self, reference: Any) -> Any:
@@ -683,6 +685,9 @@ class MPPIBatchController(RecedingHorizon):
     mppi : MPPI
     reference : callable, optional
         ``(t, H) -> (H+1, nr)`` cost references from time ``t`` [s] (``task.reference``).
+    path_time : callable, optional
+        ``(E, nx) -> (E,)`` times [s] to preview the reference from instead of the
+        clock (``task.path_time``: a path follower; see :class:`MPC`).
 
     Attributes
     ----------
@@ -695,10 +700,12 @@ class MPPIBatchController(RecedingHorizon):
     batched = True
 
     def __init__(
-        self, mppi: MPPI, reference: Callable[[float, int], np.ndarray] | None = None
+        self, mppi: MPPI, reference: Callable[[float, int], np.ndarray] | None = None,
+        path_time: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
         self.mppi = mppi
         self.reference = reference
+        self.path_time = path_time
         self.dt = mppi.dt
         self.reset()
 
@@ -716,7 +723,7 @@ class MPPIBatchController(RecedingHorizon):
         m = self.mppi
         ref = None
         if self.reference is not None and m.nr > 0:
-            times = np.broadcast_to(np.asarray(t, float), (m.batch,))
+            times = reference_times(self.path_time, np.asarray(X, float).reshape(m.batch, -1), t)
             ref = np.stack([self.reference(float(ti), m.horizon) for ti in times])
         self.last_plan = m.plan_batch(X, U, ref)
         return self.last_plan
