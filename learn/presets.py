@@ -25,9 +25,10 @@ preset) with the user's overrides. What each preset sets, and why:
 - Figure-of-8 ``mpc-rnn`` (``_QUICK_RUN_COLLECTION``): ``collect_x0_offset = 0.5`` m, so that
   its data show recoveries from starts off the curve; quadcopter ``mpc-fnn``: the same offsets
   (in the ball; without them it flipped from starts above or below the curve, and offsets
-  along ``z`` alone cost the circle's horizontal recoveries); quadcopter ``pinet``: offsets of
-  up to 0.25 m along ``z``, so that its learned cost sees altitude errors (without them the
-  circle's flew 8 cm low under ``m+0.3``).
+  along ``z`` alone cost the circle's horizontal recoveries); figure-of-8 ``pinet``: the same;
+  circle ``pinet``: offsets of up to 0.25 m along ``z``, so that its learned cost sees altitude
+  errors (without them it flew 8 cm low under ``m+0.3``; in the ball, with whitened controls,
+  it trained worse).
 - Quadcopter ``mpc-fnn`` and figure-of-8 ``pinet`` (``_QUICK_EXPERT_TIMING``): the label
   expert follows the path
   (``ExpertConfig.reference_timing = "path"``): it tracks the reference from the curve point
@@ -35,7 +36,7 @@ preset) with the user's overrides. What each preset sets, and why:
   the policy reads; the clock's labels left the circle MPC-FNN failing 87 % of the starts off
   the curve and a third of the heavier-mass trials, and the figure-of-8 PI-Net with the
   circle's planner short of the nominal flight in four trainings.
-- Quadcopter ``mpc-fnn`` (``_QUICK_CONTROL_SCALING``): whitened controls
+- Quadcopter ``mpc-fnn`` and figure-of-8 ``pinet`` (``_QUICK_CONTROL_SCALING``): whitened controls
   (``PolicyConfig.control_scaling = "whitened"``): the loss is the Mahalanobis distance under
   the controls' covariance, so the differential thrusts count as much as the collective thrust
   that the offsets' altitude recoveries move (with per-rotor scales the figure-of-8's offsets
@@ -110,16 +111,16 @@ _QUAD_COLLECTION = {"collect_noise_std": 0.5, "normalizer_relative_floor": 0.1,
                     "state_bound": 20.0}
 _QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
 # quick: (policy, task) -> collection settings of that run only: initial-position offsets
-# (helped the fig-8 MPC-RNN, in the ball the quadcopter MPC-FNN with whitened controls and
-# the path-timed expert, along z the circle PI-Net under m+0.3; docs/reproduction.md,
+# (helped the fig-8 MPC-RNN, in the ball the quadcopter MPC-FNN and the fig-8 PI-Net with
+# whitened controls and the path-timed expert, along z the circle PI-Net under m+0.3;
+# docs/reproduction.md,
 # "Failed variants", "Altitude in the data" and "Whitened controls")
 _QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5},
                          ("mpc-fnn", "circle"): {"collect_x0_offset": 0.5},
                          ("mpc-fnn", "fig8"): {"collect_x0_offset": 0.5},
                          ("pinet", "circle"): {"collect_x0_offset": 0.25,
                                                "collect_x0_axes": "z"},
-                         ("pinet", "fig8"): {"collect_x0_offset": 0.25,
-                                             "collect_x0_axes": "z"}}
+                         ("pinet", "fig8"): {"collect_x0_offset": 0.5}}
 # quick: (policy, task) -> the label expert's reference timing of that run ("clock" elsewhere):
 # re-timed to the path, the labels are a function of the state the policy reads (see the
 # module docstring; docs/reproduction.md, "The expert timed by the path")
@@ -128,7 +129,8 @@ _QUICK_EXPERT_TIMING = {("mpc-fnn", "circle"): "path", ("mpc-fnn", "fig8"): "pat
 # quick: (policy, task) -> the control scaling of that run ("diagonal" elsewhere): whitened, the
 # loss weighs the differential thrusts that tilt the quadcopter as much as the collective one
 # its offsets in the ball need (docs/reproduction.md, "Whitened controls")
-_QUICK_CONTROL_SCALING = {("mpc-fnn", "circle"): "whitened", ("mpc-fnn", "fig8"): "whitened"}
+_QUICK_CONTROL_SCALING = {("mpc-fnn", "circle"): "whitened", ("mpc-fnn", "fig8"): "whitened",
+                          ("pinet", "fig8"): "whitened"}
 
 
 def resolve(
