@@ -334,12 +334,14 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
         dataclasses.replace(cfg.dagger, collect_x0_axes="x")
     assert resolve("quad", "circle", "pinet", collect_x0_offset=0.25,
                    collect_x0_axes="z").dagger.collect_x0_axes == "z"
-    # the quick preset's quadcopter PI-Nets: offsets along z, two planning iterations; the
-    # figure-of-8's expert timed by the path, the circle's by the clock; the cart-pole's none
+    # the quick preset's quadcopter PI-Nets: two planning iterations; the circle's offsets along
+    # z, per-rotor scales and the clock's expert; the figure-of-8's offsets in the ball, whitened
+    # controls and the expert timed by the path; the cart-pole's none of these
     circle, fig8 = resolve("quad", "circle", "pinet"), resolve("quad", "fig8", "pinet")
-    for quad in (circle, fig8):
-        assert (quad.dagger.collect_x0_offset, quad.dagger.collect_x0_axes) == (0.25, "z")
-        assert quad.policy.iterations == 2
+    assert (circle.dagger.collect_x0_offset, circle.dagger.collect_x0_axes) == (0.25, "z")
+    assert (fig8.dagger.collect_x0_offset, fig8.dagger.collect_x0_axes) == (0.5, "xyz")
+    assert circle.policy.iterations == fig8.policy.iterations == 2
+    assert (circle.policy.control_scaling, fig8.policy.control_scaling) == ("diagonal", "whitened")
     assert (circle.expert.reference_timing, fig8.expert.reference_timing) == ("clock", "path")
     swingup = resolve("cartpole", "swingup", "pinet")
     assert swingup.policy.iterations == 1 and swingup.dagger.collect_x0_offset == 0.0
