@@ -30,7 +30,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from octoolbox.experts import REFERENCE_TIMINGS  # how ExpertConfig.reference_timing may read
+from octoolbox.controllers.base import preview_references
+from octoolbox.experts import REFERENCE_TIMINGS, path_time_for
 
 EXPERT_NAMES = ("mppi", "ilqg", "lqr")
 
@@ -64,7 +65,7 @@ class _PlannerAdapter:
         self.task = task
         self.horizon = int(planner.horizon)
         self.nu = int(task.plant.nu)
-        self.reference_timing = reference_timing
+        self.path_time = path_time_for(task, reference_timing)
 
     def references(self, X: np.ndarray, t: np.ndarray) -> np.ndarray | None:
         """``(B, H+1, nr)`` references of the task's cost for states ``X (B, nx)`` at times
@@ -72,10 +73,7 @@ class _PlannerAdapter:
         the cost has no reference."""
         if self.task.cost.nr == 0:
             return None
-        if self.reference_timing == "path":
-            t = self.task.path_time(X)
-        return np.stack([self.task.reference(float(ti), self.horizon)
-                         for ti in np.asarray(t, float)])
+        return preview_references(self.task.reference, self.horizon, X, t, self.path_time)
 
     def initial_sequence(self, batch: int) -> np.ndarray:
         """The planner's default inputs (or zeros), one ``(H, nu)`` copy per episode."""
@@ -211,13 +209,10 @@ def make_expert(task: Any, config: ExpertConfig, batch: int, device: str = "cpu"
         ``reference_timing="path"`` for the ``"lqr"`` stand-in (it tracks no reference) or
         for a task without a path (``Task.path_time_fn`` is None).
     """
-    if config.reference_timing == "path":
-        if config.name == "lqr":
-            raise ValueError("reference_timing='path' needs a planner expert ('ilqg' or "
-                             "'mppi'); the 'lqr' stand-in tracks no reference")
-        if getattr(task, "path_time_fn", None) is None:
-            raise ValueError(f"reference_timing='path': task {task.name!r} has no path to "
-                             f"re-time its reference to; allowed: 'clock'")
+    if config.reference_timing == "path" and config.name == "lqr":
+        raise ValueError("reference_timing='path' needs a planner expert ('ilqg' or "
+                         "'mppi'); the 'lqr' stand-in tracks no reference")
+    path_time_for(task, config.reference_timing)  # a task without a path, before any build
     if config.name == "lqr":
         return FeedbackExpert(task, config.horizon)
     from octoolbox.experts import expert_defaults

@@ -113,8 +113,7 @@ _QUICK_DAGGER = {"circle": _QUAD_COLLECTION, "fig8": _QUAD_COLLECTION}
 # quick: (policy, task) -> collection settings of that run only: initial-position offsets
 # (helped the fig-8 MPC-RNN, in the ball the quadcopter MPC-FNN and the fig-8 PI-Net with
 # whitened controls and the path-timed expert, along z the circle PI-Net under m+0.3;
-# docs/reproduction.md,
-# "Failed variants", "Altitude in the data" and "Whitened controls")
+# docs/reproduction.md, "Failed variants", "Altitude in the data" and "Whitened controls")
 _QUICK_RUN_COLLECTION = {("mpc-rnn", "fig8"): {"collect_x0_offset": 0.5},
                          ("mpc-fnn", "circle"): {"collect_x0_offset": 0.5},
                          ("mpc-fnn", "fig8"): {"collect_x0_offset": 0.5},
@@ -190,7 +189,7 @@ def resolve(
     (default 0, the protocol's state alone; an extension, :class:`learn.policies.PolicyConfig`);
     ``expert_reference_timing`` how the expert times its reference, ``"clock"`` (default,
     protocol) or ``"path"`` (:class:`learn.experts.ExpertConfig`); ``control_scaling`` how
-    every policy but PI-Net scales its controls, ``"diagonal"`` (default, protocol) or
+    the policy scales its controls, ``"diagonal"`` (default, protocol) or
     ``"whitened"`` (:class:`learn.policies.PolicyConfig`).
     """
     if preset not in PRESETS:
@@ -229,19 +228,19 @@ def resolve(
                        ("cost_inputs", planner_cost_inputs)):
         if value is not None:
             planner[key] = value  # PolicyConfig makes the knots a tuple
+    quick = preset in ("quick", "smoke")  # smoke: quick's settings, sized down
     pconf = PolicyConfig(policy, samples=samples or 100, noise_std=noise if pinet else None,
                          temperature=planner_temperature or 1.0,
                          rollout_dtype=rollout_dtype or "float32",
                          reference_preview=reference_preview or 0,
                          control_scaling=control_scaling or (
-                             _QUICK_CONTROL_SCALING.get((policy, task), "diagonal")
-                             if preset in ("quick", "smoke") else "diagonal"), **planner)
+                             _QUICK_CONTROL_SCALING.get((policy, task), "diagonal") if quick
+                             else "diagonal"), **planner)
     if policy_kind(policy) == "recurrent":
         batch = 16  # episodes per minibatch
     else:
         batch = _BATCH[pinet]
     n_iter = iterations or _ITERATIONS[preset]
-    quick = preset in ("quick", "smoke")  # smoke: quick's settings, sized down
     tuned = _QUICK_TRAIN.get(policy, {}) if quick else {}
     if preset == "smoke":
         tuned = {k: v for k, v in tuned.items() if k != "epochs"}

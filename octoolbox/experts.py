@@ -120,7 +120,7 @@ def build_expert(
         Unknown controller, or ``"mppi"`` when its module cannot be imported; unknown
         ``reference_timing``, or ``"path"`` for a task without a path.
     """
-    path_time = _path_time(task, reference_timing)
+    path_time = path_time_for(task, reference_timing)
     controller = default_controller(task) if controller is None else controller
     defaults = expert_defaults(task, controller)
     horizon = defaults.horizon if horizon is None else horizon
@@ -165,7 +165,7 @@ def build_trial_controllers(
     (the compiled CasADi functions are shared through the on-disk cache).
     ``reference_timing``: see :func:`build_expert`.
     """
-    path_time = _path_time(task, reference_timing)
+    path_time = path_time_for(task, reference_timing)
     controller = default_controller(task) if controller is None else controller
     check_choice(controller, "controller", CONTROLLERS)
     if controller == "ilqg":
@@ -182,13 +182,19 @@ def build_trial_controllers(
     return planner.controller(task.reference if task.cost.nr else None, path_time)
 
 
-def _path_time(task: Task, reference_timing: str) -> Any:
-    """``task.path_time`` for ``"path"``, None for ``"clock"`` (``ValueError`` otherwise, or
-    for a task without a path)."""
+def path_time_for(task: Task, reference_timing: str) -> Any:
+    """The ``path_time`` callable a receding-horizon shell previews its reference with:
+    ``task.path_time`` for ``"path"``, None for ``"clock"``.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``reference_timing``, or ``"path"`` for a task without a path.
+    """
     check_choice(reference_timing, "reference_timing", REFERENCE_TIMINGS)
     if reference_timing == "clock":
         return None
-    if task.path_time_fn is None:
+    if getattr(task, "path_time_fn", None) is None:
         raise ValueError(f"reference_timing='path': task {task.name!r} has no path to re-time "
                          f"its reference to; allowed: 'clock'")
     return task.path_time
@@ -249,5 +255,6 @@ __all__ = [
     "default_controller",
     "expert_defaults",
     "mppi_expert",
+    "path_time_for",
     "swingup_config",
 ]

@@ -194,7 +194,7 @@ class PolicyConfig:
         is the Mahalanobis distance and the coordinates the data hardly vary in count as
         much as the others. On the quadcopter the four rotors move mostly together: with
         altitude recoveries in the data the collective thrust sets every rotor's scale
-        and the differential thrusts that tilt the body weigh several times less
+        and the differential thrusts that tilt the body weigh several times less.
         PI-Net still draws its planner noise independently per input, in input units
         (docs/reproduction.md, *Whitened controls*).
     """

@@ -418,7 +418,7 @@ class PINet(Policy):
                 eps = torch.einsum("hk,bski->bshi", self.knot_basis.to(eps), eps)
             if self.normalizer.whiten:  # iid in input units, correlated once whitened
                 eps = self.normalizer.scaled(eps * self.noise_std().to(eps))
-            else:
+            else:  # the same map as one multiply, bit for bit the committed runs' draws
                 eps.mul_(self.noise_scale().to(Un.dtype))
             if antithetic:
                 eps = torch.cat([eps, -eps], 1)

@@ -134,6 +134,15 @@ def reference_times(
     return np.asarray(path_time(X), float)
 
 
+def preview_references(
+    reference: Callable[[float, int], np.ndarray], horizon: int, X: np.ndarray, t: Any,
+    path_time: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> np.ndarray:
+    """References ``(B, H+1, nr)`` of ``reference(t, H)`` for states ``X (B, nx)``, each
+    from its :func:`reference_times` time (the clock ``t``, or ``path_time(X)``)."""
+    return np.stack([reference(float(ti), horizon) for ti in reference_times(path_time, X, t)])
+
+
 class RecedingHorizon:
     """The receding-horizon step of Alg. 2, shared by every controller that plans sequences.
 
@@ -249,7 +258,7 @@ class MPC(RecedingHorizon):
         """The planner's plan from ``x (nx,)`` at time ``t`` [s]; timed and kept."""
         ref = None
         if self.reference is not None:
-            ref = self.reference(reference_times(self.path_time, X[None], t)[0], self.horizon)
+            ref = preview_references(self.reference, self.horizon, X[None], t, self.path_time)[0]
         start = time.perf_counter()
         plan = self.planner.plan(X, U, ref)
         self.solve_times.append(time.perf_counter() - start)

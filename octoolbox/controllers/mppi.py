@@ -104,7 +104,7 @@ except ImportError as exc:  # the core installs without torch; MPPI is in the `l
 
     raise missing_torch("MPPI (octoolbox.controllers.mppi)") from exc
 
-from octoolbox.controllers.base import Plan, PlanStatus, RecedingHorizon, reference_times
+from octoolbox.controllers.base import Plan, PlanStatus, RecedingHorizon, preview_references
 from octoolbox.controllers.path_integral import (
     color_noise,
     mppi_update,
@@ -723,8 +723,8 @@ class MPPIBatchController(RecedingHorizon):
         m = self.mppi
         ref = None
         if self.reference is not None and m.nr > 0:
-            times = reference_times(self.path_time, np.asarray(X, float).reshape(m.batch, -1), t)
-            ref = np.stack([self.reference(float(ti), m.horizon) for ti in times])
+            ref = preview_references(self.reference, m.horizon,
+                                     np.asarray(X, float).reshape(m.batch, -1), t, self.path_time)
         self.last_plan = m.plan_batch(X, U, ref)
         return self.last_plan
 
