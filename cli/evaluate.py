@@ -40,6 +40,11 @@ from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
 @click.option("--iterations", "--U", "iterations", type=click.IntRange(min=1), default=None,
               help="PI-Net's planning iterations per control step at test time (the paper's "
                    "U).")
+@click.option("--rollout-dtype", "rollout_dtype", type=click.Choice(["float32", "bfloat16"]),
+              default=None,
+              help="PI-Net's planner precision at test time (default: the run's own). "
+                   "bfloat16 is fast only on CPUs with AMX or AVX512-BF16; elsewhere it is "
+                   "emulated, about 15x slower than float32 (docs/benchmarks.md).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where evaluation.json goes. " + OUT_HELP + " So must RUN_DIR.")
@@ -47,9 +52,11 @@ from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
 @click.option("--quiet", is_flag=True, help="No per-cell progress lines.")
 @executor_options
 def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, trials, sweep,
-                     samples, iterations, seed, out, as_json, quiet, jobs, ray_address) -> None:
+                     samples, iterations, rollout_dtype, seed, out, as_json, quiet, jobs,
+                     ray_address) -> None:
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
     from learn.executor import execute, make_backend
+    from learn.policies.pinet import emulated_bfloat16_warning
     from learn.runfiles import read_json
     from learn.sources import SourceSpec, evaluation_pieces
     from octoolbox.perturbations import parse_perturbations, parse_sweep
@@ -70,13 +77,18 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
         out = out or Path("out/evaluations") / f"expert-{task.plant.name}-{task.name}"
     else:
         run_dir = run_dirs[0].absolute() if ray_address else run_dirs[0]
-        spec = SourceSpec("run", run_dir=str(run_dir), samples=samples, iterations=iterations)
+        spec = SourceSpec("run", run_dir=str(run_dir), samples=samples, iterations=iterations,
+                          rollout_dtype=rollout_dtype)
         try:
             task, _, source = spec.build()
         except FileNotFoundError as exc:
             raise click.BadParameter(str(exc), param_hint="RUN_DIR") from None
         except ValueError as exc:
             raise click.UsageError(str(exc)) from None
+        dtype = rollout_dtype or read_json(run_dir / "config.json").get("policy", {}).get(
+            "rollout_dtype", "float32")
+        if warning := emulated_bfloat16_warning(dtype):
+            click.echo(warning, err=True)
         out = out or run_dirs[0]
     out = check_out(out, ray_address, jobs)
     try:

@@ -204,6 +204,7 @@ def imitate(
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
     from learn.dagger import RunDirError, run
+    from learn.policies.pinet import emulated_bfloat16_warning
 
     if device == "cuda":
         import torch
@@ -231,6 +232,8 @@ def imitate(
         return
     if out is None:
         raise click.MissingParameter(param_hint="'--out'", param_type="option")
+    if device == "cpu" and (warning := emulated_bfloat16_warning(config.policy.rollout_dtype)):
+        click.echo(warning, err=True)
     start = time.perf_counter()
     try:
         result = run(config, out, resume=resume, progress=not quiet)

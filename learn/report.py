@@ -11,7 +11,10 @@ flies trained figure-of-8 policies from offset initial positions (the paper's
 Figure 6). Runs whose policies read the previewed reference (an extension,
 ``PolicyConfig.reference_preview > 0``) are indexed as ``"POLICY+reference"``: they never
 replace a Table 1 cell and are laid out in a table of their own
-(:func:`extension_markdown`).
+(:func:`extension_markdown`). PI-Net evaluations run at a test-time ``K``/``U`` of their own
+(``octool evaluate --K --U``) are indexed as ``"pinet@K=...,U=..."`` (:func:`policy_key`):
+they never replace Table 1's PI-Net cell either, and :func:`test_time_markdown` lays them
+beside it.
 """
 
 from __future__ import annotations
@@ -65,32 +68,50 @@ def run_policy_config(evaluation: dict[str, Any]) -> dict[str, Any]:
     return read_json(run / "config.json").get("policy", {})
 
 
+TEST_TIME_MARK = "@"
+
+
 def policy_key(evaluation: dict[str, Any]) -> str:
     """The evaluation's policy name (``"expert"`` for an expert), with
-    :data:`EXTENSION_SUFFIX` when its run reads the previewed reference."""
-    policy = evaluation["source"].get("policy", "expert")
-    extension = run_policy_config(evaluation).get("reference_preview", 0)
-    return policy + EXTENSION_SUFFIX if extension else policy
+    :data:`EXTENSION_SUFFIX` when its run reads the previewed reference, and
+    ``"@K=2000,U=2"`` when PI-Net ran at a test-time ``K``/``U`` set for the evaluation."""
+    source = evaluation["source"]
+    policy = source.get("policy", "expert")
+    if run_policy_config(evaluation).get("reference_preview", 0):
+        policy += EXTENSION_SUFFIX
+    if source.get("K") is not None or source.get("U") is not None:
+        K, U = pinet_setting(evaluation)
+        policy += f"{TEST_TIME_MARK}K={K},U={U}"
+    return policy
 
 
 def policy_title(key: str) -> str:
-    """``POLICY_TITLES`` of a :func:`policy_key` (``"MPC-RNN + reference"``)."""
+    """``POLICY_TITLES`` of a :func:`policy_key` (``"MPC-RNN + reference"``,
+    ``"PI-Net (K = 2000, U = 2)"``)."""
+    key, _, setting = key.partition(TEST_TIME_MARK)
     base = key.removesuffix(EXTENSION_SUFFIX)
-    return POLICY_TITLES[base] + (" + reference" if base != key else "")
+    title = POLICY_TITLES[base] + (" + reference" if base != key else "")
+    return title + (f" ({setting.replace('=', ' = ').replace(',', ', ')})" if setting else "")
 
 
 def collect(evaluations: list[dict[str, Any]]) -> tuple[dict, dict]:
     """Index cells by ``(task, label, policy)`` and sweeps by ``(task, name, policy)``
     (``policy`` as :func:`policy_key` names it).
 
-    A later evaluation of the same cell replaces an earlier one.
+    A later evaluation of the same cell replaces an earlier one, except that a cell of
+    fewer trials never replaces one of more. Each cell gets its evaluation's
+    ``rollout_dtype`` where one was set for it (``octool evaluate --rollout-dtype``).
     """
     cells: dict[tuple[str, str, str], dict[str, Any]] = {}
     sweeps: dict[tuple[str, str, str], dict[str, Any]] = {}
     for ev in evaluations:
         policy = policy_key(ev)
+        dtype = ev["source"].get("rollout_dtype")
         for cell in ev["cells"]:
-            cells[(ev["task"], cell["label"], policy)] = cell
+            key = (ev["task"], cell["label"], policy)
+            if key in cells and cells[key].get("trials", 0) > cell.get("trials", 0):
+                continue
+            cells[key] = {**cell, "rollout_dtype": dtype} if dtype else cell
         if "sweep" in ev:
             sw = ev["sweep"]
             sweeps[(ev["task"], sw["name"], policy)] = sw
@@ -268,6 +289,32 @@ def plot_offset_paths(
     return path
 
 
+def test_time_markdown(cells: dict) -> str | None:
+    """PI-Net at test-time settings of its own (:func:`policy_key`'s ``@K=..,U=..``) beside
+    its Table 1 cell and the paper's, one row per task and perturbation that has such a
+    cell; each with its trials and, where set for it, the planner's precision. None when
+    there are none."""
+    keys = sorted({p for (_, _, p) in cells if p.startswith("pinet" + TEST_TIME_MARK)})
+    if not keys:
+        return None
+    header = "| task | params | PI-Net (Table 1) | " + " | ".join(
+        f"{policy_title(k)} | trials" for k in keys) + " | paper PI-Net |"
+    lines = [header, "|" + "---|" * (3 + 2 * len(keys) + 1)]
+    for task, perts in PERTURBATIONS.items():
+        rows = [pert for pert in perts if any((task, pert, k) in cells for k in keys)]
+        for i, pert in enumerate(rows):
+            entries = [format_ours(cells.get((task, pert, "pinet")))]
+            for k in keys:
+                cell = cells.get((task, pert, k))
+                trials = "-" if cell is None else str(cell.get("trials", "?")) + (
+                    f", {cell['rollout_dtype']}" if cell.get("rollout_dtype") else "")
+                entries += [format_ours(cell), trials]
+            entries.append(format_paper(TABLE1[(task, pert)]["pinet"]))
+            title = TASK_TITLES[task] if i == 0 else ""
+            lines.append(f"| {title} | {pert} | " + " | ".join(entries) + " |")
+    return "\n".join(lines)
+
+
 def wall_times_markdown(evaluations: list[dict[str, Any]]) -> str:
     """Training and evaluation wall times per source (``metrics.jsonl``, ``evaluation.json``)."""
     lines = ["| task | policy | iterations | training [min] | evaluation [min] |",
@@ -302,6 +349,11 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
     ]
     if line := pinet_settings_line(evaluations):
         parts += [line, ""]
+    if test_time := test_time_markdown(cells):
+        parts += ["## PI-Net at the paper's test setting", "",
+                  "Each cell: success rate [%] / cost mean±std over the successful trials; "
+                  "*not run* where that cell was not evaluated at that setting.", "",
+                  test_time, ""]
     if extension := extension_markdown(cells):
         parts += ["## Extension: the previewed reference in the policies' inputs", "",
                   "Not the protocol (its policies read the state alone): runs trained with "

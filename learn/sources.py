@@ -53,15 +53,18 @@ def machine_description() -> dict[str, str]:
 
 
 def run_source(
-    run_dir: str | os.PathLike, samples: int | None = None, iterations: int | None = None
+    run_dir: str | os.PathLike, samples: int | None = None, iterations: int | None = None,
+    rollout_dtype: str | None = None,
 ) -> tuple[Task, Callable[[int], Any], dict[str, Any]]:
     """The task, a controller factory ``make(trials)`` and a description of a trained run.
 
-    ``samples``/``iterations`` set PI-Net's ``K``/``U`` at test time.
+    ``samples``/``iterations`` set PI-Net's ``K``/``U`` at test time, ``rollout_dtype``
+    its planner's precision (one of ``ROLLOUT_DTYPES``; default: the run's own). Raises
+    ``ValueError`` when they are given for another policy or are not allowed values.
     """
     from learn.controllers import PolicyController
     from learn.policies import load_policy
-    from learn.policies.base import check_antithetic_samples
+    from learn.policies.base import ROLLOUT_DTYPES, check_antithetic_samples
 
     run_dir = Path(run_dir)
     config_path, policy_path = run_dir / "config.json", run_dir / "policy.pt"
@@ -75,16 +78,24 @@ def run_source(
             raise RunFileError(f"{str(config_path)!r} is not a run configuration: no {key!r}")
     task = make_task(config["plant"], config["task"])
     policy = load_policy(policy_path)
-    if (samples or iterations) and policy.config.name != "pinet":
-        raise ValueError(f"K/U apply to PI-Net runs only; this run is {policy.config.name!r}")
+    if (samples or iterations or rollout_dtype) and policy.config.name != "pinet":
+        raise ValueError(f"K/U and the rollout dtype apply to PI-Net runs only; this run is "
+                         f"{policy.config.name!r}")
     if samples:
         check_antithetic_samples(policy.config.antithetic, samples)
+    if rollout_dtype:
+        if rollout_dtype not in ROLLOUT_DTYPES:
+            raise ValueError(f"rollout dtype {rollout_dtype!r} is not allowed; allowed: "
+                             + ", ".join(ROLLOUT_DTYPES))
+        policy.config = dataclasses.replace(policy.config, rollout_dtype=rollout_dtype)
 
     def make(trials: int) -> Any:
         return PolicyController(policy, samples=samples, iterations=iterations, task=task)
 
     source = {"kind": "policy", "policy": policy.config.name, "run_dir": str(run_dir),
               "algo": config.get("dagger", {}).get("algo"), "K": samples, "U": iterations}
+    if rollout_dtype:  # absent when the run's own, so earlier evaluation files still match
+        source["rollout_dtype"] = rollout_dtype
     return task, make, source
 
 
@@ -257,14 +268,16 @@ def evaluate_source(
 class SourceSpec:
     """What to evaluate, in a form any worker can rebuild: a trained run or an expert.
 
-    ``kind`` is ``"run"`` (``run_dir``; PI-Net's test-time ``samples`` K and
-    ``iterations`` U) or ``"expert"`` (``plant``, ``task``, ``controller``, ``seed``).
+    ``kind`` is ``"run"`` (``run_dir``; PI-Net's test-time ``samples`` K,
+    ``iterations`` U and ``rollout_dtype``) or ``"expert"`` (``plant``, ``task``,
+    ``controller``, ``seed``).
     """
 
     kind: str
     run_dir: str | None = None
     samples: int | None = None
     iterations: int | None = None
+    rollout_dtype: str | None = None
     plant: str | None = None
     task: str | None = None
     controller: str | None = None
@@ -285,7 +298,7 @@ class SourceSpec:
 @functools.lru_cache(maxsize=8)
 def _build_source(spec: SourceSpec, stamp: Any) -> tuple[Task, Callable[[int], Any], dict]:
     if spec.kind == "run":
-        return run_source(spec.run_dir, spec.samples, spec.iterations)
+        return run_source(spec.run_dir, spec.samples, spec.iterations, spec.rollout_dtype)
     if spec.kind == "expert":
         return expert_source(spec.plant, spec.task, spec.controller, spec.seed)
     raise ValueError(f"unknown source kind {spec.kind!r}; allowed: 'run', 'expert'")

@@ -187,6 +187,7 @@ def run_trials(
         t0=t0,
         noise_std=perturbation.noise_std,
         seeds=[int(s) for s in seeds],
+        progress=progress,
     )
 
 

@@ -150,3 +150,11 @@ def test_offsets_inside_the_ball_are_uniform_in_volume():
     assert r.max() <= 0.5
     assert np.median(r) == pytest.approx(0.5 / 2 ** (1 / 3), rel=0.02)
     assert np.abs(d.mean(0)).max() < 0.01  # no preferred direction
+
+
+def test_evaluate_reports_progress_once_per_simulated_step():
+    # octool evaluate's progress bar is this callback (it stood still when it was not passed on)
+    task = make_task("cartpole")
+    calls = []
+    evaluate(task, Damping(), None, trials=4, seed=0, steps=7, progress=calls.append)
+    assert calls == [1] * 7

@@ -91,9 +91,10 @@ def test_reproduce_driver_resumes_and_skips_finished_pieces(tmp_path):
 
 
 def test_report_names_pinet_test_setting_from_the_evaluation_or_the_run(tmp_path):
-    """K and U come from the evaluation when it set them (octool evaluate --K/--U), else from
-    the trained run's config.json; a later evaluation of a task replaces an earlier one."""
-    from learn.report import pinet_settings_line
+    """Table 1's PI-Net runs at its trained run's K and U (config.json); an evaluation that set
+    its own (octool evaluate --K/--U) is a column of its own, named by its K and U with the
+    run's filling what it left unset; a later evaluation of a task replaces an earlier one."""
+    from learn.report import pinet_settings_line, policy_key
 
     run = tmp_path / "run"
     run.mkdir()
@@ -105,9 +106,11 @@ def test_report_names_pinet_test_setting_from_the_evaluation_or_the_run(tmp_path
                 "source": {"kind": "policy", "policy": "pinet", "K": K, "U": U}}
 
     line = pinet_settings_line([evaluation("swingup", K=2000), evaluation("circle")])
-    assert line.endswith("Quad circle K = 100, U = 2; Cart-pole K = 2000, U = 2.")
-    line = pinet_settings_line([evaluation("circle"), evaluation("circle", U=1)])
-    assert line.endswith("Quad circle K = 100, U = 1.")
+    assert line.endswith("Quad circle K = 100, U = 2.")
+    assert policy_key(evaluation("swingup", K=2000)) == "pinet@K=2000,U=2"
+    assert policy_key(evaluation("circle", U=1)) == "pinet@K=100,U=1"
+    assert policy_key(evaluation("circle")) == "pinet"
+    assert pinet_settings_line([evaluation("swingup", K=2000)]) is None
     assert pinet_settings_line([{"task": "circle", "cells": [],
                                  "source": {"kind": "expert", "policy": "expert"}}]) is None
 
@@ -133,3 +136,37 @@ def test_runs_that_read_the_reference_get_their_own_table(tmp_path):
     assert "| x0+0.5 | 100.0 / 7.0±2.0 (state only: 25.0 / 7.0±2.0) |" in extension
     assert "MPC-RNN + reference" in extension and "Quad fig-8" not in extension
     assert extension_markdown(collect([state_only])[0]) is None
+
+
+def test_pinet_at_a_test_setting_gets_its_own_table_and_keeps_table_1(tmp_path):
+    from learn.report import test_time_markdown, write_report
+
+    def cell(label, rate, cost, trials):
+        return {"label": label, "trials": trials, "success_rate": rate, "cost_mean": cost,
+                "cost_std": 1.0}
+
+    pinet = {"policy": "pinet", "K": None, "U": None}
+    paper = {**pinet, "K": 2000, "U": 2}
+    evaluations = [
+        {"task": "circle", "source": pinet, "cells": [cell("baseline", 100.0, 14.0, 128),
+                                                       cell("sigma+0.9", 99.2, 39.0, 128)]},
+        {"task": "circle", "source": paper, "cells": [cell("sigma+0.9", 98.4, 30.0, 128)]},
+        # fewer trials of the same cell, later on the command line: the 128 stay
+        {"task": "circle", "source": {**paper, "rollout_dtype": "float32"},
+         "cells": [cell("sigma+0.9", 100.0, 29.0, 32), cell("baseline", 100.0, 9.0, 32)]},
+    ]
+    cells, _ = collect(evaluations)
+    assert cells[("circle", "sigma+0.9", "pinet")]["success_rate"] == 99.2  # Table 1 kept
+    assert cells[("circle", "sigma+0.9", "pinet@K=2000,U=2")]["success_rate"] == 98.4
+    text = test_time_markdown(cells)
+    lines = text.splitlines()
+    assert lines[0] == ("| task | params | PI-Net (Table 1) | PI-Net (K = 2000, U = 2) | trials | "
+                        "paper PI-Net |")
+    assert lines[2] == ("| Quad circle | baseline | 100.0 / 14±1 | 100.0 / 9.0±1.0 | 32, float32 | "
+                        "100 / 55±16 |")
+    assert lines[3] == "|  | sigma+0.9 | 99.2 / 39±1 | 98.4 / 30±1 | 128 | 100 / 47±13 |"
+    assert len(lines) == 4  # rows only where a test-setting cell exists
+    assert "100.0 / 14±1 (100 / 55±16)" in table_markdown(cells)
+    report = write_report(evaluations, tmp_path).read_text()
+    assert "## PI-Net at the paper's test setting" in report
+    assert lines[3] in report

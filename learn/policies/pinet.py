@@ -120,6 +120,32 @@ def rollout_costs(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor, dtype:
     return acc
 
 
+BFLOAT16_FLAGS = ("amx_bf16", "avx512_bf16")  # /proc/cpuinfo flags of native bfloat16 products
+
+
+def bfloat16_is_native(flags: str | None = None) -> bool | None:
+    """Whether the CPU multiplies bfloat16 in hardware (any of :data:`BFLOAT16_FLAGS` among
+    ``flags``, default this machine's ``/proc/cpuinfo`` flags); ``None`` where the flags are
+    unknown (another system)."""
+    if flags is None:
+        from octoolbox.compile import cpu_info
+
+        flags = cpu_info().get("flags")
+    if not flags:
+        return None
+    return bool(set(BFLOAT16_FLAGS) & set(flags.split()))
+
+
+def emulated_bfloat16_warning(dtype: str, flags: str | None = None) -> str | None:
+    """A one-line warning when a planner in ``dtype`` would run in emulated bfloat16 (see
+    :func:`bfloat16_is_native`), else ``None``."""
+    if dtype != "bfloat16" or bfloat16_is_native(flags) is not False:
+        return None
+    return ("warning: PI-Net's planner computes in bfloat16, which this CPU (without AMX-BF16 "
+            "or AVX512-BF16) emulates, over 10x slower than float32; --rollout-dtype float32 "
+            "runs it in float32 (docs/benchmarks.md)")
+
+
 def _knot_basis(knots: tuple[int, ...], horizon: int) -> torch.Tensor:
     """``(horizon, len(knots))``: linear interpolation of knot values to every step (the
     identity when the knots are every step; ``(horizon, 0)`` for no knots)."""

@@ -1,0 +1,71 @@
+"""PI-Net's planner precision chosen at test time (``octool evaluate --rollout-dtype``).
+
+A run trained in bfloat16 on a CPU with AMX is evaluated on CPUs without it, where
+bfloat16 is emulated and over ten times slower than float32 (docs/benchmarks.md);
+the override must change the planner's arithmetic and nothing else.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cli.main import main
+from learn.policies.pinet import bfloat16_is_native, emulated_bfloat16_warning
+from learn.sources import run_source
+
+RUNS = Path(__file__).parent.parent / "docs" / "reproduction" / "runs"
+PINET = RUNS / "swingup-pinet"  # trained in float32 (its config.json has the default)
+
+# /proc/cpuinfo flags, abridged, of this project's machines
+SAPPHIRE_RAPIDS = "fpu sse avx2 avx512f avx512_bf16 amx_bf16 amx_tile amx_int8"
+EPYC_AVX2 = "fpu sse sse2 avx avx2 fma bmi2 sha_ni"
+
+
+def test_native_bfloat16_is_read_from_the_cpu_flags():
+    assert bfloat16_is_native(SAPPHIRE_RAPIDS) is True
+    assert bfloat16_is_native("avx512f avx512_bf16") is True
+    assert bfloat16_is_native(EPYC_AVX2) is False
+    assert bfloat16_is_native("") is None  # flags unknown (another system): no claim
+    assert emulated_bfloat16_warning("bfloat16", EPYC_AVX2).startswith("warning:")
+    assert emulated_bfloat16_warning("bfloat16", SAPPHIRE_RAPIDS) is None
+    assert emulated_bfloat16_warning("float32", EPYC_AVX2) is None
+
+
+def _first_controls(rollout_dtype):
+    task, make, source = run_source(PINET, samples=64, rollout_dtype=rollout_dtype)
+    controller = make(4)
+    controller.reset(7)
+    X = np.random.default_rng(0).normal(size=(4, controller.policy.spec.nx))
+    return controller(X), controller, source
+
+
+@pytest.mark.skipif(not (PINET / "policy.pt").exists(), reason="no committed PI-Net run")
+def test_rollout_dtype_override_changes_only_the_planners_arithmetic():
+    own, own_ctrl, own_source = _first_controls(None)
+    f32, f32_ctrl, f32_source = _first_controls("float32")
+    bf16, bf16_ctrl, bf16_source = _first_controls("bfloat16")
+    assert own_ctrl.policy.config.rollout_dtype == "float32"
+    assert bf16_ctrl.policy.config.rollout_dtype == "bfloat16"
+    # the run's own precision is float32: the explicit float32 is the same planner, bit for bit
+    np.testing.assert_array_equal(f32, own)
+    assert "rollout_dtype" not in own_source  # earlier evaluation files keep their header
+    assert f32_source["rollout_dtype"] == "float32" and bf16_source["rollout_dtype"] == "bfloat16"
+    # bfloat16 rounds the rollout (8 bits of mantissa): a different plan, near float32's
+    assert not np.array_equal(bf16, f32)
+    u_range = np.asarray(bf16_ctrl.policy.spec.u_max) - np.asarray(bf16_ctrl.policy.spec.u_min)
+    assert np.max(np.abs(bf16 - f32) / u_range) < 0.05
+
+
+def test_rollout_dtype_is_refused_for_a_policy_without_a_planner():
+    fnn = RUNS / "swingup-fnn"
+    if not (fnn / "policy.pt").exists():
+        pytest.skip("no committed FNN run")
+    result = CliRunner().invoke(main, ["evaluate", str(fnn), "--rollout-dtype", "float32"])
+    assert result.exit_code == 2
+    assert "apply to PI-Net runs only" in result.output and "'fnn'" in result.output
+    bad = CliRunner().invoke(main, ["evaluate", str(PINET), "--rollout-dtype", "float16"])
+    assert bad.exit_code == 2 and "'float16' is not one of" in bad.output
+    with pytest.raises(ValueError, match="'float64' is not allowed; allowed: float32, bfloat16"):
+        run_source(PINET, rollout_dtype="float64")
