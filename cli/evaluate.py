@@ -6,7 +6,8 @@ and evaluates it on the run's task; ``octool evaluate --expert --plant P
 the protocol's list for the plant) is one cell of ``--trials`` seeded trials
 run as one batch; ``--sweep NAME=START:STOP:STEP`` adds a success-rate curve.
 Results go to ``evaluation.json`` in ``--out`` (default: the run directory,
-or ``out/evaluations/expert-PLANT-TASK``) and a table is printed. ``--jobs N``
+``RUN_DIR/test-K2000-U2`` and the like for PI-Net at a test setting of its own, or
+``out/evaluations/expert-PLANT-TASK``) and a table is printed. ``--jobs N``
 evaluates the cells in N local worker processes, ``--ray ADDRESS`` as Ray tasks
 (docs/cluster.md); the numbers are the same.
 """
@@ -19,6 +20,16 @@ from pathlib import Path
 import click
 
 from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
+
+
+def test_setting_dirname(samples: int | None, iterations: int | None,
+                         rollout_dtype: str | None) -> str:
+    """Where in a run directory an evaluation at a test setting of its own goes by default
+    (``""``, the run directory itself, for the run's own setting), so that it never
+    overwrites the run's own ``evaluation.json``."""
+    parts = [f"{name}{value}" for name, value in (("K", samples), ("U", iterations),
+                                                 ("", rollout_dtype)) if value]
+    return "test-" + "-".join(parts) if parts else ""
 
 
 @click.command("evaluate")
@@ -47,7 +58,8 @@ from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
                    "emulated, about 15x slower than float32 (docs/benchmarks.md).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Where evaluation.json goes. " + OUT_HELP + " So must RUN_DIR.")
+              help="Where evaluation.json goes (default: RUN_DIR, or RUN_DIR/test-K2000-U2 and the "
+                   "like with --K/--U/--rollout-dtype). " + OUT_HELP + " So must RUN_DIR.")
 @click.option("--json", "as_json", is_flag=True, help="Print evaluation.json's content.")
 @click.option("--quiet", is_flag=True, help="No per-cell progress lines.")
 @executor_options
@@ -89,7 +101,7 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
             "rollout_dtype", "float32")
         if warning := emulated_bfloat16_warning(dtype):
             click.echo(warning, err=True)
-        out = out or run_dirs[0]
+        out = out or run_dirs[0] / test_setting_dirname(samples, iterations, rollout_dtype)
     out = check_out(out, ray_address, jobs)
     try:
         specs = perturb or ",".join(task.protocol_perturbations)

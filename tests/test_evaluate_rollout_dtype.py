@@ -5,6 +5,7 @@ bfloat16 is emulated and over ten times slower than float32 (docs/benchmarks.md)
 the override must change the planner's arithmetic and nothing else.
 """
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -69,3 +70,23 @@ def test_rollout_dtype_is_refused_for_a_policy_without_a_planner():
     assert bad.exit_code == 2 and "'float16' is not one of" in bad.output
     with pytest.raises(ValueError, match="'float64' is not allowed; allowed: float32, bfloat16"):
         run_source(PINET, rollout_dtype="float64")
+
+
+def test_an_evaluation_at_its_own_test_setting_keeps_the_runs_own_file(tmp_path):
+    import shutil
+
+    from cli.evaluate import test_setting_dirname
+
+    assert test_setting_dirname(None, None, None) == ""
+    assert test_setting_dirname(2000, 2, None) == "test-K2000-U2"
+    assert test_setting_dirname(None, 2, "float32") == "test-U2-float32"
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in ("config.json", "policy.pt"):
+        shutil.copy(PINET / name, run / name)
+    result = CliRunner().invoke(main, ["evaluate", str(run), "--K", "4", "--U", "1", "--trials",
+                                       "1", "--perturb", "baseline", "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert not (run / "evaluation.json").exists()
+    saved = json.loads((run / "test-K4-U1" / "evaluation.json").read_text())
+    assert (saved["source"]["K"], saved["source"]["U"], saved["trials"]) == (4, 1, 1)
