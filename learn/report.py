@@ -12,7 +12,8 @@ Figure 6). Runs whose policies read the previewed reference (an extension,
 ``PolicyConfig.reference_preview > 0``) are indexed as ``"POLICY+reference"``: they never
 replace a Table 1 cell and are laid out in a table of their own
 (:func:`extension_markdown`). PI-Net evaluations run at a test-time ``K``/``U`` of their own
-(``octool evaluate --K --U``) are indexed as ``"pinet@K=...,U=..."`` (:func:`policy_key`):
+(``octool evaluate --K --U --rollout-dtype``) are indexed as ``"pinet@K=...,U=..."``
+(:func:`policy_key`):
 they never replace Table 1's PI-Net cell either, and :func:`test_time_markdown` lays them
 beside it.
 """
@@ -74,12 +75,14 @@ TEST_TIME_MARK = "@"
 def policy_key(evaluation: dict[str, Any]) -> str:
     """The evaluation's policy name (``"expert"`` for an expert), with
     :data:`EXTENSION_SUFFIX` when its run reads the previewed reference, and
-    ``"@K=2000,U=2"`` when PI-Net ran at a test-time ``K``/``U`` set for the evaluation."""
+    ``"@K=2000,U=2"`` when PI-Net ran at a test-time ``K``, ``U`` or planner precision set for
+    the evaluation (``octool evaluate --K/--U/--rollout-dtype``; the suffix names the ``K`` and
+    ``U`` it ran at, the run's own where unset)."""
     source = evaluation["source"]
     policy = source.get("policy", "expert")
     if run_policy_config(evaluation).get("reference_preview", 0):
         policy += EXTENSION_SUFFIX
-    if source.get("K") is not None or source.get("U") is not None:
+    if any(source.get(key) is not None for key in ("K", "U", "rollout_dtype")):
         K, U = pinet_setting(evaluation)
         policy += f"{TEST_TIME_MARK}K={K},U={U}"
     return policy
@@ -350,9 +353,11 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
     if line := pinet_settings_line(evaluations):
         parts += [line, ""]
     if test_time := test_time_markdown(cells):
-        parts += ["## PI-Net at the paper's test setting", "",
+        parts += ["## PI-Net at test-time settings of its own", "",
                   "Each cell: success rate [%] / cost mean±std over the successful trials; "
-                  "*not run* where that cell was not evaluated at that setting.", "",
+                  "*not run* where that cell was not evaluated at that setting; the trials "
+                  "column names the planner's precision where it was set for the evaluation "
+                  "(else the run's own).", "",
                   test_time, ""]
     if extension := extension_markdown(cells):
         parts += ["## Extension: the previewed reference in the policies' inputs", "",

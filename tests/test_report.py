@@ -110,6 +110,9 @@ def test_report_names_pinet_test_setting_from_the_evaluation_or_the_run(tmp_path
     assert policy_key(evaluation("swingup", K=2000)) == "pinet@K=2000,U=2"
     assert policy_key(evaluation("circle", U=1)) == "pinet@K=100,U=1"
     assert policy_key(evaluation("circle")) == "pinet"
+    float32 = evaluation("circle")
+    float32["source"]["rollout_dtype"] = "float32"  # the run's K and U, another precision
+    assert policy_key(float32) == "pinet@K=100,U=2"
     assert pinet_settings_line([evaluation("swingup", K=2000)]) is None
     assert pinet_settings_line([{"task": "circle", "cells": [],
                                  "source": {"kind": "expert", "policy": "expert"}}]) is None
@@ -168,5 +171,5 @@ def test_pinet_at_a_test_setting_gets_its_own_table_and_keeps_table_1(tmp_path):
     assert len(lines) == 4  # rows only where a test-setting cell exists
     assert "100.0 / 14±1 (100 / 55±16)" in table_markdown(cells)
     report = write_report(evaluations, tmp_path).read_text()
-    assert "## PI-Net at the paper's test setting" in report
+    assert "## PI-Net at test-time settings of its own" in report
     assert lines[3] in report
