@@ -23,12 +23,12 @@ from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
 
 
 def test_setting_dirname(samples: int | None, iterations: int | None,
-                         rollout_dtype: str | None) -> str:
+                         rollout_dtype: str | None, device: str | None = None) -> str:
     """Where in a run directory an evaluation at a test setting of its own goes by default
     (``""``, the run directory itself, for the run's own setting), so that it never
     overwrites the run's own ``evaluation.json``."""
     parts = [f"{name}{value}" for name, value in (("K", samples), ("U", iterations),
-                                                 ("", rollout_dtype)) if value]
+                                                 ("", rollout_dtype), ("", device)) if value]
     return "test-" + "-".join(parts) if parts else ""
 
 
@@ -56,6 +56,9 @@ def test_setting_dirname(samples: int | None, iterations: int | None,
               help="PI-Net's planner precision at test time (default: the run's own). "
                    "bfloat16 is fast only on CPUs with AMX or AVX512-BF16; elsewhere it is "
                    "emulated, about 15x slower than float32 (docs/benchmarks.md).")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True,
+              help="Where a trained policy runs (PI-Net's planner at K = 2000 is a GPU job); "
+                   "the plant is simulated on the CPU.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where evaluation.json goes (default: RUN_DIR, or RUN_DIR/test-K2000-U2 and the "
@@ -64,8 +67,8 @@ def test_setting_dirname(samples: int | None, iterations: int | None,
 @click.option("--quiet", is_flag=True, help="No per-cell progress lines.")
 @executor_options
 def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, trials, sweep,
-                     samples, iterations, rollout_dtype, seed, out, as_json, quiet, jobs,
-                     ray_address) -> None:
+                     samples, iterations, rollout_dtype, device, seed, out, as_json, quiet,
+                     jobs, ray_address) -> None:
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
     from learn.executor import execute, make_backend
     from learn.policies.pinet import emulated_bfloat16_warning
@@ -76,6 +79,8 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
 
     if expert == bool(run_dirs) or len(run_dirs) > 1:
         raise click.UsageError("give exactly one RUN_DIR, or --expert with --plant")
+    if expert and device != "cpu":
+        raise click.UsageError("--device applies to a trained run; the experts run on the CPU")
     if expert:
         if plant is None:
             raise click.UsageError("--expert needs --plant (quad or cartpole)")
@@ -90,7 +95,7 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
     else:
         run_dir = run_dirs[0].absolute() if ray_address else run_dirs[0]
         spec = SourceSpec("run", run_dir=str(run_dir), samples=samples, iterations=iterations,
-                          rollout_dtype=rollout_dtype)
+                          rollout_dtype=rollout_dtype, device=None if device == "cpu" else device)
         try:
             task, _, source = spec.build()
         except FileNotFoundError as exc:
@@ -99,9 +104,10 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
             raise click.UsageError(str(exc)) from None
         dtype = rollout_dtype or read_json(run_dir / "config.json").get("policy", {}).get(
             "rollout_dtype", "float32")
-        if warning := emulated_bfloat16_warning(dtype):
+        if spec.device is None and (warning := emulated_bfloat16_warning(dtype)):
             click.echo(warning, err=True)
-        out = out or run_dirs[0] / test_setting_dirname(samples, iterations, rollout_dtype)
+        out = out or run_dirs[0] / test_setting_dirname(samples, iterations, rollout_dtype,
+                                                        spec.device)
     out = check_out(out, ray_address, jobs)
     try:
         specs = perturb or ",".join(task.protocol_perturbations)

@@ -54,14 +54,19 @@ def machine_description() -> dict[str, str]:
 
 def run_source(
     run_dir: str | os.PathLike, samples: int | None = None, iterations: int | None = None,
-    rollout_dtype: str | None = None,
+    rollout_dtype: str | None = None, device: str | None = None,
 ) -> tuple[Task, Callable[[int], Any], dict[str, Any]]:
     """The task, a controller factory ``make(trials)`` and a description of a trained run.
 
     ``samples``/``iterations`` set PI-Net's ``K``/``U`` at test time, ``rollout_dtype``
     its planner's precision (one of ``ROLLOUT_DTYPES``; default: the run's own). Raises
     ``ValueError`` when they are given for another policy or are not allowed values.
+    ``device`` (``"cpu"`` or ``"cuda"``, default the CPU) is where the policy runs; the plant
+    is simulated on the CPU either way. PI-Net's noise is drawn on that device, so a CUDA
+    evaluation's trials are not the CPU's draws (its source records the device).
     """
+    import torch
+
     from learn.controllers import PolicyController
     from learn.policies import load_policy
     from learn.policies.base import ROLLOUT_DTYPES, check_antithetic_samples
@@ -89,13 +94,21 @@ def run_source(
                              + ", ".join(ROLLOUT_DTYPES))
         policy.config = dataclasses.replace(policy.config, rollout_dtype=rollout_dtype)
 
+    if device not in (None, "cpu", "cuda"):
+        raise ValueError(f"device {device!r} is not allowed; allowed: cpu, cuda")
+    device = None if device == "cpu" else device  # the default: recorded as no device
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda': no CUDA device is available to torch")
+
     def make(trials: int) -> Any:
-        return PolicyController(policy, samples=samples, iterations=iterations, task=task)
+        return PolicyController(policy, samples=samples, iterations=iterations, task=task,
+                                device=device)
 
     source = {"kind": "policy", "policy": policy.config.name, "run_dir": str(run_dir),
               "algo": config.get("dagger", {}).get("algo"), "K": samples, "U": iterations}
-    if rollout_dtype:  # absent when the run's own, so earlier evaluation files still match
-        source["rollout_dtype"] = rollout_dtype
+    for key, value in (("rollout_dtype", rollout_dtype), ("device", device)):
+        if value:  # absent when the run's own, so earlier evaluation files still match
+            source[key] = value
     return task, make, source
 
 
@@ -269,8 +282,8 @@ class SourceSpec:
     """What to evaluate, in a form any worker can rebuild: a trained run or an expert.
 
     ``kind`` is ``"run"`` (``run_dir``; PI-Net's test-time ``samples`` K,
-    ``iterations`` U and ``rollout_dtype``) or ``"expert"`` (``plant``, ``task``,
-    ``controller``, ``seed``).
+    ``iterations`` U and ``rollout_dtype``; ``device``) or ``"expert"`` (``plant``,
+    ``task``, ``controller``, ``seed``).
     """
 
     kind: str
@@ -278,6 +291,7 @@ class SourceSpec:
     samples: int | None = None
     iterations: int | None = None
     rollout_dtype: str | None = None
+    device: str | None = None
     plant: str | None = None
     task: str | None = None
     controller: str | None = None
@@ -298,7 +312,8 @@ class SourceSpec:
 @functools.lru_cache(maxsize=8)
 def _build_source(spec: SourceSpec, stamp: Any) -> tuple[Task, Callable[[int], Any], dict]:
     if spec.kind == "run":
-        return run_source(spec.run_dir, spec.samples, spec.iterations, spec.rollout_dtype)
+        return run_source(spec.run_dir, spec.samples, spec.iterations, spec.rollout_dtype,
+                          spec.device)
     if spec.kind == "expert":
         return expert_source(spec.plant, spec.task, spec.controller, spec.seed)
     raise ValueError(f"unknown source kind {spec.kind!r}; allowed: 'run', 'expert'")

@@ -90,3 +90,21 @@ def test_an_evaluation_at_its_own_test_setting_keeps_the_runs_own_file(tmp_path)
     assert not (run / "evaluation.json").exists()
     saved = json.loads((run / "test-K4-U1" / "evaluation.json").read_text())
     assert (saved["source"]["K"], saved["source"]["U"], saved["trials"]) == (4, 1, 1)
+
+
+def test_evaluate_device_is_checked_before_anything_runs():
+    import torch
+
+    from cli.evaluate import test_setting_dirname
+
+    assert test_setting_dirname(2000, 2, None, "cuda") == "test-K2000-U2-cuda"
+    assert "device" not in run_source(PINET, device="cpu")[2]  # the default, recorded as such
+    with pytest.raises(ValueError, match="device 'tpu' is not allowed; allowed: cpu, cuda"):
+        run_source(PINET, device="tpu")
+    expert = CliRunner().invoke(main, ["evaluate", "--expert", "--plant", "cartpole",
+                                       "--device", "cuda"])
+    assert expert.exit_code == 2 and "the experts run on the CPU" in expert.output
+    if not torch.cuda.is_available():
+        result = CliRunner().invoke(main, ["evaluate", str(PINET), "--device", "cuda"])
+        assert result.exit_code == 2
+        assert "no CUDA device is available to torch" in result.output
