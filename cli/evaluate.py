@@ -22,7 +22,7 @@ import click
 from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
 
 
-def test_setting_dirname(samples: int | None, iterations: int | None,
+def setting_dirname(samples: int | None, iterations: int | None,
                          rollout_dtype: str | None, device: str | None = None) -> str:
     """Where in a run directory an evaluation at a test setting of its own goes by default
     (``""``, the run directory itself, for the run's own setting), so that it never
@@ -62,7 +62,7 @@ def test_setting_dirname(samples: int | None, iterations: int | None,
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where evaluation.json goes (default: RUN_DIR, or RUN_DIR/test-K2000-U2 and the "
-                   "like with --K/--U/--rollout-dtype). " + OUT_HELP + " So must RUN_DIR.")
+                   "like with --K/--U/--rollout-dtype/--device). " + OUT_HELP + " So must RUN_DIR.")
 @click.option("--json", "as_json", is_flag=True, help="Print evaluation.json's content.")
 @click.option("--quiet", is_flag=True, help="No per-cell progress lines.")
 @executor_options
@@ -106,7 +106,7 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
             "rollout_dtype", "float32")
         if spec.device is None and (warning := emulated_bfloat16_warning(dtype)):
             click.echo(warning, err=True)
-        out = out or run_dirs[0] / test_setting_dirname(samples, iterations, rollout_dtype,
+        out = out or run_dirs[0] / setting_dirname(samples, iterations, rollout_dtype,
                                                         spec.device)
     out = check_out(out, ray_address, jobs)
     try:

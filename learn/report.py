@@ -12,7 +12,7 @@ Figure 6). Runs whose policies read the previewed reference (an extension,
 ``PolicyConfig.reference_preview > 0``) are indexed as ``"POLICY+reference"``: they never
 replace a Table 1 cell and are laid out in a table of their own
 (:func:`extension_markdown`). PI-Net evaluations run at a test-time ``K``/``U`` of their own
-(``octool evaluate --K --U --rollout-dtype``) are indexed as ``"pinet@K=...,U=..."``
+(``octool evaluate --K --U --rollout-dtype --device``) are indexed as ``"pinet@K=...,U=..."``
 (:func:`policy_key`):
 they never replace Table 1's PI-Net cell either, and :func:`test_time_markdown` lays them
 beside it.
@@ -70,19 +70,21 @@ def run_policy_config(evaluation: dict[str, Any]) -> dict[str, Any]:
 
 
 TEST_TIME_MARK = "@"
+# what `octool evaluate` records in an evaluation's source when a test setting is set for it
+TEST_SETTINGS = ("K", "U", "rollout_dtype", "device")
 
 
 def policy_key(evaluation: dict[str, Any]) -> str:
     """The evaluation's policy name (``"expert"`` for an expert), with
     :data:`EXTENSION_SUFFIX` when its run reads the previewed reference, and
-    ``"@K=2000,U=2"`` when PI-Net ran at a test-time ``K``, ``U`` or planner precision set for
-    the evaluation (``octool evaluate --K/--U/--rollout-dtype``; the suffix names the ``K`` and
-    ``U`` it ran at, the run's own where unset)."""
+    ``"@K=2000,U=2"`` when PI-Net ran at a test setting set for the evaluation (any of
+    :data:`TEST_SETTINGS`: ``octool evaluate --K/--U/--rollout-dtype/--device``; the suffix
+    names the ``K`` and ``U`` it ran at, the run's own where unset)."""
     source = evaluation["source"]
     policy = source.get("policy", "expert")
     if run_policy_config(evaluation).get("reference_preview", 0):
         policy += EXTENSION_SUFFIX
-    if any(source.get(key) is not None for key in ("K", "U", "rollout_dtype")):
+    if any(source.get(key) is not None for key in TEST_SETTINGS):
         K, U = pinet_setting(evaluation)
         policy += f"{TEST_TIME_MARK}K={K},U={U}"
     return policy
@@ -102,19 +104,21 @@ def collect(evaluations: list[dict[str, Any]]) -> tuple[dict, dict]:
     (``policy`` as :func:`policy_key` names it).
 
     A later evaluation of the same cell replaces an earlier one, except that a cell of
-    fewer trials never replaces one of more. Each cell gets its evaluation's
-    ``rollout_dtype`` where one was set for it (``octool evaluate --rollout-dtype``).
+    fewer trials never replaces one of more. Each cell gets a ``"setting"`` note naming its
+    evaluation's planner precision and device where they were set for it (``octool evaluate
+    --rollout-dtype/--device``).
     """
     cells: dict[tuple[str, str, str], dict[str, Any]] = {}
     sweeps: dict[tuple[str, str, str], dict[str, Any]] = {}
     for ev in evaluations:
         policy = policy_key(ev)
-        dtype = ev["source"].get("rollout_dtype")
+        setting = ", ".join(ev["source"][k] for k in ("rollout_dtype", "device")
+                            if ev["source"].get(k))
         for cell in ev["cells"]:
             key = (ev["task"], cell["label"], policy)
             if key in cells and cells[key].get("trials", 0) > cell.get("trials", 0):
                 continue
-            cells[key] = {**cell, "rollout_dtype": dtype} if dtype else cell
+            cells[key] = {**cell, "setting": setting} if setting else cell
         if "sweep" in ev:
             sw = ev["sweep"]
             sweeps[(ev["task"], sw["name"], policy)] = sw
@@ -295,8 +299,8 @@ def plot_offset_paths(
 def test_time_markdown(cells: dict) -> str | None:
     """PI-Net at test-time settings of its own (:func:`policy_key`'s ``@K=..,U=..``) beside
     its Table 1 cell and the paper's, one row per task and perturbation that has such a
-    cell; each with its trials and, where set for it, the planner's precision. None when
-    there are none."""
+    cell; each with its trials and, where set for it, the planner's precision and device.
+    None when there are none."""
     keys = sorted({p for (_, _, p) in cells if p.startswith("pinet" + TEST_TIME_MARK)})
     if not keys:
         return None
@@ -309,8 +313,8 @@ def test_time_markdown(cells: dict) -> str | None:
             entries = [format_ours(cells.get((task, pert, "pinet")))]
             for k in keys:
                 cell = cells.get((task, pert, k))
-                trials = "-" if cell is None else str(cell.get("trials", "?")) + (
-                    f", {cell['rollout_dtype']}" if cell.get("rollout_dtype") else "")
+                trials = "-" if cell is None else ", ".join(
+                    filter(None, (str(cell.get("trials", "?")), cell.get("setting"))))
                 entries += [format_ours(cell), trials]
             entries.append(format_paper(TABLE1[(task, pert)]["pinet"]))
             title = TASK_TITLES[task] if i == 0 else ""

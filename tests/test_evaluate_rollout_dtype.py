@@ -75,11 +75,11 @@ def test_rollout_dtype_is_refused_for_a_policy_without_a_planner():
 def test_an_evaluation_at_its_own_test_setting_keeps_the_runs_own_file(tmp_path):
     import shutil
 
-    from cli.evaluate import test_setting_dirname
+    from cli.evaluate import setting_dirname
 
-    assert test_setting_dirname(None, None, None) == ""
-    assert test_setting_dirname(2000, 2, None) == "test-K2000-U2"
-    assert test_setting_dirname(None, 2, "float32") == "test-U2-float32"
+    assert setting_dirname(None, None, None) == ""
+    assert setting_dirname(2000, 2, None) == "test-K2000-U2"
+    assert setting_dirname(None, 2, "float32") == "test-U2-float32"
     run = tmp_path / "run"
     run.mkdir()
     for name in ("config.json", "policy.pt"):
@@ -95,9 +95,9 @@ def test_an_evaluation_at_its_own_test_setting_keeps_the_runs_own_file(tmp_path)
 def test_evaluate_device_is_checked_before_anything_runs():
     import torch
 
-    from cli.evaluate import test_setting_dirname
+    from cli.evaluate import setting_dirname
 
-    assert test_setting_dirname(2000, 2, None, "cuda") == "test-K2000-U2-cuda"
+    assert setting_dirname(2000, 2, None, "cuda") == "test-K2000-U2-cuda"
     assert "device" not in run_source(PINET, device="cpu")[2]  # the default, recorded as such
     with pytest.raises(ValueError, match="device 'tpu' is not allowed; allowed: cpu, cuda"):
         run_source(PINET, device="tpu")
