@@ -36,17 +36,12 @@ class PlantParams:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, (tuple, list, np.ndarray)):
-                values = tuple(float(v) for v in value)
+            if _is_tuple_field(f):
+                values = _entries(f, value, type(self).__name__)
                 object.__setattr__(self, f.name, values)
                 entries = [(f"{f.name}[{i}]", v) for i, v in enumerate(values)]
             else:
-                try:
-                    object.__setattr__(self, f.name, float(value))
-                except (TypeError, ValueError) as exc:
-                    raise ValueError(
-                        f"parameter {f.name!r} must be a number; got {value!r}"
-                    ) from exc
+                object.__setattr__(self, f.name, _number(value, f"parameter {f.name!r}"))
                 entries = [(f.name, getattr(self, f.name))]
             for label, v in entries:
                 if f.name in self.positive:
@@ -100,6 +95,40 @@ class PlantParams:
     def as_dict(self) -> dict[str, Any]:
         """The fields as a plain ``{name: value}`` dict (JSON-friendly)."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+def _is_tuple_field(f: dataclasses.Field) -> bool:
+    """Whether the field holds several numbers: a tuple annotation or a tuple default."""
+    annotation = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
+    return annotation.startswith(("tuple", "Tuple")) or isinstance(f.default, tuple)
+
+
+def _number(value: Any, label: str) -> float:
+    """``value`` as one float; a sequence or a non-number raises ``ValueError`` naming ``label``."""
+    if np.ndim(value) != 0:
+        raise ValueError(
+            f"{label} is a single number (one entry of the parameter vector p); got "
+            f"{value!r} of shape {np.shape(value)}"
+        )
+    try:
+        return float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{label} must be a number; got {value!r}") from exc
+
+
+def _entries(f: dataclasses.Field, value: Any, owner: str) -> tuple[float, ...]:
+    """A tuple field's value as floats, as many as its default has (when it has one)."""
+    if np.ndim(value) != 1:
+        raise ValueError(
+            f"parameter {f.name!r} of {owner} is a sequence of numbers; got {value!r}"
+        )
+    values = tuple(_number(v, f"parameter {f.name}[{i}]") for i, v in enumerate(value))
+    if isinstance(f.default, tuple) and len(values) != len(f.default):
+        raise ValueError(
+            f"parameter {f.name!r} of {owner} has {len(f.default)} entries; got "
+            f"{len(values)}: {value!r}"
+        )
+    return values
 
 
 def params_from_mapping(

@@ -25,6 +25,9 @@ from octoolbox.errors import as_matrix, as_vector, check_names
 from octoolbox.integrators import discrete_step
 from octoolbox.params import PlantParams, params_from_mapping
 
+ParamsArg = PlantParams | Mapping[str, float] | Sequence[tuple[str, float]] | None
+"""What ``Plant.from_expressions`` takes as ``params`` (see its docstring)."""
+
 
 class Plant:
     """A continuous-time plant ``xdot = f(x, u, p)``.
@@ -83,8 +86,9 @@ class Plant:
             raise ValueError(f"f returns {f.size1_out(0)} derivatives for {self.nx} states")
         if params.to_vector().shape != (self.np,):
             raise ValueError(
-                f"params flatten to {params.to_vector().size} values but f expects p of size "
-                f"{self.np}"
+                f"{type(params).__name__} gives {params.to_vector().size} values "
+                f"({', '.join(params.vector_names()) or 'none'}) but f takes p with {self.np} "
+                "entries; give one value per entry of p"
             )
         self.params = params
         self.name = name
@@ -125,7 +129,8 @@ class Plant:
         u: ca.SX | Sequence[ca.SX],
         xdot: ca.SX | Sequence[Any],
         p: ca.SX | Sequence[ca.SX] | None = None,
-        params: PlantParams | Mapping[str, float] | None = None,
+        params: ParamsArg = None,
+        param_names: Sequence[str] | None = None,
         positive: Sequence[str] = (),
         bounds: Mapping[str, tuple[float, float]] | None = None,
         state_names: Sequence[str] | None = None,
@@ -147,9 +152,26 @@ class Plant:
             ``vertcat``). Without ``p`` the plant has no parameters.
         xdot : casadi expression or list of scalar expressions
             ``nx`` time derivatives in terms of ``x, u, p`` only.
-        params : PlantParams or dict
-            A :class:`PlantParams`, or ``{name: value}`` with one scalar per entry
-            of ``p`` (in order).
+        params : PlantParams, dict or sequence of (name, value) pairs
+            The nominal value of every entry of ``p``, one number each. How a
+            value finds its entry depends on ``p``:
+
+            * ``p`` built from named scalar symbols (``ca.vertcat(m, l)`` or
+              ``[m, l]`` with ``m = ca.SX.sym("mass")``): by name. ``params``
+              must give exactly the symbols' names (``{"l": 0.5, "m": 1.0}``
+              and ``{"m": 1.0, "l": 0.5}`` are the same plant).
+            * ``p`` one anonymous vector (``ca.SX.sym("p", 2)``, or its entries
+              ``[p[0], p[1]]``): by an order you state, either
+              ``param_names=["mass", "arm"]`` with a dict, or ``params`` as pairs
+              ``[("mass", 1.0), ("arm", 0.5)]`` in the order of ``p``. A bare dict
+              is refused (its order is not a statement about ``p``).
+            * A :class:`PlantParams`: its fields in declaration order (a tuple
+              field fills several entries); with named symbols the fields'
+              ``vector_names()`` must be the symbols' names, in order.
+        param_names : sequence of str, optional
+            The parameter name of each entry of an anonymous vector ``p``, in
+            order (see ``params``). With named symbols it may be left out; if
+            given it must equal their names.
         positive : sequence of str
             Parameters (of a dict ``params``) that must be > 0, e.g. masses and
             lengths.
@@ -169,14 +191,18 @@ class Plant:
             expression.
         ValueError
             ``xdot`` has the wrong size or depends on a symbol that is not in
-            ``x, u, p``; a parameter value is outside its declared range;
+            ``x, u, p``; ``params`` misses a parameter or names one that ``p``
+            (or ``param_names``) does not have, gives an anonymous ``p`` no
+            order, or gives a value that is not one number (each message names
+            the parameter and the allowed names); a parameter value is outside
+            its declared range;
             ``positive``/``bounds`` are given with a ``PlantParams`` instance or
             name unknown parameters.
         """
         x = _symbols(x, "x")
         u = _symbols(u, "u", type(x))
         p = type(x).sym("p", 0) if p is None else _symbols(p, "p", type(x))
-        params = _params_record(params, p, name, positive, bounds)
+        params = _params_record(params, p, param_names, name, positive, bounds)
         f = _dynamics_function(name, x, u, p, xdot)
         return cls(
             f,
@@ -438,24 +464,158 @@ def jacobian_of(fn: ca.Function, name_x: str, name_u: str, keep_value: bool = Fa
 
 
 def _params_record(
-    params: PlantParams | Mapping[str, float] | None, p: ca.SX, name: str,
+    params: ParamsArg, p: Any, param_names: Sequence[str] | None, name: str,
     positive: Sequence[str], bounds: Mapping[str, tuple[float, float]] | None,
 ) -> PlantParams:
     """``from_expressions``' parameter record for the symbols ``p`` (see its docstring)."""
-    if params is None:
-        if p.numel() != 0:
-            raise ValueError(f"p has {p.numel()} entries, so params must give their values")
-        return params_from_mapping({})
+    symbols = _symbol_names(p)
     if isinstance(params, PlantParams):
-        if positive or bounds:
+        if positive or bounds or param_names is not None:
             raise ValueError(
-                "positive and bounds apply to a dict of params; a PlantParams subclass "
-                "declares its checks as the class attributes positive and bounds"
+                "positive, bounds and param_names apply to a dict or pairs of params; a "
+                "PlantParams subclass orders its values by its fields and declares its checks "
+                "as the class attributes positive and bounds"
+            )
+        fields = list(params.vector_names())
+        if symbols is not None and symbols != fields:
+            raise ValueError(
+                f"p's symbols are named {_listed(symbols)} but the {type(params).__name__} "
+                f"fields give {_listed(fields)}; name the symbols after the fields, in the "
+                f"same order, or make p one vector: ca.SX.sym('p', {len(fields)})"
             )
         return params
-    return params_from_mapping(
-        dict(params), f"{name.title()}Params", positive=positive, bounds=bounds
+    values, order = _given_values(params)
+    target = _parameter_order(symbols, param_names, order, values, p)
+    missing = [n for n in target if n not in values]
+    unknown = [n for n in values if n not in target]
+    if missing or unknown:
+        wrong = [f"has no value for {_listed(missing)}"] if missing else []
+        wrong += [f"names {_listed(unknown)}, which are not parameters"] if unknown else []
+        source = "the names of p's symbols" if symbols is not None else "param_names"
+        raise ValueError(
+            f"params {' and '.join(wrong)}; allowed ({source}): "
+            f"{_listed(target) or '(none: the plant has no p)'}"
+        )
+    numbers = {n: _scalar(values[n], n) for n in target}
+    return params_from_mapping(numbers, f"{name.title()}Params", positive=positive, bounds=bounds)
+
+
+def _symbol_names(p: Any) -> list[str] | None:
+    """The name of each entry of the symbol column ``p``, or ``None`` when ``p`` is one
+    anonymous vector (all of ``ca.SX.sym(base, n)`` or ``ca.MX.sym(base, n)``, ``n >= 2``)."""
+    if isinstance(p, ca.MX):
+        names = []
+        for q in p.primitives():
+            k = q.numel()
+            names += [q.name()] if k == 1 else [f"{q.name()}_{j}" for j in range(k)]
+    else:
+        names = [p[i].name() for i in range(p.numel())]
+    n = len(names)
+    base = names[0][:-2] if n >= 2 and names[0].endswith("_0") else None
+    if base is not None and names == [f"{base}_{j}" for j in range(n)]:
+        return None
+    repeated = sorted({v for v in names if names.count(v) > 1})
+    if repeated:
+        raise ValueError(
+            f"p has several symbols named {_listed(repeated)}; give each parameter a symbol "
+            "of its own name"
+        )
+    return names
+
+
+def _given_values(params: Any) -> tuple[dict[str, Any], list[str] | None]:
+    """``params`` (None, a dict or (name, value) pairs) as ``{name: value}`` and the order
+    the pairs give (``None`` for a dict)."""
+    if params is None:
+        return {}, None
+    if isinstance(params, Mapping):
+        pairs, order = list(params.items()), None
+    elif isinstance(params, Sequence) and not isinstance(params, str):
+        pairs = list(params)
+        if not all(isinstance(q, Sequence) and not isinstance(q, str) and len(q) == 2
+                   for q in pairs):
+            raise TypeError(
+                "params as a sequence must hold (name, value) pairs such as "
+                f"[('mass', 1.0), ('arm', 0.5)]; got {params!r}"
+            )
+        order = [q[0] for q in pairs]
+    else:
+        raise TypeError(
+            "params must be a PlantParams, a dict {name: value} or a sequence of (name, value) "
+            f"pairs; got {type(params).__name__}"
+        )
+    keys = [q[0] for q in pairs]
+    if not all(isinstance(k, str) for k in keys):
+        raise TypeError(f"parameter names in params must be strings; got {keys!r}")
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise ValueError(f"params gives {_listed(repeated)} more than once")
+    return dict(pairs), order
+
+
+def _parameter_order(
+    symbols: list[str] | None, param_names: Sequence[str] | None, order: list[str] | None,
+    values: Mapping[str, Any], p: Any,
+) -> list[str]:
+    """The parameter name of each entry of ``p``: its symbols' names, else ``param_names``,
+    else the order of the pairs; an anonymous ``p`` with a bare dict is refused."""
+    n = p.numel()
+    if param_names is not None:
+        if isinstance(param_names, str) or not all(isinstance(v, str) for v in param_names):
+            raise TypeError(
+                f"param_names must be a list of strings, one per entry of p; got {param_names!r}"
+            )
+        param_names = list(param_names)
+        if symbols is not None and param_names != symbols:
+            raise ValueError(
+                f"param_names {_listed(param_names)} differ from the names of p's symbols "
+                f"{_listed(symbols)}; p's symbols already name its entries, so leave "
+                "param_names out (or make them equal)"
+            )
+        if len(param_names) != n or len(set(param_names)) != n:
+            raise ValueError(
+                f"param_names must give {n} different names, one per entry of p; got "
+                f"{_listed(param_names) or '(none)'}"
+            )
+        return param_names
+    if symbols is not None:
+        return symbols
+    if order is not None:
+        if len(order) != n:
+            raise ValueError(
+                f"params gives {len(order)} (name, value) pairs but p has {n} entries; give "
+                "one pair per entry, in the order of p"
+            )
+        return order
+    if not values:
+        raise ValueError(
+            f"p has {n} entries, so params must give their values, e.g. "
+            f"params=[{', '.join(f'({chr(97 + j % 26)!r}, 1.0)' for j in range(n))}] as (name, "
+            "value) pairs in the order of p"
+        )
+    keys = list(values)
+    pairs = ", ".join(f"({k!r}, {values.get(k, 1.0)!r})" for k in keys)
+    raise ValueError(
+        f"p is one anonymous vector of {n} entries ({p[0]}, ...), so a dict of params does "
+        "not say which value belongs to which entry (its order is not used). State the order: "
+        f"param_names={keys!r} beside the dict, params=[{pairs}] as (name, value) pairs in "
+        "the order of p, or build p from named symbols, "
+        f"p = ca.vertcat(ca.SX.sym({keys[0]!r}), ...), to match the dict by name"
     )
+
+
+def _scalar(value: Any, label: str) -> Any:
+    """``value`` if it is one number; a sequence raises ``ValueError`` naming ``label``."""
+    if np.ndim(value) != 0:
+        raise ValueError(
+            f"params[{label!r}] must be one number (one entry of p per parameter); got "
+            f"{value!r} of shape {np.shape(value)}"
+        )
+    return value
+
+
+def _listed(names: Sequence[str]) -> str:
+    return ", ".join(repr(n) for n in names)
 
 
 def _dynamics_function(name: str, x: ca.SX, u: ca.SX, p: ca.SX, xdot: Any) -> ca.Function:

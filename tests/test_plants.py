@@ -201,7 +201,8 @@ def test_user_defined_plant_from_expressions():
     # damped oscillator: q'' = -k q - c q' + u
     plant = Plant.from_expressions(
         x=x, u=u, p=p, xdot=ca.vertcat(x[1], -p[0] * x[0] - p[1] * x[1] + u[0]),
-        params={"stiffness": 4.0, "damping": 0.0}, state_names=["q", "qdot"],
+        params={"stiffness": 4.0, "damping": 0.0}, param_names=["stiffness", "damping"],
+        state_names=["q", "qdot"],
         input_names=["force"], name="oscillator",
     )
     assert plant.nx == 2 and plant.nu == 1 and plant.params.stiffness == 4.0
@@ -292,6 +293,10 @@ def test_registry_names():
         (lambda: Quadcopter(inertia=(0.01, -0.01, 0.02)), ["inertia[1]", "-0.01"]),
         (lambda: CartPole().with_params(mass=1.0), ["mass", "cart_mass", "pole_length"]),
         (lambda: CartPole(friction=-0.1), ["friction", ">= 0"]),
+        (lambda: CartPole().with_params(pole_mass=[1, 2]),
+         ["pole_mass", "single number", "[1, 2]"]),
+        (lambda: Quadcopter().with_params(inertia=[0.1, 0.1]), ["inertia", "3 entries", "got 2"]),
+        (lambda: Quadcopter().with_params(inertia=0.1), ["inertia", "sequence of numbers", "0.1"]),
         (lambda: CartPole().dynamics([0, np.nan, 0, 0], [0]), ["x", "finite", "1"]),
         (lambda: CartPole().dynamics([0, 0, 0], [0]), ["x", "(4,)", "(3,)"]),
         (lambda: Quadcopter().dynamics(np.zeros(12), [1, 2]), ["u", "(4,)", "(2,)"]),
@@ -312,7 +317,7 @@ def test_bad_input_names_argument_allowed_and_given(call, words):
 def _pendulum_symbols():
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u", 1)
-    p = ca.SX.sym("p", 2)  # mass [kg], arm [m]
+    p = ca.vertcat(ca.SX.sym("mass"), ca.SX.sym("arm"))  # [kg], [m]
     xdot = ca.vertcat(x[1], -9.81 / p[1] * ca.sin(x[0]) + u[0] / (p[0] * p[1] ** 2))
     return x, u, p, xdot
 
@@ -378,3 +383,132 @@ def test_state_bound_is_validated_and_kept_by_with_params():
     x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
     with pytest.raises(ValueError, match="state_bound must be > 0"):
         Plant.from_expressions(x=x, u=u, xdot=ca.vertcat(x[1], u[0]), state_bound=[1.0, 0.0])
+
+
+# ------------------------------------------------- parameters matched by name (issue 14)
+def _friction_pendulum_by_hand(x, u, mass, length, friction, gravity=9.81):
+    """``xdot`` of a pendulum with viscous joint friction, written independently in numpy:
+    ``m l^2 theta'' = -m g l sin(theta) - c theta' + tau``."""
+    theta, omega = x
+    inertia = mass * length**2
+    return np.array([omega, (-mass * gravity * length * np.sin(theta) - friction * omega
+                             + u[0]) / inertia])
+
+
+def _friction_pendulum(kind):
+    """The same pendulum in CasADi: symbols ``x, u`` of ``kind`` and ``xdot(m, l, c)``."""
+    x, u = kind.sym("x", 2), kind.sym("u", 1)
+
+    def xdot(m, l, c):
+        return ca.vertcat(x[1], (-m * 9.81 * l * ca.sin(x[0]) - c * x[1] + u[0]) / (m * l**2))
+
+    return x, u, xdot
+
+
+POINTS = [(np.array([0.3, -1.2]), np.array([0.5])), (np.array([2.5, 0.8]), np.array([-1.1]))]
+
+
+def _assert_matches_hand_model(plant, mass, length, friction):
+    for z, v in POINTS:
+        np.testing.assert_allclose(plant.dynamics(z, v),
+                                   _friction_pendulum_by_hand(z, v, mass, length, friction),
+                                   rtol=1e-12)
+
+
+@pytest.mark.parametrize("kind", [ca.SX, ca.MX])
+def test_named_symbols_take_their_values_by_name_in_any_dict_order(kind):
+    x, u, xdot = _friction_pendulum(kind)
+    m, l, c = kind.sym("m"), kind.sym("l"), kind.sym("c")
+    # p lists the symbols in an order unlike either dict's: the names decide.
+    build = dict(x=x, u=u, p=ca.vertcat(l, c, m), xdot=xdot(m, l, c))
+    forward = Plant.from_expressions(params={"m": 0.7, "l": 0.4, "c": 0.15}, **build)
+    backward = Plant.from_expressions(params={"c": 0.15, "l": 0.4, "m": 0.7}, **build)
+    listed = Plant.from_expressions(params={"c": 0.15, "m": 0.7, "l": 0.4},
+                                    **dict(build, p=[l, c, m]))
+    for plant in (forward, backward, listed):
+        _assert_matches_hand_model(plant, 0.7, 0.4, 0.15)
+        np.testing.assert_array_equal(plant.p, [0.4, 0.15, 0.7])  # in the order of p
+    heavier = backward.with_params(m=1.4, c=0.0)
+    _assert_matches_hand_model(heavier, 1.4, 0.4, 0.0)
+    with pytest.raises(ValueError, match=r"parameter 'm' is a single number .* got \[1, 2\]"):
+        forward.with_params(m=[1, 2])
+
+
+def test_an_anonymous_vector_takes_the_order_it_is_told():
+    x, u, xdot = _friction_pendulum(ca.SX)
+    p = ca.SX.sym("p", 3)  # entries: length, mass, friction
+    build = dict(x=x, u=u, p=p, xdot=xdot(p[1], p[0], p[2]))
+    by_names = Plant.from_expressions(params={"m": 0.7, "c": 0.15, "l": 0.4},
+                                      param_names=["l", "m", "c"], **build)
+    by_pairs = Plant.from_expressions(params=[("l", 0.4), ("m", 0.7), ("c", 0.15)], **build)
+    for plant in (by_names, by_pairs):
+        _assert_matches_hand_model(plant, 0.7, 0.4, 0.15)
+        _assert_matches_hand_model(plant.with_params(l=0.9), 0.7, 0.9, 0.15)
+    # the entries of an anonymous vector are anonymous too
+    listed = Plant.from_expressions(params=[("l", 0.4), ("m", 0.7), ("c", 0.15)],
+                                    **dict(build, p=[p[0], p[1], p[2]]))
+    _assert_matches_hand_model(listed, 0.7, 0.4, 0.15)
+
+
+def _named_build():
+    x, u, xdot = _friction_pendulum(ca.SX)
+    m, l, c = ca.SX.sym("m"), ca.SX.sym("l"), ca.SX.sym("c")
+    return dict(x=x, u=u, p=ca.vertcat(m, l, c), xdot=xdot(m, l, c))
+
+
+def _anonymous_build():
+    x, u, xdot = _friction_pendulum(ca.SX)
+    p = ca.SX.sym("p", 3)
+    return dict(x=x, u=u, p=p, xdot=xdot(p[0], p[1], p[2]))
+
+
+@pytest.mark.parametrize(
+    "build, change, words",
+    [
+        (_named_build, dict(params={"mass": 0.7, "len": 0.4, "c": 0.1}),
+         ["'mass', 'len'", "not parameters", "has no value for 'm', 'l'", "'m', 'l', 'c'"]),
+        (_named_build, dict(params={"m": 0.7, "l": 0.4}), ["no value for 'c'", "'m', 'l', 'c'"]),
+        (_named_build, dict(params={"m": 0.7, "l": 0.4, "c": 0.1, "g": 9.8}),
+         ["'g'", "not parameters", "'m', 'l', 'c'"]),
+        (_named_build, dict(params={"m": [0.7, 1.0], "l": 0.4, "c": 0.1}),
+         ["params['m']", "one number", "[0.7, 1.0]"]),
+        (_named_build, dict(params={"m": 0.7, "l": 0.4, "c": 0.1}, param_names=["l", "m", "c"]),
+         ["param_names", "'l', 'm', 'c'", "'m', 'l', 'c'"]),
+        (_anonymous_build, dict(params={"m": 0.7, "l": 0.4, "c": 0.1}),
+         ["anonymous vector of 3 entries", "param_names=['m', 'l', 'c']", "(name, value) pairs",
+          "ca.SX.sym('m')"]),
+        (_anonymous_build, dict(params={"m": 0.7, "l": 0.4, "k": 0.1},
+                                param_names=["m", "l", "c"]),
+         ["'k'", "no value for 'c'", "param_names", "'m', 'l', 'c'"]),
+        (_anonymous_build, dict(params=[("m", 0.7), ("l", 0.4)]),
+         ["2 (name, value) pairs", "3 entries"]),
+        (_anonymous_build, dict(params=[("m", 0.7), ("l", 0.4), ("m", 0.1)]), ["'m'", "once"]),
+        (_anonymous_build, dict(params={"m": 0.7, "l": 0.4, "c": 0.1}, param_names=["m", "l"]),
+         ["param_names", "3 different names", "'m', 'l'"]),
+        (_anonymous_build, dict(params=None), ["3 entries", "params must give their values"]),
+    ],
+)
+def test_parameter_refusals_name_the_key_and_the_allowed_names(build, change, words):
+    with pytest.raises(ValueError) as info:
+        Plant.from_expressions(**build(), **change)
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))
+
+
+def test_repeated_symbol_names_and_mismatched_records_are_refused():
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    a, b = ca.SX.sym("m"), ca.SX.sym("m")
+    with pytest.raises(ValueError, match="several symbols named 'm'"):
+        Plant.from_expressions(x=x, u=u, p=[a, b], xdot=ca.vertcat(a, b), params={"m": 1.0})
+    from octoolbox.plants.cartpole import CartPoleParams
+
+    named = [ca.SX.sym(n) for n in ("cart_mass", "pole_mass", "pole_length", "gravity",
+                                    "friction")]  # the last two swapped against the fields
+    with pytest.raises(ValueError, match="'gravity', 'friction' but the CartPoleParams fields"):
+        Plant.from_expressions(x=x, u=u, p=named, xdot=ca.vertcat(named[0], named[1]),
+                               params=CartPoleParams())
+    with pytest.raises(TypeError, match=r"\(name, value\) pairs"):
+        Plant.from_expressions(x=x, u=u, p=[a], xdot=ca.vertcat(a, a), params=[1.0])
+    with pytest.raises(ValueError, match=r"CartPoleParams gives 5 values \(cart_mass, .*\) but f "
+                                         r"takes p with 2 entries"):
+        Plant(ca.Function("f", [x, u, ca.SX.sym("p", 2)], [x]), CartPoleParams())
