@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import casadi as ca
+import control
 import numpy as np
 import pytest
 import scipy.linalg
@@ -167,3 +168,119 @@ def test_weights_are_checked(Q, R, words):
     u = np.full(4, plant.params.hover_thrust)
     with pytest.raises(ValueError, match=words):
         LQR(plant, Q, R, hover_state(), u, dt=QUAD_DT)
+
+
+def test_equilibrium_hint_is_the_plants_own():
+    """The hint is derived from the plant: the cart-pole has no input that holds a tilted
+    pole at rest (``thetadd = (g sin - cos xdd) / l`` needs ``xdd != 0``), and a 3 kg
+    quadrotor's hover thrust ``3 g / 4 = 7.36 N`` is beyond the 4.905 N rotor limit."""
+    tilted = np.array([0.0, 0.3, 0.0, 0.0])
+    with pytest.raises(ValueError, match="u_eq=.*x_eq.*no input holds x_eq still") as info:
+        LQR(CartPole(), np.ones(4), [1.0], tilted, [0.0], dt=CART_DT)
+    assert "quadrotor" not in str(info.value) and "thetadot" in str(info.value)
+    with pytest.raises(ValueError, match="outside the bounds") as info:
+        LQR(Quadcopter(mass=3.0), np.ones(12), np.ones(4), hover_state(), np.zeros(4), QUAD_DT)
+    held = str(info.value).split("still, u = [")[1].split("]")[0]
+    np.testing.assert_allclose(np.array(held.split(), float), 3.0 * 9.81 / 4, rtol=1e-6)
+
+
+# ------------------------------------------------------------------------ integral action
+SET_POINT = (0.5, -0.3, 1.5)
+QUAD_Q = [10, 10, 10, 1, 1, 1, 1, 1, 1, 0.1, 0.1, 0.1]
+POSITION = np.eye(3, 12)  # C of the integrated position error
+
+
+def quad_at(x_eq, integral_action=None, integral_weight=1.0):
+    """LQR of the nominal (1 kg) quadrotor hovering at ``x_eq``, optionally with integrators."""
+    quad = Quadcopter()
+    Q = QUAD_Q if integral_action is None else [*QUAD_Q, *[integral_weight] * 3]
+    return LQR(quad, Q, 0.1 * np.ones(4), x_eq, np.full(4, quad.params.hover_thrust), QUAD_DT,
+               integral_action=integral_action)
+
+
+def pushed_cartpole(push, cart_mass=1.2):
+    """The cart-pole with ``cart_mass`` and a constant force ``push`` [N] on the cart."""
+    from octoolbox.plants.cartpole import CartPoleParams, cartpole_dynamics
+
+    x, u, p = ca.SX.sym("x", 4), ca.SX.sym("u", 1), ca.SX.sym("p", 5)
+    return Plant.from_expressions(x=x, u=u, p=p, xdot=cartpole_dynamics(x, u + push, p),
+                                  params=CartPoleParams(cart_mass=cart_mass), u_min=[-20.0],
+                                  u_max=[20.0], periodic_states=(1,))
+
+
+def test_integral_gain_is_dlqr_of_the_augmented_system():
+    """python-control's integral_action: ``z_{k+1} = z_k + C x_k``; the augmented pair is
+    built here from finite differences of the RK4 step."""
+    x_eq = hover_state(SET_POINT)
+    lqr = quad_at(x_eq, POSITION, integral_weight=0.5)
+    A, B = _fd_jacobians(lqr.plant.discretize(QUAD_DT).step, lqr.x_eq, lqr.u_eq)
+    A_aug = np.zeros((15, 15))
+    A_aug[:12, :12], A_aug[12:, :12], A_aug[12:, 12:] = A, POSITION, np.eye(3)
+    B_aug = np.vstack([B, np.zeros((3, 4))])
+    Q, R = np.diag([*QUAD_Q, 0.5, 0.5, 0.5]), 0.1 * np.eye(4)
+    K, P, poles = control.dlqr(A_aug, B_aug, Q, R)
+    np.testing.assert_allclose(lqr.K, K, rtol=1e-5, atol=1e-6 * np.abs(K).max())
+    np.testing.assert_allclose(lqr.P, P, rtol=1e-5, atol=1e-6 * np.abs(P).max())
+    assert lqr.K.shape == (4, 15) and lqr.stable and np.abs(poles).max() < 1
+    # and python-control's own augmentation agrees
+    K_pc, _, _ = control.dlqr(A, B, Q, R, integral_action=POSITION)
+    np.testing.assert_allclose(lqr.K, K_pc, rtol=1e-5, atol=1e-6 * np.abs(K).max())
+
+
+def test_integrator_state_is_the_sum_of_errors_and_reset_clears_it():
+    x_eq = hover_state(SET_POINT)
+    lqr = quad_at(x_eq, POSITION)
+    x = x_eq + np.r_[0.1, -0.2, 0.05, np.zeros(9)]
+    first = lqr(x)
+    lqr(x)
+    np.testing.assert_allclose(lqr.integral, [0.2, -0.4, 0.1], atol=1e-15)
+    # u = u_eq - K_x e - K_z z: the second call used z = [0.1, -0.2, 0.05]
+    u = lqr.u_eq - lqr.K[:, :12] @ (x - x_eq) - lqr.K[:, 12:] @ np.array([0.2, -0.4, 0.1])
+    np.testing.assert_allclose(lqr(x), np.clip(u, 0, lqr.plant.u_max), atol=1e-12)
+    lqr.reset()
+    np.testing.assert_array_equal(lqr.integral, np.zeros(3))
+    np.testing.assert_array_equal(lqr(x), first)
+
+
+def test_integral_action_is_checked():
+    quad = Quadcopter()
+    u = np.full(4, quad.params.hover_thrust)
+    with pytest.raises(ValueError, match="integral_action needs a sampled design: give dt"):
+        LQR(quad, np.ones(15), np.ones(4), hover_state(), u, dt=None, integral_action=POSITION)
+    with pytest.raises(ValueError, match=r"integral_action must be a finite \(ni, 12\) array"):
+        LQR(quad, np.ones(15), np.ones(4), hover_state(), u, QUAD_DT, integral_action=np.eye(3))
+    with pytest.raises(ValueError, match=r"Q must be \(15, 15\) \(nx \+ rows of integral_action"):
+        LQR(quad, np.ones(12), np.ones(4), hover_state(), u, QUAD_DT, integral_action=POSITION)
+
+
+def test_integral_action_holds_the_heavier_quadrotor_at_its_set_point():
+    """30 % heavier than the design: the plain LQR sags (its steady state needs a thrust
+    error, so a height error); with integrated position errors it holds the set point."""
+    x_eq = hover_state(SET_POINT)
+    heavy = Quadcopter().with_params(mass=1.3)
+    offsets = {}
+    for name, C in (("plain", None), ("integral", POSITION)):
+        traj = simulate(heavy, quad_at(x_eq, C), x_eq, int(10 / QUAD_DT), QUAD_DT)
+        offsets[name] = np.linalg.norm(traj.states[-1, :3] - x_eq[:3])
+    assert offsets["plain"] > 0.1  # measured 0.161 m
+    assert offsets["integral"] < 0.01  # measured < 1e-12 m
+
+
+def test_integral_action_holds_the_pushed_cart_at_its_set_point():
+    """20 % extra cart mass alone leaves no offset (upright at rest needs no force for any
+    mass), so the cart is also pushed by a constant 1 N: the plain LQR then settles off its
+    set point x = 1 m, the one integrating the cart position does not."""
+    x_eq = np.array([1.0, 0.0, 0.0, 0.0])
+    x0 = np.array([0.7, 0.1, 0.0, 0.0])
+    steps = int(10 / CART_DT)
+
+    def final_offset(plant, integral_action):
+        Q = [1.0, 10.0, 0.1, 0.1] + ([] if integral_action is None else [1.0])
+        lqr = LQR(CartPole(), Q, [0.01], x_eq, [0.0], CART_DT, angle_states=[1],
+                  integral_action=integral_action)
+        return abs(simulate(plant, lqr, x0, steps, CART_DT).states[-1, 0] - x_eq[0])
+
+    assert final_offset(pushed_cartpole(0.0), None) < 1e-5  # mass alone: no offset
+    plain = final_offset(pushed_cartpole(1.0), None)
+    integral = final_offset(pushed_cartpole(1.0), [[1.0, 0.0, 0.0, 0.0]])
+    assert plain > 0.05 and integral < 1e-3, (plain, integral)
