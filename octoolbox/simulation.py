@@ -20,6 +20,7 @@ raises ``ValueError`` naming both.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -168,11 +169,77 @@ def load_npz(
         return {k: data[k] for k in (*keys, *optional) if k in data.files}
 
 
-def _noise_std(noise_std: Any, nu: int) -> np.ndarray:
-    std = np.broadcast_to(np.asarray(noise_std, float), (nu,)).copy()
+def _noise_std(noise_std: Any, plant: Plant) -> np.ndarray:
+    """The control-noise std ``(nu,)`` [input units] from a scalar or one value per input."""
+    nu = plant.nu
+    try:
+        std = np.asarray(noise_std, float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(
+            f"noise_std must be a number or {nu} numbers (one per input); got {noise_std!r}"
+        ) from exc
+    if std.ndim > 1 or (std.ndim == 1 and std.shape != (nu,)):
+        raise ValueError(
+            f"noise_std must be a scalar or have {nu} entries, one per input of the plant "
+            f"{plant.name!r} (nu = {nu}: {', '.join(plant.input_names)}); got shape "
+            f"{std.shape}: {noise_std!r}"
+        )
+    std = np.broadcast_to(std, (nu,)).copy()
     if np.any(~np.isfinite(std)) or np.any(std < 0):
         raise ValueError(f"noise_std must be >= 0 (scalar or ({nu},)); got {noise_std!r}")
     return std
+
+
+def _check_plant(plant: Any) -> Plant:
+    """``plant`` if it is one :class:`Plant`; a list of plants or a sampled model is refused
+    with the way to say what was meant."""
+    if isinstance(plant, Plant):
+        return plant
+    if isinstance(plant, (list, tuple)) and plant and all(isinstance(q, Plant) for q in plant):
+        raise TypeError(
+            f"plant must be one Plant, the true plant of every trial; got a {type(plant).__name__}"
+            f" of {len(plant)} plants. For several parameter sets of one model pass "
+            "simulate_batch(plants[0], ..., params=np.stack([q.p for q in plants])): params "
+            "has shape (B, np), one parameter vector per trial"
+        )
+    hint = "; pass its .plant" if hasattr(plant, "plant") and hasattr(plant, "F") else ""
+    raise TypeError(f"plant must be a Plant; got {type(plant).__name__}{hint}")
+
+
+def _check_controller_call(controller: Any, label: str = "controller",
+                          call: str = "controller(x, t)") -> None:
+    """Raise ``TypeError`` if ``controller`` cannot be called as ``call`` (two arguments).
+
+    Controllers are called as ``controller(x (nx,), t)``, ``t`` the absolute time [s]
+    (a batch controller as ``controller(X (B, nx), t (B,))``). A callable whose signature
+    cannot be read (some builtins) is accepted.
+    """
+    if not callable(controller):
+        raise TypeError(
+            f"{label} must be callable as {call}, x the state and t the time [s]; got "
+            f"{type(controller).__name__}"
+        )
+    try:
+        signature = inspect.signature(controller)
+    except (TypeError, ValueError):
+        return
+    try:
+        signature.bind(np.zeros(1), 0.0)
+    except TypeError as exc:
+        title = getattr(controller, "__name__", type(controller).__name__)
+        raise TypeError(
+            f"{label} is called as {call}, x the state and t the time [s], but {title}"
+            f"{signature} does not take these two arguments ({exc}); a controller that does "
+            "not use the time still takes it, e.g. lambda x, t: -K @ x"
+        ) from None
+
+
+def _as_control(u: Any, nu: int, label: str) -> np.ndarray:
+    """A controller's return value as a float vector ``(nu,)``; another shape is refused."""
+    given = np.asarray(u, float)
+    if given.size != nu:
+        raise ValueError(f"{label} returned shape {given.shape}; expected ({nu},)")
+    return given.reshape(nu)
 
 
 def _check_steps(steps: Any) -> int:
@@ -247,13 +314,16 @@ def simulate(
     plant : Plant
         The true plant (may be perturbed relative to the controller's model).
     controller : Controller
-        ``controller(x (nx,), t) -> u (nu,)``; ``reset`` is not called here.
+        Called as ``controller(x (nx,), t) -> u (nu,)``, ``t`` the absolute time [s]
+        (also when it ignores ``t``); ``reset`` is not called here.
     x0 : array_like, shape (nx,)
     steps : int
     dt : float
         Sampling interval [s]; the plant is integrated with ``method`` at ``dt``.
     noise_std : float or array_like (nu,)
-        Standard deviation of the additive control noise [input units].
+        Standard deviation of the additive control noise [input units]. The
+        plant is driven by ``clip(u + noise, u_min, u_max)``, which is also what
+        ``Trajectory.inputs`` records.
     rng : Generator or int, optional
         Source of the control noise.
     t0 : float
@@ -262,12 +332,24 @@ def simulate(
     Returns
     -------
     Trajectory
+
+    Raises
+    ------
+    TypeError
+        ``plant`` is not one :class:`Plant`, or ``controller`` cannot be called
+        as ``controller(x, t)``.
+    ValueError
+        A bad ``x0``, ``steps``, ``dt`` or ``noise_std`` (a length other than
+        ``nu``), a controller built for another ``dt``, or a control of a shape
+        other than ``(nu,)``; each message names the argument.
     """
+    plant = _check_plant(plant)
     x0 = plant.check_state(x0, "x0")
     steps = _check_steps(steps)
     dt = check_positive(dt, "dt")
+    _check_controller_call(controller)
     check_controller_dt(controller, dt)
-    std = _noise_std(noise_std, plant.nu)
+    std = _noise_std(noise_std, plant)
     rng = np.random.default_rng(rng)
     F = plant.discretize(dt, method, substeps).F
     p = plant.p
@@ -279,10 +361,9 @@ def simulate(
     reason = ""
     for k in range(steps):
         start = time.perf_counter()
-        u = np.asarray(controller(X[k].copy(), float(times[k])), float).reshape(-1)
+        u = controller(X[k].copy(), float(times[k]))
         solve[k] = time.perf_counter() - start
-        if u.shape != (plant.nu,):
-            raise ValueError(f"controller returned shape {u.shape}; expected ({plant.nu},)")
+        u = _as_control(u, plant.nu, "controller")
         if std.any():
             u = u + std * rng.standard_normal(plant.nu)
         U[k] = plant.clip_input(u)
@@ -318,10 +399,14 @@ def simulate_batch(
     Parameters
     ----------
     plant : Plant
-        The true plant; its parameters apply unless ``params`` is given.
+        One plant, the true model of every trial; its parameters apply unless
+        ``params`` is given. Several parameter sets of one model are rows of
+        ``params`` (``np.stack([q.p for q in plants])``), not a list of plants.
     controller : batch controller or sequence of B controllers
         A batch controller (``batched = True``) maps ``X (B, nx), t (B,)`` to
-        ``U (B, nu)`` in one call; otherwise one controller per trial.
+        ``U (B, nu)`` in one call; otherwise one controller per trial, each
+        called as ``controller[i](x (nx,), t)``. Controls are noised and
+        clamped to the plant's bounds as in :func:`simulate`.
     x0 : array_like, shape (B, nx)
     params : array_like, shape (B, np) or (np,), optional
         Per-trial parameter vectors of the true plant.
@@ -337,7 +422,17 @@ def simulate_batch(
     Returns
     -------
     TrajectoryBatch
+
+    Raises
+    ------
+    TypeError
+        ``plant`` is not one :class:`Plant` (a list of plants names ``params``
+        instead), or a controller is not callable as ``(x, t)``.
+    ValueError
+        Shapes of ``x0``, ``params``, ``t0``, ``noise_std``, ``seeds`` or of
+        the controls that do not fit ``B`` trials of this plant.
     """
+    plant = _check_plant(plant)
     X0, P, T0, std, rngs = _batch_inputs(plant, x0, params, t0, noise_std, seeds)
     B = X0.shape[0]
     steps = _check_steps(steps)
@@ -388,7 +483,7 @@ def _batch_inputs(
         raise ValueError(f"x0 must have shape (B, {plant.nx}); got shape {X0.shape}")
     as_matrix(X0, "x0", X0.shape)
     B = X0.shape[0]
-    std = _noise_std(noise_std, plant.nu)
+    std = _noise_std(noise_std, plant)
     P = plant.p if params is None else np.asarray(params, float)
     P = np.broadcast_to(P, (B, plant.np)) if P.ndim == 1 else P
     as_matrix(P, "params", (B, plant.np))
@@ -400,14 +495,24 @@ def _batch_inputs(
 
 
 def _batch_controllers(controller: Any, B: int, dt: float) -> list[Any] | None:
-    """The ``B`` per-trial controllers (``None`` for a batch controller), their ``dt`` checked."""
+    """The ``B`` per-trial controllers (``None`` for a batch controller), each checked:
+    callable as ``(x, t)`` (a batch controller as ``(X, t)``), built for ``dt``."""
     if getattr(controller, "batched", False):
+        _check_controller_call(controller, call="controller(X, t) with X (B, nx), t (B,)")
         check_controller_dt(controller, dt)
         return None
+    if callable(controller) or not hasattr(controller, "__iter__"):
+        raise TypeError(
+            f"controller must be a batch controller (batched = True, called as controller(X, t)"
+            f" with X (B, nx), t (B,)) or a sequence of {B} controllers, one per trial; got one "
+            f"{type(controller).__name__}: pass [make() for _ in range({B})] (or [controller] * "
+            f"{B} if it keeps no state between calls)"
+        )
     controllers = list(controller)
     if len(controllers) != B:
         raise ValueError(f"need {B} controllers (one per trial); got {len(controllers)}")
-    for c in controllers:
+    for i, c in enumerate(controllers):
+        _check_controller_call(c, f"controller[{i}]", f"controller[{i}](x, t)")
         check_controller_dt(c, dt)
     return controllers
 
@@ -429,14 +534,21 @@ def _batch_controls(
         if dead.any():
             last = _last_finite(X, k)
             full[dead] = last[dead]
-        u_all = np.asarray(controller(full, t), float).reshape(B, nu)
+        u_all = np.asarray(controller(full, t), float)
         solve[idx, k] = time.perf_counter() - start
+        squeezed = np.squeeze(u_all)  # (B, nu) up to singleton axes, or flat trial-major
+        if u_all.size == B * nu and (squeezed.ndim <= 1 or squeezed.shape == (B, nu)):
+            u_all = u_all.reshape(B, nu)
+        else:
+            raise ValueError(f"the batch controller returned shape {u_all.shape}; expected "
+                             f"({B}, {nu})")
         return u_all[idx]
     uk = np.empty((idx.size, nu))
     for j, i in enumerate(idx):
         t_start = time.perf_counter()
-        uk[j] = np.asarray(controllers[i](X[i, k].copy(), float(t[i])), float)
+        u = controllers[i](X[i, k].copy(), float(t[i]))
         solve[i, k] = time.perf_counter() - t_start
+        uk[j] = _as_control(u, nu, f"controller[{i}]")
     return uk
 
 

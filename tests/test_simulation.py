@@ -181,3 +181,132 @@ def test_controller_built_for_another_dt_is_refused():
     with pytest.raises(ValueError, match=r"built for dt = 0.1 s"):
         simulate_batch(plant, [_Hold([0.0], dt=0.1)], np.zeros((1, 4)), 5, 0.02)
     assert simulate(plant, _Hold([0.0], dt=0.02), np.zeros(4), 5, 0.02).steps == 5
+
+
+# ------------------------------------------- the clamped control drives the plant (issue 14)
+U_MIN, U_MAX = np.array([-1.0, 0.0]), np.array([2.0, 0.5])
+
+
+def _bounded_plant():
+    """``q' = v``, ``v' = u0 - 0.5 v + 0.3 u1 q`` with ``u0 in [-1, 2]``, ``u1 in [0, 0.5]``."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2)
+    return Plant.from_expressions(x=x, u=u, xdot=ca.vertcat(x[1], u[0] - 0.5 * x[1]
+                                                            + 0.3 * u[1] * x[0]),
+                                  u_min=U_MIN, u_max=U_MAX, name="bounded")
+
+
+def _replay(x0, U, dt):
+    """States ``(T+1, 2)`` of the same model written in numpy, driven by ``U (T, 2)``, by a
+    classical RK4 written here (independent of the toolbox's integrators)."""
+    def f(x, u):
+        return np.array([x[1], u[0] - 0.5 * x[1] + 0.3 * u[1] * x[0]])
+
+    X = [np.asarray(x0, float)]
+    for u in U:
+        x = X[-1]
+        k1 = f(x, u)
+        k2 = f(x + dt / 2 * k1, u)
+        k3 = f(x + dt / 2 * k2, u)
+        k4 = f(x + dt * k3, u)
+        X.append(x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+    return np.array(X)
+
+
+class _Wild:
+    """Asks for inputs well outside ``[U_MIN, U_MAX]`` and records every request."""
+
+    def __init__(self, amplitude=4.0):
+        self.amplitude, self.requests = amplitude, []
+
+    def reset(self, seed=None):
+        pass
+
+    def __call__(self, x, t):
+        u = self.amplitude * np.array([np.sin(3 * t), np.cos(2 * t)]) - 0.5 * x
+        self.requests.append(u)
+        return u
+
+
+def _assert_clamped_and_integrated(inputs, states, requests, x0, dt):
+    if requests is not None:  # without noise the applied input is the clamped request
+        np.testing.assert_array_equal(inputs, np.clip(requests, U_MIN, U_MAX))
+    assert np.all(inputs >= U_MIN) and np.all(inputs <= U_MAX)
+    assert np.any(inputs == U_MIN) and np.any(inputs == U_MAX)  # clamping did happen
+    np.testing.assert_allclose(states, _replay(x0, inputs, dt), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("noise_std", [0.0, [1.5, 0.4]])
+def test_simulate_drives_the_plant_with_the_clamped_control_it_records(noise_std):
+    x0, dt = np.array([0.4, -0.3]), 0.05
+    wild = _Wild()
+    traj = simulate(_bounded_plant(), wild, x0, 60, dt, noise_std=noise_std, rng=3)
+    assert not traj.diverged
+    _assert_clamped_and_integrated(traj.inputs, traj.states,
+                                   None if np.any(noise_std) else np.array(wild.requests), x0, dt)
+
+
+def test_simulate_batch_clamps_per_trial_and_batch_controls():
+    plant, dt, steps = _bounded_plant(), 0.05, 40
+    X0 = np.array([[0.4, -0.3], [-1.0, 0.5], [0.0, 2.0]])
+    wild = [_Wild(a) for a in (4.0, 2.5, 6.0)]
+    batch = simulate_batch(plant, wild, X0, steps, dt)
+    wild_again = [_Wild(a) for a in (4.0, 2.5, 6.0)]
+
+    class WildBatch:
+        batched = True
+
+        def reset(self, seed=None):
+            pass
+
+        def __call__(self, X, t):
+            return np.stack([c(x, s) for c, x, s in zip(wild_again, X, t, strict=True)])
+
+    batched = simulate_batch(plant, WildBatch(), X0, steps, dt)
+    for out, controllers in ((batch, wild), (batched, wild_again)):
+        assert not out.diverged.any()
+        for i in range(len(X0)):
+            _assert_clamped_and_integrated(out.inputs[i], out.states[i],
+                                           np.array(controllers[i].requests), X0[i], dt)
+    noisy = simulate_batch(plant, [_Wild(a) for a in (4.0, 2.5, 6.0)], X0, steps, dt,
+                           noise_std=[1.5, 0.4], seeds=[1, 2, 3])
+    for i in range(len(X0)):
+        _assert_clamped_and_integrated(noisy.inputs[i], noisy.states[i], None, X0[i], dt)
+
+
+# ------------------------------------------------------- argument errors name the argument
+@pytest.mark.parametrize("batch", [False, True])
+def test_noise_std_of_the_wrong_length_names_nu(batch):
+    with pytest.raises(ValueError) as info:
+        if batch:
+            simulate_batch(CartPole(), [_Hold([0.0])], np.zeros((1, 4)), 5, 0.05,
+                           noise_std=[1, 1, 1])
+        else:
+            simulate(CartPole(), _Hold([0.0]), np.zeros(4), 5, 0.05, noise_std=[1, 1, 1])
+    for w in ("noise_std", "scalar or have 1 entries", "nu = 1: force", "shape (3,)"):
+        assert w in str(info.value), (w, str(info.value))
+
+
+def test_a_controller_without_the_time_argument_is_told_the_call():
+    plant = CartPole()
+    with pytest.raises(TypeError, match=r"called as controller\(x, t\), x the state and t the "
+                                        r"time \[s\], but <lambda>\(x\)"):
+        simulate(plant, lambda x: np.zeros(1), np.zeros(4), 5, 0.05)
+    with pytest.raises(TypeError, match=r"controller\[1\] is called as controller\[1\]\(x, t\)"):
+        simulate_batch(plant, [_Hold([0.0]), lambda x: np.zeros(1)], np.zeros((2, 4)), 5, 0.05)
+    with pytest.raises(TypeError, match="must be callable as controller"):
+        simulate(plant, np.zeros(1), np.zeros(4), 5, 0.05)
+    with pytest.raises(TypeError, match=r"sequence of 2 controllers, one per trial; got one _Hold"):
+        simulate_batch(plant, _Hold([0.0]), np.zeros((2, 4)), 5, 0.05)
+    with pytest.raises(ValueError, match=r"controller\[0\] returned shape \(2,\); expected \(1,\)"):
+        simulate_batch(plant, [_Hold([0.0, 1.0])], np.zeros((1, 4)), 5, 0.05)
+
+
+def test_a_list_of_plants_is_refused_with_the_way_to_give_parameter_sets():
+    a, b = CartPole(), CartPole(pole_length=0.8)
+    with pytest.raises(TypeError) as info:
+        simulate_batch([a, b], [_Hold([0.0])] * 2, np.zeros((2, 4)), 5, 0.05)
+    for w in ("plant must be one Plant", "list of 2 plants",
+              "params=np.stack([q.p for q in plants])", "(B, np)"):
+        assert w in str(info.value), (w, str(info.value))
+    with pytest.raises(TypeError, match="must be a Plant; got DiscreteModel; pass its .plant"):
+        simulate(a.discretize(0.05), _Hold([0.0]), np.zeros(4), 5, 0.05)
