@@ -10,6 +10,11 @@ first control, then warm-starts the next solve with the plan shifted by one step
 padded with its last control (Alg. 2 of the paper). :class:`MPC` is it around one
 sequence controller; the MPPI batch controller, the imitation learner's policy
 controller and its expert/learner mixer are it too.
+
+``MPC(planner, offset_free=True)`` adds offset-free MPC with a constant input
+disturbance (Muske & Badgwell 2002; Pannocchia & Rawlings 2003): the model is read as
+``x_{k+1} = F(x_k, u_k + d)``, ``d`` is estimated from the model's one-step prediction
+error, and the planner plans the model's input ``v = u + d``; see :class:`MPC`.
 """
 
 from __future__ import annotations
@@ -199,6 +204,42 @@ class MPC(RecedingHorizon):
         previewed from the time this returns for the state, not from the trial's
         clock, so the controller follows the path from wherever it is. ``None`` (the
         default): the clock.
+    offset_free : bool
+        Estimate a constant input disturbance ``d (nu,)`` and plan with ``u + d``
+        acting on the model (see Notes); needs a planner with a ``model``
+        (a :class:`~octoolbox.plant.DiscreteModel`: ILQG, MPPI).
+    disturbance_gain : float
+        Gain ``L`` in ``(0, 1]`` of the disturbance estimator (see Notes): 1 corrects
+        the whole least-squares input error each step, smaller values filter noise.
+
+    Raises
+    ------
+    TypeError
+        ``planner`` is not a sequence controller (no ``horizon`` or no ``plan``), or
+        ``offset_free`` with a planner that has no ``model``.
+    ValueError
+        ``disturbance_gain`` outside ``(0, 1]``.
+
+    Notes
+    -----
+    Offset-free MPC (``offset_free=True``). The model is augmented with a constant
+    disturbance ``d`` entering at the input, ``x_{k+1} = F(x_k, u_k + d_k)``,
+    ``d_{k+1} = d_k``. With ``d_0 = 0``, at each call ``k >= 1`` the estimate is
+    corrected from the one-step prediction error of the model::
+
+        e_k = x_k - F(x_{k-1}, u_{k-1} + d_{k-1})       (periodic states wrapped)
+        d_k = d_{k-1} + L B_k^+ e_k,     B_k = dF/du at (x_{k-1}, u_{k-1} + d_{k-1})
+
+    (``B^+`` the pseudo-inverse, ``L = disturbance_gain``, ``u_{k-1}`` the control this
+    controller returned). The planner then plans the model's input ``v = u + d_k``
+    on its nominal model and cost from the warm start (so the cost's ``u_ref`` is the
+    target of ``v``: the steady-state target shifted by ``-d_k``), and the returned
+    control is ``u_k = clip(v_0 - d_k, u_min, u_max)`` (the model's bounds; the
+    planner's own bounds still apply to ``v``). At a closed-loop steady state the
+    correction vanishes, so where the plant-model mismatch is an input disturbance
+    (a heavier quadrotor at hover, a constant force on a cart) the model predicts the
+    plant exactly and the state settles where the nominal controller would: without
+    offset. ``plans`` and ``last_plan`` hold sequences of ``v``.
 
     Attributes
     ----------
@@ -210,6 +251,11 @@ class MPC(RecedingHorizon):
         Every plan of this episode (cleared by ``reset``) when ``keep_plans``.
     solve_times : list of float
         Wall time [s] of each ``plan`` call.
+    disturbance : ndarray, shape (nu,)
+        The current input-disturbance estimate ``d`` [input units] (zeros, and never
+        updated, without ``offset_free``).
+    disturbances : list of ndarray
+        The estimate ``d_k (nu,)`` used at each call of this episode (``offset_free``).
     """
 
     def __init__(
@@ -219,7 +265,33 @@ class MPC(RecedingHorizon):
         U_init: Any = None,
         keep_plans: bool = False,
         path_time: Callable[[np.ndarray], np.ndarray] | None = None,
+        offset_free: bool = False,
+        disturbance_gain: float = 0.5,
     ) -> None:
+        if not hasattr(planner, "horizon") or not callable(getattr(planner, "plan", None)):
+            hint = (
+                "; build a planner on it, e.g. MPC(ILQG(plant.discretize(dt), cost, horizon))"
+                if hasattr(planner, "discretize") else ""
+            )
+            raise TypeError(
+                "planner must be a sequence controller with a horizon and "
+                "plan(x, U_init, reference) (e.g. ILQG or MPPI); got "
+                f"{type(planner).__name__}{hint}"
+            )
+        if not isinstance(offset_free, bool):
+            raise TypeError(f"offset_free must be True or False; got {offset_free!r}")
+        self._model = getattr(planner, "model", None)
+        if offset_free and not callable(getattr(self._model, "jacobians", None)):
+            raise TypeError(
+                "offset_free=True needs a planner with a model (a DiscreteModel, as ILQG and "
+                f"MPPI have) to predict the next state; got {type(planner).__name__} "
+                f"with model={self._model!r}"
+            )
+        gain = float(disturbance_gain)
+        if not 0.0 < gain <= 1.0:
+            raise ValueError(f"disturbance_gain must be in (0, 1]; got {disturbance_gain!r}")
+        self.offset_free = offset_free
+        self.disturbance_gain = gain
         self.planner = planner
         self.reference = reference
         self.path_time = path_time
@@ -247,6 +319,9 @@ class MPC(RecedingHorizon):
         self.last_plan: Plan | None = None
         self.plans: list[Plan] = []
         self.solve_times: list[float] = []
+        self.disturbance = np.zeros(self._model.nu if self.offset_free else 0)
+        self.disturbances: list[np.ndarray] = []
+        self._applied: tuple[np.ndarray, np.ndarray] | None = None
         reset = getattr(self.planner, "reset", None)
         if callable(reset):
             reset(seed)
@@ -268,5 +343,27 @@ class MPC(RecedingHorizon):
         return plan.inputs
 
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
-        """Plan from state ``x (nx,)`` at time ``t`` [s] and return the first control."""
-        return self.step(x, t)
+        """Plan from state ``x (nx,)`` at time ``t`` [s] and return the first control
+        (with ``offset_free``, ``clip(v_0 - d)`` after updating ``d``; see Notes)."""
+        if not self.offset_free:
+            return self.step(x, t)
+        x = np.asarray(x, float)
+        if self._applied is not None:
+            self.disturbance = self._disturbance_update(x, *self._applied)
+        self.disturbances.append(self.disturbance.copy())
+        v = self.step(x, t)
+        u = np.clip(v - self.disturbance, self._model.u_min, self._model.u_max)
+        self._applied = (x.copy(), u.copy())
+        return u
+
+    def _disturbance_update(self, x: np.ndarray, x_prev: np.ndarray,
+                            u_prev: np.ndarray) -> np.ndarray:
+        """``d_k = d_{k-1} + L B^+ e_k`` from the one-step prediction error ``e_k (nx,)``."""
+        v_prev = u_prev + self.disturbance
+        error = x - np.asarray(self._model.step(x_prev, v_prev), float).reshape(-1)
+        periodic = list(getattr(getattr(self._model, "plant", None), "periodic_states", ()))
+        if periodic:
+            error[periodic] = (error[periodic] + np.pi) % (2 * np.pi) - np.pi
+        _, B = self._model.jacobians(x_prev, v_prev)
+        correction = np.linalg.lstsq(np.asarray(B, float), error, rcond=None)[0]
+        return self.disturbance + self.disturbance_gain * correction
