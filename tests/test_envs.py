@@ -35,6 +35,7 @@ def pendulum_plant() -> Plant:
         x=x, u=u, p=p,
         xdot=ca.vertcat(x[1], -(g / length) * ca.sin(x[0]) - c * x[1] + u[0] / (m * length**2)),
         params={"mass": 0.5, "length": 0.4, "damping": 0.1, "gravity": 9.81},
+        param_names=["mass", "length", "damping", "gravity"],
         state_names=["theta", "omega"], state_units=["rad", "rad/s"],
         input_names=["torque"], input_units=["N m"], u_min=[-3.0], u_max=[3.0], name="pendulum",
     )
@@ -340,3 +341,144 @@ def test_vector_env_renders_each_copy():
     frames = envs.render()
     assert len(frames) == 2 and all(f.ndim == 3 and f.dtype == np.uint8 for f in frames)
     assert not np.array_equal(frames[0], frames[1])  # two carts in different places
+
+
+# ------------------------------------------------------------------ RL users
+def test_registered_specs_have_the_protocol_episode_length():
+    # docs/protocol.md: cart-pole episodes of 5 s at 0.05 s, quadcopter test episodes of
+    # 15 s (one lap) at 0.02 s
+    lengths = {CART: 100, CIRCLE: 750, FIG8: 750}
+    assert {i: gym.spec(i).max_episode_steps for i in ENV_IDS} == lengths
+    env = gym.make(CART)
+    assert env.spec.max_episode_steps == 100
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(1))[3] for _ in range(100)]
+    assert flags == [False] * 99 + [True]
+
+
+def _rl_options():
+    return {"dtype": np.float32, "normalize_actions": True}
+
+
+@pytest.mark.parametrize("env_id", list(ENV_IDS))
+@pytest.mark.parametrize("options", [_rl_options(), {"dtype": np.float32},
+                                     {"normalize_actions": True}], ids=str)
+def test_float32_and_normalized_actions_pass_check_env(env_id, options):
+    env = gym.make(env_id, **options).unwrapped
+    dtype = options.get("dtype", np.float64)
+    assert env.observation_space.dtype == dtype and env.action_space.dtype == dtype
+    if options.get("normalize_actions"):
+        np.testing.assert_array_equal(env.action_space.low, -1)
+        np.testing.assert_array_equal(env.action_space.high, 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        if not options.get("normalize_actions"):
+            warnings.filterwarnings("ignore", message=RECOMMENDATIONS[0])
+        warnings.filterwarnings("ignore", message=RECOMMENDATIONS[1])
+        check_env(env)
+    obs, _ = env.reset(seed=0)
+    assert obs.dtype == dtype
+
+
+BOUNDS = {CART: (np.array([-20.0]), np.array([20.0])),
+          CIRCLE: (np.zeros(4), np.full(4, 4.905))}
+
+
+@pytest.mark.parametrize("env_id", [CART, CIRCLE])
+@pytest.mark.parametrize("vector", [False, True], ids=["single", "vector"])
+def test_normalized_float32_episode_is_the_physical_episode(env_id, vector):
+    # actions a in [-1.2, 1.2] (beyond [-1, 1] the input is clamped) against the physical
+    # inputs low + (a + 1) (high - low) / 2, with control noise from the same seed
+    low, high = BOUNDS[env_id]
+    n = 2
+    kwargs = {"steps": 60, "noise_std": 0.5}
+    if vector:
+        rl = gym.make_vec(env_id, n, **_rl_options(), **kwargs)
+        phys = gym.make_vec(env_id, n, **kwargs)
+        shape = (n, low.size)
+    else:
+        rl, phys = gym.make(env_id, **_rl_options(), **kwargs), gym.make(env_id, **kwargs)
+        shape = (low.size,)
+    a = np.random.default_rng(4).uniform(-1.2, 1.2, (60, *shape)).astype(np.float32)
+    obs_rl, _ = rl.reset(seed=3)
+    obs_phys, _ = phys.reset(seed=3)
+    assert obs_rl.dtype == np.float32 and obs_phys.dtype == np.float64
+    np.testing.assert_array_equal(obs_rl, obs_phys.astype(np.float32))
+    for k in range(60):
+        u = low + (a[k].astype(np.float64) + 1) / 2 * (high - low)
+        o1, r1, te1, tr1, _ = rl.step(a[k])
+        o2, r2, te2, tr2, _ = phys.step(u)
+        np.testing.assert_allclose(o1, o2, rtol=2e-6, atol=1e-5)
+        np.testing.assert_allclose(r1, r2, rtol=1e-6, atol=1e-9)
+        np.testing.assert_array_equal(te1, te2)
+        np.testing.assert_array_equal(tr1, tr2)
+    assert np.all(tr1)  # the whole episode was compared
+
+
+def test_vector_env_truncates_at_max_episode_steps_as_time_limit_does():
+    sync, vector = _sync_and_vector(CART, 2, max_episode_steps=5)
+    assert vector.max_episode_steps == 5
+    actions = np.random.default_rng(0).uniform(-20, 20, (12, 2, 1))
+    assert _assert_same_run(sync, vector, actions, seed=0) == 4  # steps 5 and 11, both copies
+    # make_vec passes the registered length, which equals the episode's own
+    assert gym.make_vec(CART, 2).max_episode_steps == 100
+
+
+def test_human_render_mode_is_refused_by_name():
+    for make in (lambda: gym.make(CART, render_mode="human"),
+                 lambda: gym.make_vec(CART, 2, render_mode="human"),
+                 lambda: gym.make_vec(CART, 2, vectorization_mode="sync", render_mode="human")):
+        with pytest.raises(ValueError, match=r"render_mode 'human' .*not supported.*rgb_array"):
+            make()
+    env = gym.make(CART, render_mode="rgb_array_list")  # gymnasium's RenderCollection
+    env.reset(seed=0)
+    env.step(np.zeros(1))
+    frames = env.render()
+    assert len(frames) == 2 and frames[0].shape[2] == 3
+
+
+def test_wrong_length_x0_option_names_x0_and_the_state_size():
+    env = gym.make(CART)
+    with pytest.raises(ValueError, match=r"option 'x0' must have shape \(4,\).*cartpole.*"
+                                         r"nx = 4: x, theta.*got length 2"):
+        env.reset(options={"x0": [0, 0]})
+    envs = gym.make_vec(CART, 2)
+    with pytest.raises(ValueError, match=r"shape \(4,\) or \(2, 4\).*got shape \(3, 4\)"):
+        envs.reset(options={"x0": np.zeros((3, 4))})
+    obs, _ = envs.reset(options={"x0": [[1.0, 0, 0, 0], [2.0, 0, 0, 0]]})
+    np.testing.assert_array_equal(obs[:, 0], [1.0, 2.0])
+
+
+def test_what_a_task_fixes_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"^dt cannot be given with task 'cartpole/swingup'.*"
+                                         r"dt = 0.05 s.*takes steps, preview") as info:
+        gym.make(CART, dt=0.01)
+    assert "not both" not in str(info.value)
+    with pytest.raises(ValueError, match=r"give either task or plant and cost, not both"):
+        PlantEnv(pendulum_plant(), task="cartpole/swingup")
+
+
+def test_bad_dtype_and_unbounded_normalized_actions_are_refused():
+    with pytest.raises(ValueError, match=r"dtype must be one of float64, float32.*int32"):
+        gym.make(CART, dtype=np.int32)
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    free = Plant.from_expressions(x=x, u=u, xdot=u, name="integrator")  # no input bounds
+    with pytest.raises(ValueError, match=r"normalize_actions=True.*finite.*u_min=\[-inf\]"):
+        PlantEnv(free, QuadraticCost([1.0], [1.0]), dt=0.1, steps=5, x0=[0.0],
+                 normalize_actions=True)
+    with pytest.raises(ValueError, match=r"max_episode_steps must be a positive integer"):
+        PlantVectorEnv(2, task="cartpole/swingup", max_episode_steps=0)
+
+
+def test_expert_baseline_beats_zero_actions_by_a_wide_margin():
+    from octoolbox.envs import episode_return, expert_return
+
+    # the expert on the float32 env with normalized actions: its inputs are mapped back
+    expert = expert_return(gym.make(CART, **_rl_options()), seed=0)
+    zero = episode_return(gym.make(CART), lambda obs: np.zeros(1), seed=0)
+    # the return is minus the protocol metric: success is a cost of at most 100
+    assert -expert <= 10 and -zero >= 50 and -expert <= 0.1 * -zero
+    with pytest.raises(ValueError, match=r"no task and no expert"):
+        expert_return(pendulum_env(), seed=0)
+    with pytest.raises(TypeError, match=r"single gymnasium environment"):
+        episode_return(gym.make_vec(CART, 2), lambda obs: obs)

@@ -92,6 +92,10 @@ class EpisodeSpec:
         Reward lost on the step that diverges (>= 0).
     curve : Curve or None
         Drawn by ``render`` (the quadcopter's target).
+    task : Task or None
+        The protocol task the episodes come from (:func:`task_spec`); ``None`` for a plant
+        and a cost (:func:`cost_spec`). Its expert is the environments' MPC baseline
+        (:func:`octoolbox.envs.expert_return`).
     """
 
     name: str
@@ -107,6 +111,7 @@ class EpisodeSpec:
     cost: Cost | None
     divergence_cost: float
     curve: Curve | None = None
+    task: Task | None = None
 
     def __post_init__(self) -> None:
         check_positive(self.dt, "dt")
@@ -171,6 +176,7 @@ def task_spec(
         cost=task.cost,
         divergence_cost=task.failure_threshold if divergence_cost is None else divergence_cost,
         curve=task.curve,
+        task=task,
     )
 
 
@@ -313,20 +319,37 @@ def episode_options(
     plant = spec.plant
     perturbation = merged.get("perturbation") or Perturbation("baseline")
     if isinstance(perturbation, str):
-        perturbation = parse_perturbation(perturbation, plant)
+        perturbation = parse_perturbation(perturbation, spec.task or plant)
     if not isinstance(perturbation, Perturbation):
         raise TypeError(f"option 'perturbation' must be a spec string or a Perturbation; "
                         f"got {type(perturbation).__name__}")
     params = {**perturbation.params, **(merged.get("params") or {})}
     noise = merged.get("noise_std")
-    std = _noise_std(perturbation.noise_std if noise is None else noise, plant.nu)
+    std = _noise_std(perturbation.noise_std if noise is None else noise, plant)
     x0 = merged.get("x0")
     if x0 is not None:
-        x0 = as_matrix(np.broadcast_to(np.asarray(x0, float), (n, plant.nx)), "x0", (n, plant.nx))
+        x0 = _initial_states(x0, plant, n)
     t0 = merged.get("t0")
     if t0 is not None:
         t0 = as_vector(np.broadcast_to(np.asarray(t0, float), (n,)), "t0", n)
     return EpisodeOptions(_param_vectors(plant, params, n), std, perturbation, x0, t0)
+
+
+def _initial_states(x0: Any, plant: Plant, n: int) -> np.ndarray:
+    """Option ``x0``, one state ``(nx,)`` or one per copy ``(n, nx)``, as ``(n, nx)``."""
+    try:
+        arr = np.asarray(x0, float)
+    except (TypeError, ValueError):
+        arr = None
+    shapes = f"({plant.nx},)" + ("" if n == 1 else f" or ({n}, {plant.nx})")
+    if arr is None or arr.shape not in ((plant.nx,), (n, plant.nx)):
+        got = ("a non-numeric value" if arr is None else "a number" if arr.ndim == 0
+               else f"length {arr.shape[0]}" if arr.ndim == 1 else f"shape {arr.shape}")
+        raise ValueError(
+            f"option 'x0' must have shape {shapes}, one entry per state of {plant.name!r} "
+            f"(nx = {plant.nx}: {', '.join(plant.state_names)}); got {got}"
+        )
+    return as_matrix(np.broadcast_to(arr, (n, plant.nx)), "option 'x0'", (n, plant.nx))
 
 
 def _param_vectors(plant: Plant, params: Mapping[str, Any], n: int) -> np.ndarray:

@@ -20,8 +20,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from octoolbox.costs import Cost
-from octoolbox.envs.episodes import EpisodeBatch, check_actions, episode_options
-from octoolbox.envs.plant_env import check_render_mode, make_spec, spaces_of
+from octoolbox.envs.episodes import EpisodeBatch, episode_options
+from octoolbox.envs.plant_env import Interface, check_render_mode, make_spec
 from octoolbox.plant import Plant
 from octoolbox.tasks import Task
 
@@ -29,8 +29,11 @@ from octoolbox.tasks import Task
 class PlantVectorEnv(VectorEnv):
     """``num_envs`` copies of a :class:`~octoolbox.envs.PlantEnv`, stepped together.
 
-    Parameters are those of :class:`~octoolbox.envs.PlantEnv`; ``render()`` returns one
-    image per copy. A ``reset`` with ``options`` applies
+    Parameters are those of :class:`~octoolbox.envs.PlantEnv` (``dtype`` and
+    ``normalize_actions`` included), and ``max_episode_steps``: ``gym.make_vec`` passes the
+    registered spec's, and a copy is truncated after it as gymnasium's ``TimeLimit``
+    truncates a single environment (``None`` or ``-1``: only after ``steps``).
+    ``render()`` returns one image per copy. A ``reset`` with ``options`` applies
     them to every copy and to the copies' automatic resets after it; each
     ``params`` value may be a number or one value per copy (``(num_envs,)``).
     """
@@ -53,10 +56,20 @@ class PlantVectorEnv(VectorEnv):
         divergence_cost: float | None = None,
         params: dict | None = None,
         noise_std: Any = None,
+        dtype: Any = np.float64,
+        normalize_actions: bool = False,
         render_mode: str | None = None,
+        max_episode_steps: int | None = None,
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer; got {num_envs!r}")
+        if max_episode_steps is not None and (
+                not isinstance(max_episode_steps, (int, np.integer))
+                or not (max_episode_steps == -1 or max_episode_steps >= 1)):
+            raise ValueError(f"max_episode_steps must be a positive integer, -1 or None; got "
+                             f"{max_episode_steps!r}")
+        self.max_episode_steps = (None if max_episode_steps in (None, -1)
+                                  else int(max_episode_steps))
         self.episodes = make_spec(plant, cost, task=task, dt=dt, steps=steps, x0=x0,
                                   reference=reference, preview=preview,
                                   divergence_cost=divergence_cost)
@@ -66,7 +79,9 @@ class PlantVectorEnv(VectorEnv):
         self._batch = EpisodeBatch(self.episodes, self.num_envs, vectorized=True,
                                    record=render_mode is not None)
         self._batch.options = episode_options(self.episodes, self.defaults, self.num_envs)
-        self.single_action_space, self.single_observation_space = spaces_of(self.episodes)
+        self.interface = Interface(self.episodes, dtype, normalize_actions)
+        self.single_action_space = self.interface.action_space
+        self.single_observation_space = self.interface.observation_space
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.metadata = {**self.metadata, "render_fps": max(1, round(1 / self.episodes.dt))}
@@ -101,7 +116,7 @@ class PlantVectorEnv(VectorEnv):
                                               self.defaults)
         self._batch.start(range(self.num_envs), self._rngs)
         self._done[:] = False
-        return self._batch.observe(), self._info(self._all, None, None)
+        return self._observe(), self._info(self._all, None, None)
 
     def step(
         self, actions: Any
@@ -109,16 +124,21 @@ class PlantVectorEnv(VectorEnv):
         """Apply ``actions (num_envs, nu)``; copies whose episode ended last step restart."""
         if self._rngs[0] is None:
             raise RuntimeError("call reset() before step()")
-        plant = self.episodes.plant
-        U = check_actions(actions, (self.num_envs, plant.nu), plant)
+        U = self.interface.inputs(actions, (self.num_envs, self.episodes.plant.nu))
         active = ~self._done
+        elapsed = self._batch.k + 1  # TimeLimit counts the step that diverges too
         reward, terminated, truncated, applied = self._batch.step(U, self._rngs, active)
+        if self.max_episode_steps is not None:
+            truncated |= active & (elapsed >= self.max_episode_steps)
         restart = np.flatnonzero(self._done)
         if restart.size:
             self._batch.start(restart, self._rngs)
         self._done = terminated | truncated
-        return (self._batch.observe(), reward, terminated, truncated,
+        return (self._observe(), reward, terminated, truncated,
                 self._info(active, applied, terminated))
+
+    def _observe(self) -> np.ndarray:
+        return self.interface.observations(self._batch.observe())
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """Each copy's episode so far as an RGB image (``render_mode="rgb_array"``)."""
