@@ -21,12 +21,16 @@ from octoolbox.errors import check_positive
 class PlantParams:
     """Base class of plant parameters; subclasses add fields and checks.
 
-    Fields are floats or tuples of floats. ``positive`` names the fields that
-    must be strictly positive, ``nonnegative`` those that may also be zero, and
-    ``bounds`` maps a field to its closed range ``(low, high)`` (``-inf``/``inf``
-    for an open side). Every value (each entry of a tuple field) is checked on
-    construction and so by ``replace`` and ``Plant.with_params``; a violation
-    raises ``ValueError`` naming the parameter, its value and the allowed range.
+    Fields are floats or tuples of floats: a float field takes one number, a
+    tuple field a sequence of numbers (as many as its default has), and any
+    other value raises ``ValueError`` naming the parameter, so ``replace`` (and
+    ``Plant.with_params``) cannot change the length of ``p``. ``positive``
+    names the fields that must be strictly positive, ``nonnegative`` those that
+    may also be zero, and ``bounds`` maps a field to its closed range
+    ``(low, high)`` (``-inf``/``inf`` for an open side). Every value (each
+    entry of a tuple field) is checked on construction and so by ``replace``
+    and ``Plant.with_params``; a violation raises ``ValueError`` naming the
+    parameter, its value and the allowed range.
     """
 
     positive: ClassVar[tuple[str, ...]] = ()

@@ -173,10 +173,11 @@ class Plant:
             order (see ``params``). With named symbols it may be left out; if
             given it must equal their names.
         positive : sequence of str
-            Parameters (of a dict ``params``) that must be > 0, e.g. masses and
-            lengths.
+            Parameters (of a dict or pairs ``params``) that must be > 0, e.g.
+            masses and lengths.
         bounds : dict, optional
-            ``{name: (low, high)}`` closed ranges of parameters of a dict ``params``.
+            ``{name: (low, high)}`` closed ranges of parameters of a dict or pairs
+            ``params``.
         state_bound : array_like, shape (nx,), optional
             The plant's domain (see :class:`Plant`).
 
