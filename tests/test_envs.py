@@ -471,13 +471,20 @@ def test_bad_dtype_and_unbounded_normalized_actions_are_refused():
 
 
 def test_expert_baseline_beats_zero_actions_by_a_wide_margin():
-    from octoolbox.envs import episode_return, expert_return
+    from octoolbox.envs import episode_return, expert_policy, expert_return
 
     # the expert on the float32 env with normalized actions: its inputs are mapped back
-    expert = expert_return(gym.make(CART, **_rl_options()), seed=0)
+    rl = gym.make(CART, **_rl_options())
+    states, policy = [], expert_policy(rl)
+    expert = episode_return(rl, policy, seed=0, states=states)
     zero = episode_return(gym.make(CART), lambda obs: np.zeros(1), seed=0)
     # the return is minus the protocol metric: success is a cost of at most 100
     assert -expert <= 10 and -zero >= 50 and -expert <= 0.1 * -zero
+    X = np.array(states)
+    assert X.shape == (101, 4)
+    assert abs(X[-1, 0]) < 0.25 and abs(math.remainder(X[-1, 1], 2 * math.pi)) < 0.1  # upright
+    # the policy is reset per episode: used again, it does what a fresh expert does
+    assert episode_return(rl, policy, seed=1) == expert_return(rl, seed=1)
     with pytest.raises(ValueError, match=r"no task and no expert"):
         expert_return(pendulum_env(), seed=0)
     with pytest.raises(TypeError, match=r"single gymnasium environment"):

@@ -25,8 +25,9 @@ relative to the state; the reward is minus the protocol's per-step cost;
 ``None`` or ``"rgb_array"`` (``"human"`` is refused).
 
 The MPC expert of the task (:func:`octoolbox.experts.build_expert`) is the baseline a
-learned policy is measured against; :func:`expert_return` runs it on one episode and
-:func:`episode_return` runs any ``obs -> action`` policy::
+learned policy is measured against; :func:`expert_return` runs it on one episode,
+:func:`expert_policy` makes it a policy ``obs -> action`` and :func:`episode_return` runs
+any such policy::
 
     from octoolbox.envs import episode_return, expert_return
 
@@ -44,7 +45,7 @@ except ImportError as exc:
         name="gymnasium",
     ) from exc
 
-from octoolbox.envs.baselines import episode_return, expert_return
+from octoolbox.envs.baselines import ExpertPolicy, episode_return, expert_policy, expert_return
 from octoolbox.envs.episodes import OPTION_KEYS, EpisodeSpec, cost_spec, task_spec
 from octoolbox.envs.plant_env import PlantEnv
 from octoolbox.envs.vector import PlantVectorEnv
@@ -88,12 +89,14 @@ register_envs()
 __all__ = [
     "ENV_IDS",
     "EPISODE_STEPS",
+    "ExpertPolicy",
     "OPTION_KEYS",
     "EpisodeSpec",
     "PlantEnv",
     "PlantVectorEnv",
     "cost_spec",
     "episode_return",
+    "expert_policy",
     "expert_return",
     "register_envs",
     "task_spec",
