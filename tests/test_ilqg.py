@@ -13,7 +13,7 @@ from octoolbox.compile import find_compiler
 from octoolbox.controllers.base import MPC, PlanStatus
 from octoolbox.controllers.boxqp import Box, box_qp
 from octoolbox.controllers.ilqg import ILQG, ILQGConfig
-from octoolbox.costs import QuadraticCost
+from octoolbox.costs import Cost, QuadraticCost
 from octoolbox.plant import Plant
 from octoolbox.simulation import simulate
 from octoolbox.tasks import make_task
@@ -94,6 +94,43 @@ def test_first_control_equals_dlqr(seed, nx, nu):
     np.testing.assert_allclose(plan.inputs, -plan.states[:-1] @ K.T, rtol=0, atol=1e-8)
     np.testing.assert_allclose(plan.gains, np.broadcast_to(-K, plan.gains.shape), atol=1e-8)
     assert plan.iterations == 1 and np.isfinite(plan.cost)
+
+
+@pytest.mark.parametrize("seed,nx,nu", [(4, 3, 1), (5, 4, 2)])
+def test_cross_weighted_cost_gives_dlqr_with_its_cross_term(seed, nx, nu):
+    """``l = (x'Qx + u'Ru + 2 x'N u) / 2``: python-control's ``dlqr(A, B, Q, R, N)`` gain,
+    so iLQG's ``Q_ux`` must carry ``l_ux = N'``."""
+    A, B, Q, R, x0 = random_system(seed, nx, nu)
+    N = 0.1 * np.random.default_rng(seed + 100).normal(size=(nx, nu))
+    assert np.linalg.eigvalsh(np.block([[Q, N], [N.T, R]])).min() > 0
+    model = linear_plant(A, B).discretize(0.1)
+    Ad, Bd = model.jacobians(np.zeros(nx), np.zeros(nu))
+    K, P, _ = control.dlqr(Ad, Bd, Q, R, N)
+    x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+    cost = Cost.from_expressions(
+        x=x, u=u, terminal=0.5 * ca.bilin(ca.DM(P), x, x),
+        running=0.5 * ca.bilin(ca.DM(Q), x, x) + 0.5 * ca.bilin(ca.DM(R), u, u)
+        + ca.dot(x, ca.DM(N) @ u),
+    )
+    plan = ILQG(model, cost, 12, ILQGConfig(**EXACT)).plan(x0)
+    np.testing.assert_allclose(plan.inputs[0], -K @ x0, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(plan.gains, np.broadcast_to(-K, plan.gains.shape), atol=1e-8)
+
+
+def test_line_search_ratio_uses_the_quadratic_term_of_the_expected_reduction():
+    """On a quadratic problem the Newton step's actual reduction is exactly the expected
+    ``-(a dV1 + a^2 dV2)`` for every ``a`` (ratio 1), so ``acceptance_ratio = (0.9, 1.1)``
+    accepts the full step, which is the optimum (the dlqr control). Without the ``a^2``
+    term the ratio would be ``1 - a / 2`` (``dV2 = -dV1 / 2``), rejecting a = 1, 0.5 and
+    0.25 and taking an eighth of the step."""
+    A, B, Q, R, x0 = random_system(1, 3, 1)
+    model = linear_plant(A, B).discretize(0.1)
+    K, P, _ = control.dlqr(*model.jacobians(np.zeros(3), np.zeros(1)), Q, R)
+    config = ILQGConfig(**EXACT, acceptance_ratio=(0.9, 1.1))
+    U0 = np.full((12, 1), 0.7)
+    plan = ILQG(model, QuadraticCost(Q, R, Qf=P), 12, config).plan(x0, U0)
+    assert plan.success
+    np.testing.assert_allclose(plan.inputs[0], -K @ x0, rtol=0, atol=1e-8)
 
 
 @pytest.mark.parametrize("method", ["enumerate", "newton"])

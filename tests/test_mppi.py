@@ -419,3 +419,35 @@ def test_centred_adjustment_equals_the_formula():
         ((d @ sigma_inv) * eps).sum((-1, -2)) + 0.25 * ((eps @ sigma_inv) * eps).sum((-1, -2))
     )
     torch.testing.assert_close(got, expected)
+
+
+@pytest.mark.parametrize("nu_scale", [1.0, 2.5])
+def test_one_update_equals_the_formula_in_numpy(nu_scale):
+    """One MPPI pass recomputed in numpy from the same draws (expert 0's generator seeded
+    3, ``N(0, nu Sigma)`` in the ``(H, nu, K)`` layout): ``V = clip(U + z)``, ``du = V - U``,
+    ``S_k`` the path cost plus ``lambda sum_j [u_j du_j + (1 - 1/nu)/2 du_j^2] / sigma^2``
+    and ``U + sum_k w_k du_k``; the bounds clamp some samples."""
+    samples, sigma, lam, bound = 6, 0.8, 0.7, 1.0
+    model = linear_model(bounds=bound)
+    A, B = np.array([[1.0, DT], [0.0, 1.0]]), np.array([DT**2 / 2, DT])  # RK4 is exact here
+    cost = QuadraticCost(Q, [R_COST])
+    config = MPPIConfig(samples=samples, temperature=lam, noise_std=sigma, nu_scale=nu_scale,
+                        dtype="float64", rollout="numpy")
+    x0, U = np.array([1.0, -0.5]), np.array([[0.3], [-0.6], [0.9]])
+    got = MPPI(model, cost, 3, config, seed=3).plan(x0, U).inputs
+    z = torch.empty((3, 1, samples), dtype=torch.float64).normal_(
+        0.0, np.sqrt(nu_scale) * sigma, generator=torch.Generator().manual_seed(3)).numpy()
+    V = np.clip(U[:, :, None] + z, -bound, bound)[:, 0, :].T  # (K, H)
+    assert np.any(np.abs(U[:, 0] + z[:, 0].T) > bound)  # clamping matters
+    du = V - U[:, 0]
+    S = np.zeros(samples)
+    for k in range(samples):
+        x = x0
+        for j in range(3):
+            S[k] += 0.5 * x @ Q @ x + 0.5 * R_COST * V[k, j] ** 2
+            S[k] += lam * (U[j, 0] * du[k, j] + 0.5 * (1 - 1 / nu_scale) * du[k, j] ** 2) / sigma**2
+            x = A @ x + B * V[k, j]
+        S[k] += 0.5 * x @ Q @ x
+    w = np.exp(-(S - S.min()) / lam)
+    w /= w.sum()
+    np.testing.assert_allclose(got[:, 0], U[:, 0] + w @ du, rtol=0, atol=1e-10)
