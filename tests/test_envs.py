@@ -291,11 +291,16 @@ def test_bad_input_gives_clear_errors():
 def test_environments_page_examples_run(tmp_path, monkeypatch):
     text = (Path(__file__).parent.parent / "docs" / "environments.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert len(blocks) == 4
+    assert len(blocks) == 6
     monkeypatch.chdir(tmp_path)
     namespace: dict = {}
-    for block in blocks:
+    for i, block in enumerate(blocks):
         exec(compile(block, "docs/environments.md", "exec"), namespace)
+        if i == 0:  # float32, [-1, 1]: 0.5 is 10 N of [-20, 20]
+            assert namespace["obs"].dtype == np.float32
+            np.testing.assert_allclose(namespace["info"]["input"], [10.0])
+    assert namespace["expert"] > -5 and namespace["zero"] < -100  # the page's "about" values
+    assert len(namespace["states"]) == 101
     assert namespace["obs"].shape == (2 + 1 * 3,)  # the pendulum: state, then r - x and u_ref
     assert namespace["frame"].shape[2] == 3
     assert "my/Pendulum-v0" in gym.registry
