@@ -66,6 +66,8 @@ def test_mpc_refuses_what_is_not_a_sequence_controller():
         MPC(RecordingPlanner([np.zeros((3, 1))]), offset_free=True)
     with pytest.raises(ValueError, match=r"disturbance_gain must be in \(0, 1\]; got 1.5"):
         MPC(RecordingPlanner([np.zeros((3, 1))]), disturbance_gain=1.5)
+    with pytest.raises(ValueError, match="disturbance_gain must be in .* got 'high'"):
+        MPC(RecordingPlanner([np.zeros((3, 1))]), disturbance_gain="high")
 
 
 def test_disturbance_estimate_follows_the_documented_update():

@@ -249,6 +249,8 @@ def test_integral_action_is_checked():
         LQR(quad, np.ones(15), np.ones(4), hover_state(), u, dt=None, integral_action=POSITION)
     with pytest.raises(ValueError, match=r"integral_action must be a finite \(ni, 12\) array"):
         LQR(quad, np.ones(15), np.ones(4), hover_state(), u, QUAD_DT, integral_action=np.eye(3))
+    with pytest.raises(ValueError, match=r"integral_action must be a numeric \(ni, 12\) array"):
+        LQR(quad, np.ones(15), np.ones(4), hover_state(), u, QUAD_DT, integral_action="x")
     with pytest.raises(ValueError, match=r"Q must be \(15, 15\) \(nx \+ rows of integral_action"):
         LQR(quad, np.ones(12), np.ones(4), hover_state(), u, QUAD_DT, integral_action=POSITION)
 

@@ -1,6 +1,7 @@
 """Controllers: LQR, iLQG, MPPI and the receding-horizon MPC shell.
 
-One job per module: ``base`` (the ``Plan`` result and the MPC shell), ``lqr``, ``ilqg``
+One job per module: ``base`` (the ``Plan`` result and the MPC shell, with its offset-free
+input-disturbance estimate), ``lqr`` (with optional integral action), ``ilqg``
 (its box QP's symbolic linear algebra in ``boxqp``), ``mppi`` (the controller and its batch
 shell; its pure sampling and update maths in ``path_integral``). The protocol's expert
 settings are in :mod:`octoolbox.experts`, the MPPI evaluation driver in

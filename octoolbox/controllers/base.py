@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 import time
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
@@ -287,7 +288,10 @@ class MPC(RecedingHorizon):
                 f"MPPI have) to predict the next state; got {type(planner).__name__} "
                 f"with model={self._model!r}"
             )
-        gain = float(disturbance_gain)
+        try:
+            gain = float(disturbance_gain)
+        except (TypeError, ValueError):
+            gain = math.nan
         if not 0.0 < gain <= 1.0:
             raise ValueError(f"disturbance_gain must be in (0, 1]; got {disturbance_gain!r}")
         self.offset_free = offset_free

@@ -202,9 +202,12 @@ def _integral_matrix(C: Any, nx: int, dt: float | None) -> np.ndarray:
     if dt is None:
         raise ValueError(
             "integral_action needs a sampled design: give dt (the integrator sums "
-            "C (x - x_eq) once per step of dt)"
+            "C (x - x_eq) once per step of dt); got dt=None"
         )
-    C = np.atleast_2d(np.asarray(C, dtype=float))
+    try:
+        C = np.atleast_2d(np.asarray(C, dtype=float))
+    except (TypeError, ValueError):
+        raise ValueError(f"integral_action must be a numeric (ni, {nx}) array; got {C!r}") from None
     if C.ndim != 2 or C.shape[1] != nx or C.shape[0] < 1 or not np.all(np.isfinite(C)):
         raise ValueError(
             f"integral_action must be a finite (ni, {nx}) array (ni >= 1 rows of C in "
