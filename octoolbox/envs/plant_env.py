@@ -170,6 +170,16 @@ def make_env(**kwargs: Any) -> gym.Env:
     ``render_mode="human"`` into ``"rgb_array"`` behind a ``HumanRendering`` wrapper, so the
     environment refuses it by name; ``"rgb_array_list"`` is wrapped in
     ``gymnasium.wrappers.RenderCollection``, as ``gym.make`` does.
+
+    Parameters
+    ----------
+    **kwargs
+        The arguments of :class:`PlantEnv`.
+
+    Returns
+    -------
+    gymnasium.Env
+        The :class:`PlantEnv`, or its ``RenderCollection`` for ``"rgb_array_list"``.
     """
     if kwargs.get("render_mode") == "rgb_array_list":
         from gymnasium.wrappers import RenderCollection
