@@ -16,16 +16,28 @@ replace a Table 1 cell and are laid out in a table of their own
 (:func:`policy_key`):
 they never replace Table 1's PI-Net cell either, and :func:`test_time_markdown` lays them
 beside it.
+
+Table 1's cells are marked (:data:`MARKS`, :func:`coverage_marks`) where the run's training
+data cover the cell's perturbation, read from its ``config.json``. Beside the Table 1 runs
+(in ``seeds/``, ``same-options/``, ``ablation/`` and ``variants/`` of the folder that holds
+their folder: :func:`related_runs`) the report finds, by their ``config.json``: the extra
+training seeds of a Table 1 run (mean and range in Table 1's cells, :func:`seed_groups`), the
+reactive policies trained with an MPC-type recipe's options (:func:`same_options_markdown`)
+and the runs whose training data do not cover a marked cell's perturbation
+(:func:`counterparts_markdown`). Success rates are fractions in memory
+(:func:`octoolbox.evaluation.read_evaluation` reads either file format) and percent in print.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 from typing import Any
 
 from learn.paper import PERTURBATIONS, POLICIES, POLICY_TITLES, SWEEPS, TABLE1, TASK_TITLES
 from learn.runfiles import RunFileError, read_json, read_jsonl
+from octoolbox.evaluation import TEST_SEED, read_evaluation
 
 # The paper's Figure 6: figure-of-8 paths from offset initial positions, reactive vs MPC-type.
 OFFSET_FIGURE_POLICIES = ("fnn", "mpc-rnn")
@@ -45,6 +57,10 @@ def load_evaluation(directory: str | os.PathLike) -> dict[str, Any]:
     for key in ("task", "source", "cells"):
         if not isinstance(data, dict) or key not in data:
             raise RunFileError(f"{str(path)!r} is not an evaluation file: missing {key!r}")
+    try:
+        data = read_evaluation(data, repr(str(path)))
+    except ValueError as exc:
+        raise RunFileError(str(exc)) from None
     data["loaded_from"] = str(path.parent)  # where the run (config.json, policy.pt) lives now
     return data
 
@@ -60,16 +76,26 @@ def run_directory(evaluation: dict[str, Any]) -> Path | None:
 EXTENSION_SUFFIX = "+reference"
 
 
-def run_policy_config(evaluation: dict[str, Any]) -> dict[str, Any]:
-    """The ``policy`` section of the trained run's ``config.json``; ``{}`` for an expert or
-    a run whose files are not at hand."""
+def run_config(evaluation: dict[str, Any]) -> dict[str, Any]:
+    """The trained run's ``config.json``; ``{}`` for an expert or a run whose files are not
+    at hand."""
     run = run_directory(evaluation)
     if run is None or not (run / "config.json").exists():
         return {}
-    return read_json(run / "config.json").get("policy", {})
+    config = read_json(run / "config.json")
+    if not isinstance(config, dict):
+        raise RunFileError(f"{str(run / 'config.json')!r} is not a run configuration")
+    return config
+
+
+def run_policy_config(evaluation: dict[str, Any]) -> dict[str, Any]:
+    """The ``policy`` section of the trained run's ``config.json`` (``{}``: see
+    :func:`run_config`)."""
+    return run_config(evaluation).get("policy", {})
 
 
 TEST_TIME_MARK = "@"
+SEED_MARK = "#seed="
 # what `octool evaluate` records in an evaluation's source when a test setting is set for it
 TEST_SETTINGS = ("K", "U", "rollout_dtype", "device")
 
@@ -82,21 +108,26 @@ def policy_key(evaluation: dict[str, Any]) -> str:
     names the ``K`` and ``U`` it ran at, the run's own where unset)."""
     source = evaluation["source"]
     policy = source.get("policy", "expert")
-    if run_policy_config(evaluation).get("reference_preview", 0):
+    config = run_config(evaluation)
+    if config.get("policy", {}).get("reference_preview", 0):
         policy += EXTENSION_SUFFIX
     if any(source.get(key) is not None for key in TEST_SETTINGS):
         K, U = pinet_setting(evaluation)
         policy += f"{TEST_TIME_MARK}K={K},U={U}"
+    if config.get("seed", TEST_SEED) != 0:  # another training seed: never a Table 1 cell
+        policy += f"{SEED_MARK}{config['seed']}"
     return policy
 
 
 def policy_title(key: str) -> str:
     """``POLICY_TITLES`` of a :func:`policy_key` (``"MPC-RNN + reference"``,
     ``"PI-Net (K = 2000, U = 2)"``)."""
+    key, _, seed = key.partition(SEED_MARK)
     key, _, setting = key.partition(TEST_TIME_MARK)
     base = key.removesuffix(EXTENSION_SUFFIX)
     title = POLICY_TITLES[base] + (" + reference" if base != key else "")
-    return title + (f" ({setting.replace('=', ' = ').replace(',', ', ')})" if setting else "")
+    title += f" ({setting.replace('=', ' = ').replace(',', ', ')})" if setting else ""
+    return title + (f" (training seed {seed})" if seed else "")
 
 
 def collect(evaluations: list[dict[str, Any]]) -> tuple[dict, dict]:
@@ -110,15 +141,18 @@ def collect(evaluations: list[dict[str, Any]]) -> tuple[dict, dict]:
     """
     cells: dict[tuple[str, str, str], dict[str, Any]] = {}
     sweeps: dict[tuple[str, str, str], dict[str, Any]] = {}
-    for ev in evaluations:
+    for ev in map(read_evaluation, evaluations):
         policy = policy_key(ev)
         setting = ", ".join(ev["source"][k] for k in ("rollout_dtype", "device")
                             if ev["source"].get(k))
+        config = run_config(ev)
         for cell in ev["cells"]:
             key = (ev["task"], cell["label"], policy)
             if key in cells and cells[key].get("trials", 0) > cell.get("trials", 0):
                 continue
-            cells[key] = {**cell, "setting": setting} if setting else cell
+            cell = {**cell, "setting": setting} if setting else cell
+            marks = coverage_marks(config, ev["task"], cell["label"]) if config else ""
+            cells[key] = {**cell, "marks": marks} if marks else cell
         if "sweep" in ev:
             sw = ev["sweep"]
             sweeps[(ev["task"], sw["name"], policy)] = sw
@@ -156,7 +190,7 @@ def format_ours(cell: dict[str, Any] | None) -> str:
     """``"rate / mean±std"`` of one of our cells, or *not run*."""
     if cell is None:
         return "*not run*"
-    rate = f"{cell['success_rate']:.1f}"
+    rate = f"{100 * cell['success_rate']:.1f}"
     if cell.get("cost_mean") is None:
         return f"{rate} / -"
     mean, std = cell["cost_mean"], cell["cost_std"]
@@ -170,16 +204,21 @@ def format_paper(value: tuple[float, float | None, float | None]) -> str:
     return f"{rate_text} / -" if mean is None else f"{rate_text} / {mean:g}±{std:g}"
 
 
-def table_markdown(cells: dict) -> str:
-    """Table 1 in Markdown: each cell is ours with the paper's value in parentheses."""
+def table_markdown(cells: dict, seeds: dict | None = None) -> str:
+    """Table 1 in Markdown: each cell is ours with its :data:`MARKS` and the paper's value
+    in parentheses; where ``seeds`` (:func:`seed_groups`) has extra training seeds of the
+    cell's run, their mean and range with seed 0's (:func:`format_seeds`)."""
     header = "| task | params | " + " | ".join(POLICY_TITLES[p] for p in POLICIES) + " |"
     lines = [header, "|" + "---|" * (len(POLICIES) + 2)]
     for task, perts in PERTURBATIONS.items():
         for i, pert in enumerate(perts):
             entries = []
             for policy in POLICIES:
-                ours = format_ours(cells.get((task, pert, policy)))
-                entries.append(f"{ours} ({format_paper(TABLE1[(task, pert)][policy])})")
+                cell = cells.get((task, pert, policy))
+                ours = format_ours(cell) + (cell.get("marks", "") if cell else "")
+                entry = f"{ours} ({format_paper(TABLE1[(task, pert)][policy])})"
+                rates = seed_rates(cells, seeds or {}, task, pert, policy)
+                entries.append(entry + (f"; {format_seeds(rates)}" if len(rates) > 1 else ""))
             title = TASK_TITLES[task] if i == 0 else ""
             lines.append(f"| {title} | {pert} | " + " | ".join(entries) + " |")
     return "\n".join(lines)
@@ -206,6 +245,349 @@ def extension_markdown(cells: dict) -> str | None:
     return "\n".join(lines)
 
 
+# ============================================================================ training data
+# The training-distribution options of config.json, with the value an older config.json
+# that lacks the key ran with (the default of the field added later).
+TRAINING_OPTIONS = {
+    ("dagger", "collect_noise_std"): 0.0,
+    ("dagger", "collect_x0_offset"): 0.0,
+    ("dagger", "collect_x0_axes"): "xyz",
+    ("expert", "reference_timing"): "clock",
+    ("policy", "control_scaling"): "diagonal",
+}
+OFFSET_AXES_OF = {"xyz": (0, 1, 2), "xy": (0, 1), "z": (2,)}  # octoolbox.perturbations'
+MPC_TYPE = ("pinet", "mpc-rnn", "mpc-fnn")
+REACTIVE = ("rnn", "fnn")
+
+MARK_INSIDE, MARK_PARTIAL, MARK_NOISE = "†", "‡", "§"
+MARKS = {
+    MARK_INSIDE: "the run's training episodes start offset in a ball (disc, segment) that "
+                 "contains the test's offset sphere (`dagger.collect_x0_offset` at least its "
+                 "radius, along all its axes): the test starts lie in the training data",
+    MARK_PARTIAL: "the run's training episodes start offset along some of the test "
+                  "offsets' directions or by less than their radius: the training data "
+                  "cover part of the test starts",
+    MARK_NOISE: "the run's training data were collected under control noise "
+                "(`dagger.collect_noise_std` > 0) and the cell perturbs the controls with "
+                "noise: the test noise overlaps the training noise",
+}
+
+
+def training_options(config: dict[str, Any]) -> dict[str, Any]:
+    """``{"dagger.collect_noise_std": ..., ...}``: the run's :data:`TRAINING_OPTIONS`."""
+    return {f"{section}.{key}": config.get(section, {}).get(key, default)
+            for (section, key), default in TRAINING_OPTIONS.items()}
+
+
+@functools.lru_cache(maxsize=64)
+def _perturbation(task: str, label: str) -> Any:
+    from learn.names import PLANT_OF_TASK
+    from octoolbox.perturbations import parse_perturbations
+    from octoolbox.tasks import make_task
+
+    if task not in PLANT_OF_TASK:
+        return None
+    return parse_perturbations(label, make_task(PLANT_OF_TASK[task], task))[0]
+
+
+def coverage_marks(config: dict[str, Any], task: str, label: str) -> str:
+    """The :data:`MARKS` of the cell ``label`` of a run with ``config`` (its
+    ``config.json``) on ``task``: its training data against the cell's perturbation."""
+    pert = _perturbation(task, label)
+    if pert is None:
+        return ""
+    opts = training_options(config)
+    marks = ""
+    offset, axes = float(opts["dagger.collect_x0_offset"]), opts["dagger.collect_x0_axes"]
+    if pert.x0_offset > 0 and offset > 0:
+        trained = set(OFFSET_AXES_OF.get(axes, (0, 1, 2)))
+        if trained >= set(pert.x0_axes) and offset >= pert.x0_offset:
+            marks += MARK_INSIDE
+        elif trained & set(pert.x0_axes):
+            marks += MARK_PARTIAL
+    noise = opts["dagger.collect_noise_std"]
+    if any(float(v) > 0 for v in _as_list(pert.noise_std)) and any(
+            float(v) > 0 for v in _as_list(noise)):
+        marks += MARK_NOISE
+    return marks
+
+
+def _as_list(value: Any) -> list:
+    return list(value) if isinstance(value, (list, tuple)) else [value]
+
+
+def marks_legend(cells: dict) -> str | None:
+    """The footnote of the marks Table 1's cells carry (None: none carries one)."""
+    used = {m for (_, _, p), c in cells.items() if p in POLICIES for m in c.get("marks", "")}
+    if not used:
+        return None
+    return "\n".join(f"{m} {text}." for m, text in MARKS.items() if m in used)
+
+
+def config_differences(config: dict[str, Any], reference: dict[str, Any],
+                       ignore: tuple[str, ...] = ("seed", "device")) -> list[str]:
+    """``"section.key=value"`` for every key of ``config`` whose value differs from
+    ``reference``'s: the :data:`TRAINING_OPTIONS` (with their defaults where a file lacks
+    them), and the other keys both files have (a key only one has is a field added later,
+    with the default the older file ran with)."""
+    ours, theirs = _flat(config), _flat(reference)
+    ours.update(training_options(config))
+    theirs.update(training_options(reference))
+    return [f"{k}={_short(ours[k])}" for k in sorted(ours)
+            if k in theirs and k.split(".")[0] not in ignore and ours[k] != theirs[k]]
+
+
+def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in config.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _short(value: Any) -> str:
+    return ",".join(map(str, value)) if isinstance(value, list) else str(value)
+
+
+# ============================================================================ related runs
+RELATED_FOLDERS = ("seeds", "same-options", "ablation", "variants")
+EXPECTED_SEEDS = (0, 1, 2)  # the training seeds Table 1's mean and range are over
+
+
+def related_runs(evaluations: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The trained runs (a folder with ``config.json`` and ``evaluation.json``) in
+    :data:`RELATED_FOLDERS` of the folder above each given run's folder (``docs/reproduction``
+    for ``docs/reproduction/runs/circle-fnn``), less the given runs; each loaded
+    (:func:`load_evaluation`) with ``"config"`` (its ``config.json``) and ``"folder"`` (the
+    related folder's name), sorted by path."""
+    given, roots = set(), {}
+    for ev in evaluations:
+        run = run_directory(ev)
+        if run is not None:
+            given.add(run.resolve())
+            roots.setdefault(run.resolve().parent.parent, run.parent.parent)  # as named
+    found = []
+    for root in (roots[r] for r in sorted(roots)):
+        for folder in RELATED_FOLDERS:
+            for run in sorted((root / folder).glob("*/config.json")):
+                run = run.parent
+                if run.resolve() in given or not (run / "evaluation.json").exists():
+                    continue
+                ev = load_evaluation(run)
+                found.append({**ev, "config": read_json(run / "config.json"),
+                              "folder": folder})
+    return found
+
+
+def seed_groups(evaluations: list[dict[str, Any]], related: list[dict[str, Any]]) -> dict:
+    """``{(task, policy): {seed: evaluation}}``: the Table 1 run of each ``(task, policy)``
+    as seed 0 (its ``config.json``'s seed must be 0) with the runs in ``seeds/`` of the same
+    task and policy (``config.json``'s ``task``, ``policy.name`` and ``seed``).
+
+    Raises :class:`RunFileError` naming the file for a run in ``seeds/`` without a Table 1
+    run of its task and policy, with seed 0, a seed another run has, or an evaluation that
+    is not of Table 1's test trials (``--seed 0``).
+    """
+    table1 = {}
+    for ev in evaluations:
+        if policy_key(ev) in POLICIES and run_config(ev):
+            table1[(ev["task"], policy_key(ev))] = ev
+    groups: dict[tuple[str, str], dict[int, dict[str, Any]]] = {}
+    for ev in related:
+        if ev["folder"] != "seeds":
+            continue
+        config, where = ev["config"], f"{ev['loaded_from']}/config.json"
+        key = (config.get("task"), config.get("policy", {}).get("name"))
+        seed = config.get("seed")
+        if key not in table1:
+            raise RunFileError(f"{where!r}: no Table 1 run of task {key[0]!r} and policy "
+                               f"{key[1]!r} among the report's sources to be a seed of")
+        if not isinstance(seed, int) or seed == 0:
+            raise RunFileError(f"{where!r}: a training seed run needs \"seed\" other than 0 "
+                               f"(Table 1's run is seed 0); got {seed!r}")
+        if ev.get("seed", TEST_SEED) != TEST_SEED:
+            raise RunFileError(f"{ev['loaded_from']!r}/evaluation.json is at --seed "
+                               f"{ev.get('seed')}; Table 1's test trials are --seed {TEST_SEED}")
+        group = groups.setdefault(key, {0: table1[key]})
+        if seed in group:
+            raise RunFileError(f"{where!r}: training seed {seed} of {key[0]} {key[1]} twice")
+        group[seed] = ev
+    return {k: dict(sorted(v.items())) for k, v in sorted(groups.items())}
+
+
+def seed_rates(cells: dict, seeds: dict, task: str, label: str, policy: str) -> dict:
+    """``{seed: success rate (fraction)}`` of one Table 1 cell over the training seeds of
+    ``seeds`` (:func:`seed_groups`) that evaluated it; seed 0's is Table 1's cell."""
+    group = seeds.get((task, policy))
+    if not group or (task, label, policy) not in cells:
+        return {}
+    rates = {0: cells[(task, label, policy)]["success_rate"]}
+    for seed, ev in group.items():
+        cell = next((c for c in ev["cells"] if c["label"] == label), None)
+        if seed and cell is not None:
+            rates[seed] = cell["success_rate"]
+    return rates
+
+
+def format_seeds(rates: dict) -> str:
+    """``"seeds 0-2: 99.5 [98.4-100.0]"``: mean and range [%] over the training seeds
+    (named one by one, with "of 3" where fewer than :data:`EXPECTED_SEEDS` exist)."""
+    values = [100 * r for r in rates.values()]
+    names = sorted(rates)
+    named = (f"{names[0]}-{names[-1]}" if names == list(range(names[0], names[-1] + 1))
+             and len(names) > 2 else ",".join(map(str, names)))
+    partial = "" if set(EXPECTED_SEEDS) <= set(names) else f" (of {len(EXPECTED_SEEDS)})"
+    return (f"seeds {named}{partial}: {sum(values) / len(values):.1f} "
+            f"[{min(values):.1f}-{max(values):.1f}]")
+
+
+def seeds_line(seeds: dict) -> str | None:
+    """Which training seeds each run has (None: no run has extra seeds)."""
+    if not seeds:
+        return None
+    parts = []
+    for (task, policy), group in seeds.items():
+        missing = [s for s in EXPECTED_SEEDS if s not in group]
+        note = f" (partial: no seed {', '.join(map(str, missing))})" if missing else ""
+        parts.append(f"{TASK_TITLES.get(task, task)} {POLICY_TITLES.get(policy, policy)} "
+                     f"{', '.join(map(str, group))}{note}")
+    return ("Training seeds (Table 1's cell is seed 0; the mean and range [min-max] of the "
+            "success rate [%] over the seeds follow it): " + "; ".join(parts) + ".")
+
+
+def seed_differences(seeds: dict) -> list[str]:
+    """One line per extra seed whose ``config.json`` differs from seed 0's in more than the
+    seed (:func:`config_differences`)."""
+    lines = []
+    for (task, policy), group in seeds.items():
+        reference = run_config(group[0])
+        for seed, ev in group.items():
+            if seed and (diff := config_differences(ev["config"], reference)):
+                lines.append(f"{TASK_TITLES.get(task, task)} {POLICY_TITLES.get(policy, policy)}"
+                             f" seed {seed} differs from seed 0 in: " + ", ".join(diff))
+    return lines
+
+
+def at_or_above_markdown(cells: dict, seeds: dict) -> str:
+    """Per policy, the rows where our success rate is at or above the paper's: seed 0's
+    (Table 1) and the training-seed mean's (seed 0's where a run has no extra seeds); and
+    the best MPC-type policy against the paper's best MPC-type policy."""
+    rows = [(task, pert) for task, perts in PERTURBATIONS.items() for pert in perts]
+
+    def ours(task: str, pert: str, policy: str, mean: bool) -> float | None:
+        rates = seed_rates(cells, seeds, task, pert, policy) if mean else {}
+        if rates:
+            return 100 * sum(rates.values()) / len(rates)
+        cell = cells.get((task, pert, policy))
+        return None if cell is None else 100 * cell["success_rate"]
+
+    def count(policies: tuple[str, ...], mean: bool) -> str:
+        hits = run = 0
+        for task, pert in rows:
+            values = [ours(task, pert, p, mean) for p in policies]
+            if any(v is None for v in values):
+                continue
+            run += 1
+            paper = max(TABLE1[(task, pert)][p][0] for p in policies)
+            hits += max(values) >= paper - 1e-9
+        return f"{hits} of {run}"
+
+    lines = ["| policy | rows at or above the paper (seed 0) | (training-seed mean) | "
+             "rows with extra seeds |", "|---|---|---|---|"]
+    groups = [((p,), POLICY_TITLES[p]) for p in POLICIES if p != "expert"]
+    groups.append((MPC_TYPE, "best MPC-type (against the paper's best MPC-type)"))
+    for policies, title in groups:
+        extra = sum(len(seed_rates(cells, seeds, t, r, p)) > 1
+                    for t, r in rows for p in policies)
+        lines.append(f"| {title} | {count(policies, False)} | {count(policies, True)} | "
+                     f"{extra} |")
+    return "\n".join(lines)
+
+
+def same_options_markdown(cells: dict, related: list[dict[str, Any]],
+                          evaluations: list[dict[str, Any]]) -> str | None:
+    """The reactive policies trained with an MPC-type recipe's options (the runs in
+    ``same-options/``, by their ``config.json``) beside the Table 1 policies, one row per
+    task and perturbation; a line per run names its training options and the Table 1
+    MPC-type runs that share them. None without such runs."""
+    runs = {}
+    for ev in related:
+        policy = ev["config"].get("policy", {}).get("name")
+        if ev["folder"] == "same-options":
+            if policy not in REACTIVE:
+                raise RunFileError(f"{ev['loaded_from']!r}/config.json: same-options/ holds "
+                                   f"reactive policies ({', '.join(REACTIVE)}); got {policy!r}")
+            runs[(ev["task"], policy)] = ev
+    if not runs:
+        return None
+    same = {(task, cell["label"], policy): cell for (task, policy), ev in runs.items()
+            for cell in ev["cells"]}
+    table1 = {(ev["task"], policy_key(ev)): run_config(ev) for ev in evaluations
+              if policy_key(ev) in MPC_TYPE and run_config(ev)}
+    columns = [(p, f"{POLICY_TITLES[p]} (MPC-type options)") for p in REACTIVE] + [
+        (p, POLICY_TITLES[p]) for p in REACTIVE + MPC_TYPE]
+    lines = ["| task | params | " + " | ".join(t for _, t in columns) + " |",
+             "|" + "---|" * (len(columns) + 2)]
+    for task, perts in PERTURBATIONS.items():
+        if not any(t == task for t, _ in runs):
+            continue
+        for i, pert in enumerate(perts):
+            entries = [format_ours(same.get((task, pert, p))) for p in REACTIVE]
+            entries += [format_ours(cells.get((task, pert, p))) for p in REACTIVE + MPC_TYPE]
+            title = TASK_TITLES[task] if i == 0 else ""
+            lines.append(f"| {title} | {pert} | " + " | ".join(entries) + " |")
+    notes = []
+    for (task, policy), ev in sorted(runs.items()):
+        opts = training_options(ev["config"])
+        shared = [POLICY_TITLES[p] for p in MPC_TYPE
+                  if (task, p) in table1 and training_options(table1[(task, p)]) == opts]
+        notes.append(f"- {TASK_TITLES.get(task, task)} {POLICY_TITLES[policy]} "
+                     f"(`{ev['loaded_from']}`): "
+                     + ", ".join(f"{k.split('.')[1]} {_short(v)}" for k, v in opts.items())
+                     + (f"; the training options of {', '.join(shared)}" if shared else
+                        "; the training options of no Table 1 MPC-type run"))
+    return "\n".join(lines) + "\n\n" + "\n".join(notes)
+
+
+def counterparts_markdown(cells: dict, related: list[dict[str, Any]],
+                          evaluations: list[dict[str, Any]]) -> str | None:
+    """For each marked Table 1 cell, the committed runs of the same task and policy (seed 0,
+    the state alone) whose training data do not cover its perturbation, in ``ablation/`` and
+    ``variants/``: their cell and how their ``config.json`` differs from the Table 1 run's.
+    None without such runs."""
+    table1 = {(ev["task"], policy_key(ev)): run_config(ev) for ev in evaluations
+              if policy_key(ev) in POLICIES and run_config(ev)}
+    rows = []
+    for task, perts in PERTURBATIONS.items():
+        for pert in perts:
+            for policy in POLICIES:
+                cell = cells.get((task, pert, policy))
+                if not cell or not cell.get("marks"):
+                    continue
+                for ev in related:
+                    config = ev["config"]
+                    if (ev["folder"] not in ("ablation", "variants") or ev["task"] != task
+                            or config.get("policy", {}).get("name") != policy
+                            or config.get("seed", 0) != 0
+                            or config.get("policy", {}).get("reference_preview", 0)
+                            or coverage_marks(config, task, pert)):
+                        continue
+                    other = next((c for c in ev["cells"] if c["label"] == pert), None)
+                    if other is None:
+                        continue
+                    diff = config_differences(config, table1[(task, policy)])
+                    rows.append(f"| {TASK_TITLES[task]} | {pert} | {POLICY_TITLES[policy]} | "
+                                f"{format_ours(cell)}{cell['marks']} | {format_ours(other)} | "
+                                f"`{ev['loaded_from']}` | {', '.join(diff) or '-'} |")
+    if not rows:
+        return None
+    return "\n".join(["| task | params | policy | Table 1 | uncovered run | run | "
+                      "its config.json differs from Table 1's run in |",
+                      "|---|---|---|---|---|---|---|"] + rows)
+
+
 def plot_sweep(task: str, name: str, sweeps: dict, path: str | os.PathLike) -> Path:
     """Success rate against ``name``: ours (solid, where evaluated) and the paper's (dashed)."""
     import matplotlib
@@ -221,7 +603,7 @@ def plot_sweep(task: str, name: str, sweeps: dict, path: str | os.PathLike) -> P
             ax.plot(paper["values"], paper[policy], "--", color=color, alpha=0.6)
         ours = sweeps.get((task, name, policy))
         if ours is not None:
-            rates = [c["success_rate"] for c in ours["cells"]]
+            rates = [100 * c["success_rate"] for c in ours["cells"]]
             ax.plot(ours["values"], rates, "-o", color=color, ms=3, label=POLICY_TITLES[policy])
         elif policy in paper:
             ax.plot([], [], "--", color=color, label=f"{POLICY_TITLES[policy]} (paper only)")
@@ -344,18 +726,43 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
     """Write ``OUT/report.md`` and the sweep figures; returns the report path."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    evaluations = [read_evaluation(ev) for ev in evaluations]
     cells, sweeps = collect(evaluations)
+    related = related_runs(evaluations)
+    seeds = seed_groups(evaluations, related)
     parts = [
         "# Reproduction of Table 1",
         "",
         "Each cell: our success rate [%] / cost mean±std over successful trials, with the "
         "paper's value in parentheses. *not run* marks cells we have not evaluated.",
         "",
-        table_markdown(cells),
+        table_markdown(cells, seeds),
         "",
     ]
+    if legend := marks_legend(cells):
+        parts += [legend, ""]
+    if line := seeds_line(seeds):
+        parts += [line, ""] + [f"- {d}" for d in seed_differences(seeds)]
+        parts += [""] if seed_differences(seeds) else []
     if line := pinet_settings_line(evaluations):
         parts += [line, ""]
+    if seeds:
+        parts += ["## Rows at or above the paper", "",
+                  "Rows of Table 1 where our success rate is at or above the paper's, of the "
+                  "rows evaluated: seed 0 (Table 1's cells) and the mean over the training "
+                  "seeds (seed 0's cell where a run has no extra seeds).", "",
+                  at_or_above_markdown(cells, seeds), ""]
+    if same := same_options_markdown(cells, related, evaluations):
+        parts += ["## The same training distribution", "",
+                  "Reactive policies trained with an MPC-type recipe's options (runs in "
+                  "`same-options/`) beside Table 1's; each cell: success rate [%] / cost "
+                  "mean±std over the successful trials.", "", same, ""]
+    if counterparts := counterparts_markdown(cells, related, evaluations):
+        parts += ["## Marked cells beside runs whose training data do not cover them", "",
+                  "For each marked cell of Table 1, the committed runs of the same task and "
+                  "policy (in `ablation/` and `variants/`) whose training data do not cover "
+                  "its perturbation; they differ from the Table 1 run in more than that "
+                  "(the last column).", "", counterparts, ""]
     if test_time := test_time_markdown(cells):
         parts += ["## PI-Net at test-time settings of its own", "",
                   "Each cell: success rate [%] / cost mean±std over the successful trials; "
@@ -383,6 +790,12 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
                       for ev in evaluations})
     parts += ["## Wall times", "", wall_times_markdown(evaluations), ""]
     parts += ["## Sources", ""] + [f"- {t} / {p}: {d or 'expert'}" for t, p, d in sources]
+    used = [ev for ev in related if f"`{ev['loaded_from']}`" in "\n".join(parts)
+            or ev["folder"] == "seeds"]
+    if used:
+        parts += ["", "Found beside them (by their `config.json`) and laid out above:", ""] + [
+            f"- {ev['task']} / {ev['config'].get('policy', {}).get('name')} "
+            f"(training seed {ev['config'].get('seed')}): {ev['loaded_from']}" for ev in used]
     path = out / "report.md"
     path.write_text("\n".join(parts) + "\n")
     return path

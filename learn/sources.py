@@ -320,10 +320,12 @@ def _build_source(spec: SourceSpec, stamp: Any) -> tuple[Task, Callable[[int], A
 
 
 def source_header(spec: SourceSpec, trials: int, seed: int) -> dict[str, Any]:
-    """The header of the source's ``evaluation.json`` (plant, task, source, trials, seed)."""
+    """The header of the source's ``evaluation.json`` (format, plant, task, source, trials,
+    seed: :func:`octoolbox.evaluation.evaluation_header`)."""
+    from octoolbox.evaluation import evaluation_header
+
     task, _, source = spec.build()
-    return {"plant": task.plant.name, "task": task.name, "source": source,
-            "trials": trials, "seed": seed}
+    return evaluation_header(task.plant.name, task.name, source, trials, seed)
 
 
 def cell_piece(spec: SourceSpec, perturbation: Perturbation, trials: int, seed: int, *,

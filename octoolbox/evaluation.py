@@ -6,6 +6,13 @@ offset, so the same call gives the same numbers. Trials run as one batch:
 a batch controller is stepped once per time step for all trials; otherwise
 one controller per trial is built by a factory. :func:`evaluate_mppi` runs the MPPI
 expert's trials as one batch of experts (it imports torch; the rest of the module does not).
+
+The splits (``docs/protocol.md``): Table 1's test trials are those of evaluation seed
+:data:`TEST_SEED`; the evaluation seeds :data:`VALIDATION_SEEDS` (and DAgger's validation
+episodes, ``learn.dagger.validation_seed``) are the validation split, whose trials share no
+trial seed and no initial-state stream with the test trials (``tests/test_evaluation.py``
+enumerates them). ``evaluation.json`` files (:data:`EVALUATION_FORMAT`) hold success rates
+as fractions; :func:`read_evaluation` also reads the older files, which held them in percent.
 """
 
 from __future__ import annotations
@@ -17,9 +24,21 @@ from typing import Any
 import numpy as np
 
 from octoolbox.errors import check_int
+from octoolbox.metrics import is_success
 from octoolbox.perturbations import Perturbation
 from octoolbox.simulation import TrajectoryBatch, simulate_batch
 from octoolbox.tasks import Task
+
+# Table 1's test trials: `octool evaluate --seed 0` (128 trials a cell).
+TEST_SEED = 0
+# The validation split: `octool evaluate --seed N` for N in this range (128 trials a seed).
+# Recipe decisions cite these (and DAgger's validation episodes), never TEST_SEED's.
+VALIDATION_SEEDS = range(1, 100)
+
+# evaluation.json's layout: 2 = success rates as fractions, the plant's canonical name;
+# files without a "format" key (1) hold them in percent and may name the plant "quadcopter".
+EVALUATION_FORMAT = 2
+CANONICAL_PLANTS = {"quad": "quad", "quadcopter": "quad", "cartpole": "cartpole"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,8 +48,9 @@ class CellResult:
     ``success_rate`` is the fraction of successful trials in [0, 1] (:attr:`success_percent`
     for printing); ``cost_mean``/``cost_std`` are over the successful trials only (NaN when
     none succeeded); ``costs`` per trial (``inf`` for a diverged one). The JSON form
-    (:meth:`as_dict`, the committed ``evaluation.json`` files) keeps ``success_rate`` in
-    percent, as it always had; :meth:`from_dict` converts back.
+    (:meth:`as_dict`, ``evaluation.json`` of :data:`EVALUATION_FORMAT` 2) keeps the fraction
+    too; :meth:`from_dict` reads it back (from ``successes / trials``, so a file of the older
+    format, in percent, reads back the same).
     """
 
     label: str
@@ -47,9 +67,8 @@ class CellResult:
         return 100.0 * self.success_rate
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain types (JSON): non-finite numbers as None, ``success_rate`` in percent."""
+        """Plain types (JSON): non-finite numbers as None, ``success_rate`` a fraction."""
         d = dataclasses.asdict(self)
-        d["success_rate"] = self.success_percent
         d["costs"] = [c if np.isfinite(c) else None for c in self.costs]
         for k in ("cost_mean", "cost_std"):
             d[k] = None if not np.isfinite(d[k]) else d[k]
@@ -60,7 +79,7 @@ class CellResult:
         """The inverse of :meth:`as_dict` (None: ``inf`` for a cost, NaN for a statistic).
 
         The fraction is ``successes / trials`` (exactly what :func:`summarize` computes, so a
-        cell read back writes the same percent again).
+        cell read back writes the same fraction again, whichever format it was read from).
         """
         trials, successes = int(d["trials"]), int(d["successes"])
         return cls(
@@ -124,9 +143,10 @@ def position_offsets(
 
 
 def summarize(label: str, costs: Any, threshold: float) -> CellResult:
-    """Success rate and mean/std cost over successes of per-trial ``costs``."""
-    costs = np.asarray(costs, float)
-    ok = np.isfinite(costs) & (costs <= threshold)
+    """Success rate and mean/std cost over successes of per-trial ``costs``; a trial
+    succeeds by :func:`octoolbox.metrics.is_success`, the protocol's one rule."""
+    costs = np.asarray(costs, float).reshape(-1)
+    ok = is_success(costs, threshold)
     good = costs[ok]
     return CellResult(
         label=label,
@@ -288,9 +308,68 @@ def evaluate_mppi(
         "cost_mean": cell.cost_mean,
         "cost_std": cell.cost_std,
         "costs": costs,
-        "success": np.array([task.success(c) for c in costs], bool),
+        "success": is_success(costs, task.failure_threshold),
         "failures": int(mppi.failures),
         "seconds": seconds,
         "batch": batch,
         "cell": cell,
     }
+
+
+# ============================================================================ evaluation.json
+def canonical_plant(name: str) -> str:
+    """The plant's name as ``config.json`` and ``evaluation.json`` write it (``"quad"`` for
+    ``"quadcopter"``); a name it does not know is returned unchanged."""
+    return CANONICAL_PLANTS.get(name, name)
+
+
+def evaluation_header(plant: str, task: str, source: dict[str, Any], trials: int,
+                      seed: int) -> dict[str, Any]:
+    """The header of an ``evaluation.json``: ``format`` (:data:`EVALUATION_FORMAT`) first,
+    the canonical plant name, the task, the source, trials and the evaluation seed."""
+    return {"format": EVALUATION_FORMAT, "plant": canonical_plant(plant), "task": task,
+            "source": source, "trials": trials, "seed": seed}
+
+
+def _read_cell(cell: Any, fmt: int, where: str) -> dict[str, Any]:
+    if not isinstance(cell, dict) or "success_rate" not in cell:
+        raise ValueError(f"{where}: a cell without 'success_rate'")
+    rate = float(cell["success_rate"])
+    if "successes" in cell and "trials" in cell:
+        fraction = int(cell["successes"]) / int(cell["trials"])
+        stored = rate / 100.0 if fmt == 1 else rate
+        if abs(stored - fraction) > 1e-9:
+            unit = "percent (no 'format' key)" if fmt == 1 else "a fraction"
+            raise ValueError(f"{where}: cell {cell.get('label')!r} has success_rate {rate} in "
+                             f"{unit}, but {cell['successes']} of {cell['trials']} trials")
+    else:
+        fraction = rate / 100.0 if fmt == 1 else rate
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"{where}: cell {cell.get('label')!r} has success_rate {rate}, "
+                         "outside [0, 1] as a fraction")
+    return {**cell, "success_rate": fraction}
+
+
+def read_evaluation(data: dict[str, Any], where: str = "evaluation.json") -> dict[str, Any]:
+    """An ``evaluation.json``'s content in the current format, whichever it was written in.
+
+    Format 1 (no ``"format"`` key, the files committed before format 2) holds success rates
+    in percent; format 2 as fractions. The result holds fractions (``successes / trials``
+    where the cell has both, so exactly what :func:`summarize` computed), ``"format": 2`` and
+    the canonical plant name (``"quad"``; format 1 wrote ``"quadcopter"``). ``where`` names
+    the file in the errors (a ``ValueError``: an unknown format, a cell whose rate disagrees
+    with its counts).
+    """
+    fmt = data.get("format", 1)
+    if fmt not in (1, EVALUATION_FORMAT):
+        raise ValueError(f"{where}: unknown evaluation format {fmt!r}; this version reads "
+                         f"1 (no 'format' key, percent) and {EVALUATION_FORMAT} (fractions)")
+    out = {**data, "format": EVALUATION_FORMAT}
+    if "plant" in data:
+        out["plant"] = canonical_plant(data["plant"])
+    if "cells" in data:
+        out["cells"] = [_read_cell(c, fmt, where) for c in data["cells"]]
+    if isinstance(data.get("sweep"), dict):
+        sweep = data["sweep"]
+        out["sweep"] = {**sweep, "cells": [_read_cell(c, fmt, where) for c in sweep["cells"]]}
+    return out

@@ -64,6 +64,15 @@ def swingup_step_cost(states, k, steps: int) -> np.ndarray:
     return np.where(scored, np.hypot(X[:, 0], wrap_angle(X[:, 1])), 0.0)
 
 
-def is_success(cost: float, threshold: float = FAILURE_THRESHOLD) -> bool:
-    """``True`` when the episode cost is finite and at most ``threshold``."""
-    return bool(np.isfinite(cost) and cost <= threshold)
+def is_success(cost, threshold: float = FAILURE_THRESHOLD):
+    """The protocol's one success rule: the episode cost is finite and at most ``threshold``
+    (a cost exactly at the threshold succeeds; NaN and ``inf`` fail).
+
+    ``cost`` a number gives a ``bool``; an array of costs gives a bool array, one per
+    episode (:func:`octoolbox.evaluation.summarize` counts the successes of a cell with it,
+    and :meth:`octoolbox.tasks.Task.success` is this rule at the task's threshold).
+    """
+    costs = np.asarray(cost, float)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(costs) & (costs <= threshold)
+    return bool(ok) if ok.ndim == 0 else ok

@@ -36,8 +36,10 @@ def test_table_marks_missing_cells_not_run():
     text = table_markdown(cells)
     assert "96.9 / 2.4±1.1 (99 / 1±2)" in text
     assert text.count("*not run*") == 14 * 6 - 1
+    # in memory a fraction (collect reads the percent of the file above, which has no format)
+    assert cells[("swingup", "baseline", "mpc-fnn")]["success_rate"] == 0.96875
     assert format_ours({"success_rate": 0.0, "cost_mean": None, "cost_std": None}) == "0.0 / -"
-    assert format_ours({"success_rate": 100.0, "cost_mean": 32.6, "cost_std": 10.9}) == \
+    assert format_ours({"success_rate": 1.0, "cost_mean": 32.6, "cost_std": 10.9}) == \
         "100.0 / 33±11"
 
 
@@ -133,7 +135,7 @@ def test_runs_that_read_the_reference_get_their_own_table(tmp_path):
 
     state_only, with_reference = evaluation("a", 25.0, 0), evaluation("b", 100.0, 1)
     cells, _ = collect([state_only, with_reference])  # the extension comes last
-    assert cells[("circle", "x0+0.5", "mpc-rnn")]["success_rate"] == 25.0
+    assert cells[("circle", "x0+0.5", "mpc-rnn")]["success_rate"] == 0.25  # a fraction
     assert "25.0 / 7.0±2.0 (96 / 23±11)" in table_markdown(cells)
     extension = extension_markdown(cells)
     assert "| x0+0.5 | 100.0 / 7.0±2.0 (state only: 25.0 / 7.0±2.0) |" in extension
@@ -159,8 +161,9 @@ def test_pinet_at_a_test_setting_gets_its_own_table_and_keeps_table_1(tmp_path):
          "cells": [cell("sigma+0.9", 100.0, 29.0, 32), cell("baseline", 100.0, 9.0, 32)]},
     ]
     cells, _ = collect(evaluations)
-    assert cells[("circle", "sigma+0.9", "pinet")]["success_rate"] == 99.2  # Table 1 kept
-    assert cells[("circle", "sigma+0.9", "pinet@K=2000,U=2")]["success_rate"] == 98.4
+    assert cells[("circle", "sigma+0.9", "pinet")]["success_rate"] == pytest.approx(0.992)
+    paper_setting = cells[("circle", "sigma+0.9", "pinet@K=2000,U=2")]
+    assert paper_setting["success_rate"] == pytest.approx(0.984)  # fractions in memory
     text = test_time_markdown(cells)
     lines = text.splitlines()
     assert lines[0] == ("| task | params | PI-Net (Table 1) | PI-Net (K = 2000, U = 2) | trials | "

@@ -51,7 +51,7 @@ def test_offset_trials_start_half_a_metre_from_the_curve():
     from octoolbox.tasks import make_task
 
     task = make_task("quad", "fig8")
-    offset = parse_perturbations("x0+0.5", task.plant)[0]
+    offset = parse_perturbations("x0+0.5", task)[0]
     X0, t0 = trial_initial_states(task, 8, 0, offset)
     on_curve = task.curve.position(np.asarray(t0))
     np.testing.assert_allclose(np.linalg.norm(X0[:, :3] - on_curve, axis=1), 0.5, atol=1e-9)
