@@ -257,7 +257,7 @@ TRAINING_OPTIONS = {
 }
 OFFSET_AXES_OF = {"xyz": (0, 1, 2), "xy": (0, 1), "z": (2,)}  # octoolbox.perturbations'
 MPC_TYPE = ("pinet", "mpc-rnn", "mpc-fnn")
-REACTIVE = ("rnn", "fnn")
+REACTIVE = ("fnn", "rnn")
 
 MARK_INSIDE, MARK_PARTIAL, MARK_NOISE = "†", "‡", "§"
 MARKS = {

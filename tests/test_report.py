@@ -7,7 +7,7 @@ from click.testing import CliRunner
 
 from cli.main import main
 from learn.paper import SWEEPS, TABLE1
-from learn.report import collect, format_ours, table_markdown
+from learn.report import collect, format_ours, load_evaluation, table_markdown
 
 
 def test_paper_table_transcription_spot_checks():
@@ -176,3 +176,123 @@ def test_pinet_at_a_test_setting_gets_its_own_table_and_keeps_table_1(tmp_path):
     report = write_report(evaluations, tmp_path).read_text()
     assert "## PI-Net at test-time settings of its own" in report
     assert lines[3] in report
+
+
+# ---------------------------------------------------------------- marks, seeds, related runs
+def _run(root, name, task, policy, seed=0, rates=None, **dagger):
+    """A hand-made run folder: config.json (the keys the report reads), an empty policy.pt
+    and an evaluation.json of the old percent format (no "format" key), 128 trials a cell;
+    ``rates`` maps a label to its successes."""
+    run = root / name
+    run.mkdir(parents=True)
+    config = {"plant": "quad" if task != "swingup" else "cartpole", "task": task,
+              "seed": seed, "policy": {"name": policy},
+              "expert": {"reference_timing": dagger.pop("timing", "clock")},
+              "dagger": dagger}
+    (run / "config.json").write_text(json.dumps(config))
+    (run / "policy.pt").write_bytes(b"")
+    cells = [{"label": label, "trials": 128, "successes": k, "success_rate": 100 * k / 128,
+              "cost_mean": 5.0, "cost_std": 1.0} for label, k in (rates or {}).items()]
+    (run / "evaluation.json").write_text(json.dumps(
+        {"plant": "quadcopter", "task": task, "seed": 0, "trials": 128, "cells": cells,
+         "source": {"kind": "policy", "policy": policy, "run_dir": str(run)}}))
+    return run
+
+
+BALL = {"collect_x0_offset": 0.5, "collect_x0_axes": "xyz", "collect_noise_std": 0.5}
+
+
+def test_marks_follow_the_runs_training_data(tmp_path):
+    """Ball of 0.5 m along xyz: the x0+0.5 sphere inside (†); 0.25 m along z: part (‡);
+    collection noise under sigma+0.9 (§); the protocol's collection: no mark."""
+    from learn.report import coverage_marks
+
+    rows = {"x0+0.5": 128, "sigma+0.9": 128, "baseline": 128, "x0z+0.5": 128}
+    runs = [_run(tmp_path / "runs", "a", "circle", "mpc-fnn", rates=rows, **BALL),
+            _run(tmp_path / "runs", "b", "circle", "pinet", rates=rows, collect_x0_offset=0.25,
+                 collect_x0_axes="z"),
+            _run(tmp_path / "runs", "c", "circle", "fnn", rates=rows)]
+    cells, _ = collect([load_evaluation(r) for r in runs])
+    marks = {(label, policy): cells[("circle", label, policy)].get("marks", "")
+             for label in rows for policy in ("mpc-fnn", "pinet", "fnn")}
+    assert marks[("x0+0.5", "mpc-fnn")] == "†" and marks[("sigma+0.9", "mpc-fnn")] == "§"
+    assert marks[("baseline", "mpc-fnn")] == "" and marks[("x0+0.5", "pinet")] == "‡"
+    assert marks[("x0z+0.5", "pinet")] == "‡"  # along z, but 0.25 m of the test's 0.5
+    assert coverage_marks({"dagger": {"collect_x0_offset": 0.5, "collect_x0_axes": "z"}},
+                          "circle", "x0z+0.5") == "†"
+    assert coverage_marks({"dagger": {"collect_x0_offset": 0.5, "collect_x0_axes": "xy"}},
+                          "circle", "x0z+0.5") == ""  # no common axis
+    assert all(m == "" for (label, policy), m in marks.items() if policy == "fnn")
+    text = table_markdown(cells)
+    assert ("| Quad circle | baseline | 100.0 / 5.0±1.0 (100 / 55±16) | *not run* (100 / 9±1) | "
+            "100.0 / 5.0±1.0 (100 / 9±1) | *not run* (100 / 8±1) | 100.0 / 5.0±1.0 (100 / 8±0) |"
+            ) in text
+    assert "100.0 / 5.0±1.0† (100 / 21±12)" in text  # x0+0.5, MPC-FNN
+
+
+def test_training_seeds_give_mean_and_range_and_counts(tmp_path):
+    """Seed 0 (Table 1) 128/128, seed 1 124/128, seed 2 120/128 at circle baseline: mean
+    (100 + 96.875 + 93.75) / 3 = 96.875, range 93.75-100; the paper's FNN is 100 there, so
+    the row counts at or above the paper for seed 0 only."""
+    from learn.report import at_or_above_markdown, related_runs, seed_groups, write_report
+
+    runs = [_run(tmp_path / "runs", "circle-fnn", "circle", "fnn",
+                 rates={"baseline": 128, "sigma+0.9": 128})]
+    _run(tmp_path / "seeds", "circle-fnn-s1", "circle", "fnn", seed=1,
+         rates={"baseline": 124, "sigma+0.9": 128})
+    evaluations = [load_evaluation(r) for r in runs]
+    partial = seed_groups(evaluations, related_runs(evaluations))
+    assert list(partial[("circle", "fnn")]) == [0, 1]
+    cells, _ = collect(evaluations)
+    assert "seeds 0,1 (of 3): 98.4 [96.9-100.0]" in table_markdown(cells, partial)
+    _run(tmp_path / "seeds", "circle-fnn-s2", "circle", "fnn", seed=2,
+         rates={"baseline": 120, "sigma+0.9": 128})
+    seeds = seed_groups(evaluations, related_runs(evaluations))
+    assert "100.0 / 5.0±1.0 (100 / 8±0); seeds 0-2: 96.9 [93.8-100.0]" in \
+        table_markdown(cells, seeds)
+    counts = at_or_above_markdown(cells, seeds)
+    # two rows evaluated: baseline (paper 100) and sigma+0.9 (paper 79.7)
+    assert "| FNN | 2 of 2 | 1 of 2 | 2 |" in counts
+    report = write_report(evaluations, tmp_path / "out").read_text()
+    assert "Quad circle FNN 0, 1, 2." in report and "## Rows at or above the paper" in report
+
+
+def test_seed_runs_that_cannot_be_a_seed_are_refused_by_name(tmp_path):
+    from learn.report import related_runs, seed_groups
+
+    evaluations = [load_evaluation(_run(tmp_path / "runs", "circle-fnn", "circle", "fnn",
+                                        rates={"baseline": 128}))]
+    bad = _run(tmp_path / "seeds", "circle-fnn-s0", "circle", "fnn", seed=0)
+    with pytest.raises(ValueError, match=f"{bad}/config.json.*seed"):
+        seed_groups(evaluations, related_runs(evaluations))
+    (bad / "config.json").write_text(json.dumps({"task": "fig8", "seed": 1,
+                                                 "policy": {"name": "fnn"}}))
+    with pytest.raises(ValueError, match=f"{bad}/config.json.*no Table 1 run of task 'fig8'"):
+        seed_groups(evaluations, related_runs(evaluations))
+
+
+def test_same_options_and_uncovered_runs_are_laid_out_from_their_files(tmp_path):
+    from learn.report import counterparts_markdown, related_runs, same_options_markdown
+
+    path_ball = {**BALL, "timing": "path"}
+    runs = [_run(tmp_path / "runs", "circle-mpc-fnn", "circle", "mpc-fnn",
+                 rates={"x0+0.5": 128}, **path_ball),
+            _run(tmp_path / "runs", "circle-fnn", "circle", "fnn", rates={"x0+0.5": 64},
+                 collect_noise_std=0.5)]
+    _run(tmp_path / "same-options", "circle-fnn", "circle", "fnn", rates={"x0+0.5": 96},
+         **path_ball)
+    _run(tmp_path / "variants", "circle-mpc-fnn-no-offsets", "circle", "mpc-fnn",
+         rates={"x0+0.5": 32}, collect_noise_std=0.5, timing="path")
+    evaluations = [load_evaluation(r) for r in runs]
+    related = related_runs(evaluations)
+    cells, _ = collect(evaluations)
+    same = same_options_markdown(cells, related, evaluations)
+    # FNN, RNN with the options; FNN, RNN, PI-Net, MPC-RNN, MPC-FNN of Table 1
+    assert ("|  | x0+0.5 | 75.0 / 5.0±1.0 | *not run* | 50.0 / 5.0±1.0 | *not run* | "
+            "*not run* | *not run* | 100.0 / 5.0±1.0 |") in same
+    assert "the training options of MPC-FNN" in same
+    pure = counterparts_markdown(cells, related, evaluations)
+    assert ("| Quad circle | x0+0.5 | MPC-FNN | 100.0 / 5.0±1.0† | 25.0 / 5.0±1.0 | "
+            f"`{tmp_path / 'variants' / 'circle-mpc-fnn-no-offsets'}` | "
+            "dagger.collect_x0_offset=0.0 |") in pure
+    assert pure.count("\n") == 2  # one row: the same-options FNN is no counterpart
