@@ -321,7 +321,7 @@ def marks_legend(cells: dict) -> str | None:
     used = {m for (_, _, p), c in cells.items() if p in POLICIES for m in c.get("marks", "")}
     if not used:
         return None
-    return "\n".join(f"{m} {text}." for m, text in MARKS.items() if m in used)
+    return "\n".join(f"- {m} {text}." for m, text in MARKS.items() if m in used)
 
 
 def config_differences(config: dict[str, Any], reference: dict[str, Any],
@@ -746,7 +746,7 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
         parts += [""] if seed_differences(seeds) else []
     if line := pinet_settings_line(evaluations):
         parts += [line, ""]
-    if seeds:
+    if cells:
         parts += ["## Rows at or above the paper", "",
                   "Rows of Table 1 where our success rate is at or above the paper's, of the "
                   "rows evaluated: seed 0 (Table 1's cells) and the mean over the training "
