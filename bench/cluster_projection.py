@@ -32,8 +32,8 @@ def _examples(row: dict, iteration: int, episodes: int, recurrent: bool) -> int:
 
 def project(run: Path) -> dict:
     """Measured quick and projected paper hours of one run's training, its evaluation's."""
+    from learn.config import resolve
     from learn.policies import policy_kind
-    from learn.presets import resolve
     from learn.training import TrainConfig
 
     config = json.loads((run / "config.json").read_text())
@@ -48,7 +48,7 @@ def project(run: Path) -> dict:
         updates += quick.epochs_for(n) * math.ceil(n / quick.batch_size)
     per_update = sum(r["train_seconds"] for r in rows) / updates
     rest = sum(r["seconds"] - r["train_seconds"] for r in rows) / len(rows)
-    paper = resolve(config["plant"], config["task"], config["policy"]["name"], None, "paper")
+    paper = resolve(config["plant"], config["task"], config["policy"]["name"], "paper")
     grow = _examples(rows[0], 0, episodes, recurrent)
     seconds = 0.0
     for i in range(paper.dagger.iterations):

@@ -42,7 +42,7 @@ def main() -> None:
         policy = load_policy(path)
         result = evaluate_source(task, lambda n, p=policy: PolicyController(p, task=task), source,
                                  perturbations, args.trials, args.seed)
-        cells = "  ".join(f"{c['label']} {c['success_rate']:5.1f} %" for c in result["cells"])
+        cells = "  ".join(f"{c['label']} {100 * c['success_rate']:5.1f} %" for c in result["cells"])
         print(f"{path.stem}  {cells}", flush=True)
 
 

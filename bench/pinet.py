@@ -43,12 +43,12 @@ def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
             naive: bool, device: str, dtype: str = "float32", threads: int = 1) -> dict:
     import torch
 
-    from learn.policies import PolicyConfig, PolicySpec, build_policy
+    from learn.policies import PlannerConfig, PolicyConfig, PolicySpec, build_policy
 
     torch.set_num_threads(threads)
     spec = PolicySpec(4, 1, horizon, (-20.0,), (20.0,))
-    net = build_policy(spec, PolicyConfig("pinet", samples=samples, iterations=iterations,
-                                           rollout_dtype=dtype), seed=0).to(device)
+    planner = PlannerConfig(samples=samples, iterations=iterations, dtype=dtype)
+    net = build_policy(spec, PolicyConfig("pinet", planner=planner), seed=0).to(device)
     x = torch.randn(batch, 4, device=device)
     U = torch.randn(batch, horizon, 1, device=device)
     T = torch.randn(batch, horizon, 1, device=device)

@@ -21,7 +21,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import learn.policies.pinet as pinet  # noqa: E402
-from learn.policies import PolicyConfig, PolicySpec, build_policy  # noqa: E402
+from learn.policies import PlannerConfig, PolicyConfig, PolicySpec, build_policy  # noqa: E402
 
 
 def step_ms(policy, x, U, repeats: int, block: int) -> float:
@@ -48,8 +48,8 @@ def main() -> None:
     print(f"PI-Net quadcopter planner, B={B} trials, K={args.samples}, U={args.iterations}, "
           f"H=20, hidden 64, one thread; block {pinet.ROLLOUT_BLOCK} rows")
     for dtype in ("float32", "bfloat16"):
-        config = PolicyConfig("pinet", samples=args.samples, iterations=args.iterations,
-                              noise_std=0.25, rollout_dtype=dtype)
+        config = PolicyConfig("pinet", planner=PlannerConfig(
+            samples=args.samples, iterations=args.iterations, noise_std=0.25, dtype=dtype))
         policy = build_policy(spec, config, seed=0).eval()
         x, U = torch.randn(B, 12), torch.full((B, 20, 4), 2.45)
         blocked = step_ms(policy, x, U, args.repeats, pinet.ROLLOUT_BLOCK)

@@ -35,8 +35,8 @@ def setting_dirname(samples: int | None, iterations: int | None,
 @click.command("evaluate")
 @click.argument("run_dirs", nargs=-1, type=click.Path(file_okay=False, path_type=Path))
 @click.option("--expert", is_flag=True, help="Evaluate the expert instead of a trained run.")
-@click.option("--plant", type=click.Choice(["quad", "quadcopter", "cartpole"]), default=None,
-              help="With --expert.")
+@click.option("--plant", default=None,
+              help="With --expert: quad, cartpole, or a plant a --module registers.")
 @click.option("--task", "task_name", default=None, help="With --expert (default per plant).")
 @click.option("--controller", type=click.Choice(["ilqg", "mppi"]), default=None,
               help="With --expert (default: ilqg for quad, mppi for cartpole).")
@@ -45,13 +45,14 @@ def setting_dirname(samples: int | None, iterations: int | None,
 @click.option("--trials", type=click.IntRange(min=1), default=128, show_default=True)
 @click.option("--sweep", default=None, metavar="NAME=START:STOP:STEP",
               help="Success rate over a parameter range, e.g. mass=1.0:1.5:0.05.")
-@click.option("--samples", "--K", "samples", type=click.IntRange(min=1), default=None,
+@click.option("--planner-samples", "--K", "samples", type=click.IntRange(min=1), default=None,
               help="PI-Net's sampled rollouts per planning iteration at test time (the "
                    "paper's K).")
-@click.option("--iterations", "--U", "iterations", type=click.IntRange(min=1), default=None,
+@click.option("--planner-iterations", "--U", "iterations", type=click.IntRange(min=1),
+              default=None,
               help="PI-Net's planning iterations per control step at test time (the paper's "
                    "U).")
-@click.option("--rollout-dtype", "rollout_dtype", type=click.Choice(["float32", "bfloat16"]),
+@click.option("--planner-dtype", "rollout_dtype", type=click.Choice(["float32", "bfloat16"]),
               default=None,
               help="PI-Net's planner precision at test time (default: the run's own). "
                    "bfloat16 is fast only on CPUs with AMX or AVX512-BF16; elsewhere it is "
@@ -62,7 +63,7 @@ def setting_dirname(samples: int | None, iterations: int | None,
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where evaluation.json goes (default: RUN_DIR, or RUN_DIR/test-K2000-U2 and the "
-                   "like with --K/--U/--rollout-dtype/--device). " + OUT_HELP + " So must RUN_DIR.")
+                   "like with --K/--U/--planner-dtype/--device). " + OUT_HELP + " So must RUN_DIR.")
 @click.option("--json", "as_json", is_flag=True, help="Print evaluation.json's content.")
 @click.option("--quiet", is_flag=True, help="No per-cell progress lines.")
 @executor_options
@@ -70,12 +71,13 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
                      samples, iterations, rollout_dtype, device, seed, out, as_json, quiet,
                      jobs, ray_address) -> None:
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
+    from learn.dagger import RunConfig
     from learn.executor import execute, make_backend
     from learn.policies.pinet import emulated_bfloat16_warning
     from learn.runfiles import read_json
     from learn.sources import SourceSpec, evaluation_pieces
     from octoolbox.perturbations import parse_perturbations, parse_sweep
-    from octoolbox.tasks import task_names
+    from octoolbox.tasks import check_task_plant, task_names
 
     if expert == bool(run_dirs) or len(run_dirs) > 1:
         raise click.UsageError("give exactly one RUN_DIR, or --expert with --plant")
@@ -83,7 +85,12 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
         raise click.UsageError("--device applies to a trained run; the experts run on the CPU")
     if expert:
         if plant is None:
-            raise click.UsageError("--expert needs --plant (quad or cartpole)")
+            raise click.UsageError("--expert needs --plant (quad, cartpole or a registered "
+                                   "plant)")
+        try:
+            plant = check_task_plant(plant)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="'--plant'") from None
         if task_name is not None and task_name not in task_names(plant):
             raise click.BadParameter(
                 f"{task_name!r} is not a task of plant {plant!r}; allowed: "
@@ -102,8 +109,8 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
             raise click.BadParameter(str(exc), param_hint="RUN_DIR") from None
         except ValueError as exc:
             raise click.UsageError(str(exc)) from None
-        dtype = rollout_dtype or read_json(run_dir / "config.json").get("policy", {}).get(
-            "rollout_dtype", "float32")
+        planner = RunConfig.from_dict(read_json(run_dir / "config.json")).policy.planner
+        dtype = rollout_dtype or (planner.dtype if planner else "float32")
         if spec.device is None and (warning := emulated_bfloat16_warning(dtype)):
             click.echo(warning, err=True)
         out = out or run_dirs[0] / setting_dirname(samples, iterations, rollout_dtype,
@@ -131,5 +138,5 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
     rows = result["cells"] + (result["sweep"]["cells"] if "sweep" in result else [])
     for d in rows:
         cost = "-" if d["cost_mean"] is None else f"{d['cost_mean']:.1f} +- {d['cost_std']:.1f}"
-        click.echo(f"  {d['label']:<18} {d['success_rate']:6.1f} %   {cost}")
+        click.echo(f"  {d['label']:<18} {100 * d['success_rate']:6.1f} %   {cost}")
     click.echo(f"wrote {out / 'evaluation.json'} ({result['seconds']:.1f} s)")

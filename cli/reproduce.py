@@ -34,32 +34,45 @@ def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]
               show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path),
               default="out/reproduction", show_default=True, help=OUT_HELP)
-@click.option("--tasks", default=",".join(TASKS), show_default=True)
+@click.option("--tasks", default=",".join(TASKS), show_default=True,
+              help="Comma-separated tasks: the paper's by name, a registered one as "
+                   "PLANT/TASK (octool --module M).")
 @click.option("--policies", default=",".join(POLICIES), show_default=True)
 @click.option("--trials", type=click.IntRange(min=1), default=128, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--iterations", type=click.IntRange(min=1), default=None,
               help="Override the preset's DAgger iterations (smoke runs).")
-@click.option("--epochs", type=click.IntRange(min=1), default=None)
-@click.option("--episodes", type=click.IntRange(min=1), default=None)
-@click.option("--pinet-rollout-dtype", type=click.Choice(["float32", "bfloat16"]), default=None,
-              help="PI-Net's planner precision (default float32; bfloat16: mixed precision, "
-                   "for CPUs with AMX or AVX512-BF16; docs/benchmarks.md).")
+@click.option("--set", "settings", multiple=True, metavar="SECTION.FIELD=VALUE",
+              help="Set a field of every run's config.json (repeatable), as octool imitate "
+                   "--set; policy.planner.* reaches the planning policies only, e.g. --set "
+                   "policy.planner.dtype=bfloat16 (for CPUs with AMX or AVX512-BF16).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 @executor_options
-def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, epochs, episodes,
-              pinet_rollout_dtype, quiet, jobs, ray_address) -> None:
+def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, settings, quiet,
+              jobs, ray_address) -> None:
     """Train, evaluate and report all policies on all tasks (resumable)."""
     from learn.reproduce import reproduce as run_reproduction
 
     out = check_out(out, ray_address, jobs)
-    overrides = {k: v for k, v in (("iterations", iterations), ("epochs", epochs),
-                                   ("episodes", episodes)) if v is not None}
-    tasks = _names(tasks, TASKS, "'--tasks'")
+    from learn.config import parse_overrides
+    from octoolbox.tasks import find_task
+
+    try:
+        overrides = parse_overrides(settings)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="'--set'") from None
+    if iterations is not None:
+        overrides["dagger.iterations"] = iterations
+    tasks = tuple(t.strip() for t in tasks.split(",") if t.strip())
+    for name in tasks:
+        try:
+            find_task(name)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="'--tasks'") from None
     policies = _names(policies, POLICIES, "'--policies'")
     path = run_pieces(lambda: run_reproduction(
         out, preset, tasks, policies, trials, seed, device, overrides, progress=not quiet,
-        log=click.echo, pinet_rollout_dtype=pinet_rollout_dtype, jobs=jobs, ray=ray_address,
+        log=click.echo, jobs=jobs, ray=ray_address,
     ))
     click.echo(f"wrote {path}")

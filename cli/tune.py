@@ -20,12 +20,13 @@ from cli.imitate import resolve_run, run_options
 @run_options
 @click.option("--space", "space", multiple=True, required=True,
               metavar="SECTION.FIELD=DIST:ARGS",
-              help="A searched field of config.json (repeatable): sections policy (alias pinet "
-                   "for --policy pinet), expert, dagger, train; distributions uniform:LOW:HIGH, "
-                   "loguniform:LOW:HIGH, randint:LOW:HIGH (both ends included), choice:A,B,... "
-                   "E.g. --space train.lr=loguniform:1e-4:3e-3.")
-@click.option("--samples", type=click.IntRange(min=1), default=8, show_default=True,
-              help="Trials (Ray Tune's num_samples; PI-Net's K is --space policy.samples=...).")
+              help="A searched field of config.json (repeatable): sections policy "
+                   "(policy.planner.* for PI-Net's planner), expert, dagger, train; "
+                   "distributions uniform:LOW:HIGH, loguniform:LOW:HIGH, randint:LOW:HIGH (both "
+                   "ends included), choice:A,B,... E.g. --space train.lr=loguniform:1e-4:3e-3.")
+@click.option("--trials", type=click.IntRange(min=1), default=8, show_default=True,
+              help="Trials (Ray Tune's num_samples; PI-Net's K is --space "
+                   "policy.planner.samples=...).")
 @click.option("--grace-period", "grace_period", type=click.IntRange(min=1), default=2,
               show_default=True,
               help="DAgger iterations every trial runs before ASHA may stop it.")
@@ -39,20 +40,20 @@ from cli.imitate import resolve_run, run_options
 @click.option("--out", type=click.Path(file_okay=False), required=True,
               help="Search directory (trials/, tune.json). With --ray other than local: an "
                    "absolute path on a filesystem every node shares.")
-def tune(plant, task, policy, algo, preset, iterations, epochs, episodes, space, samples,
+def tune(plant, task, policy, algo, preset, iterations, settings, space, trials,
          grace_period, address, device, seed, out) -> None:
     """Search hyperparameters of POLICY's imitation run with Ray Tune (resumable)."""
     from learn.tune import SpaceError, parse_space, search, summary_table
 
-    config = resolve_run(plant, task, policy, algo, preset, iterations=iterations, epochs=epochs,
-                         episodes=episodes, seed=seed, device=device)
+    _, config = resolve_run(plant, task, policy, algo, preset, iterations, settings, seed=seed,
+                            device=device)
     try:
         dims = parse_space(space, config)
     except SpaceError as exc:
         raise click.UsageError(str(exc)) from None
     modules = click.get_current_context().find_root().params.get("modules", ())
     try:
-        summary = search(config, dims, out, address=address, samples=samples, seed=seed,
+        summary = search(config, dims, out, address=address, samples=trials, seed=seed,
                          grace_period=grace_period, modules=modules, log=click.echo)
     except SpaceError as exc:
         raise click.UsageError(str(exc)) from None

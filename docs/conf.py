@@ -38,7 +38,8 @@ extensions = [
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 templates_path = ["_templates"]
-exclude_patterns = ["_build", "reproduction/**", "sg_execution_times.rst"]
+exclude_patterns = ["_build", "reproduction/*/**", "reproduction/report.md",
+                    "sg_execution_times.rst"]
 
 autosummary_generate = True
 autodoc_default_options = {"member-order": "bysource"}

@@ -30,6 +30,7 @@ m, l, c, g = p[0], p[1], p[2], p[3]
 pendulum = Plant.from_expressions(
     x=x, u=u, p=p,
     xdot=ca.vertcat(x[1], -(g / l) * ca.sin(x[0]) - c * x[1] + u[0] / (m * l**2)),
+    param_names=["mass", "length", "damping", "gravity"],
     params={"mass": 0.5, "length": 0.4, "damping": 0.1, "gravity": 9.81},
     state_names=["theta", "omega"], state_units=["rad", "rad/s"],
     input_names=["torque"], input_units=["N m"], u_min=[-3.0], u_max=[3.0], name="pendulum",

@@ -56,6 +56,7 @@ xdot = ca.vertcat(
 hover_thrust = 0.5 * 1.0 * 9.81  # per rotor at the nominal mass [N]
 quad2d = Plant.from_expressions(
     x=x, u=u, p=p, xdot=xdot,
+    param_names=["mass", "arm", "inertia", "gravity"],
     params={"mass": 1.0, "arm": 0.2, "inertia": 0.01, "gravity": 9.81},
     state_names=["y", "z", "phi", "vy", "vz", "omega"],
     state_units=["m", "m", "rad", "m/s", "m/s", "rad/s"],

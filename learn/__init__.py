@@ -11,7 +11,8 @@ datasets     the aggregated DAgger dataset (episodes of states and control seque
 training     minibatch Adam over a dataset
 dagger       the imitation loop: vanilla DAgger, MPC-DAgger and the supervised baseline
 rundir       a run's directory: its checks, resume state and atomic commits
-presets      the ``paper`` and ``quick`` configurations
+config       a run's configuration as data: task-derived defaults, the presets' named
+             entries, the ``SECTION.FIELD=VALUE`` parser (:func:`learn.config.resolve`)
 runfiles     atomic writes and reads of run files that name a damaged file
 sources      a trained run or an expert, evaluated over perturbations (resumable by cell)
 reproduce    the whole Table 1 reproduction
@@ -23,4 +24,70 @@ paper        the paper's published numbers (Table 1 and the sweeps)
 torch is imported here (``learn`` is the torch half of the project); the
 toolbox is used only through its public modules (protocol trials and their
 scores: ``octoolbox.evaluation``).
+
+The short route from Python, for any registered plant and task::
+
+    import learn
+    result = learn.train("pendulum/upright", "mpc-fnn", out="runs/pendulum-mpcfnn")
+    controller = learn.load("runs/pendulum-mpcfnn")   # a controller simulate() takes
 """
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+
+def train(task: str, policy: str, out: str | os.PathLike, *, preset: str = "quick",
+          algo: str | None = None, overrides: Any = (), seed: int = 0, device: str = "cpu",
+          resume: bool = False, progress: bool = True) -> Any:
+    """Train ``policy`` by imitation of ``task``'s expert; the run's files go to ``out``.
+
+    Parameters
+    ----------
+    task : str
+        ``"PLANT/TASK"`` of a registered task (:func:`octoolbox.tasks.register_task`), or a
+        task name one plant alone has (the paper's ``"circle"``, ``"fig8"``, ``"swingup"``).
+    policy : str
+        One of :data:`learn.names.POLICY_NAMES`.
+    out : path
+        The run directory (``config.json``, ``metrics.jsonl``, ``policy.pt``, ...).
+    preset, algo, overrides, seed, device
+        As :func:`learn.config.resolve` (``overrides``: ``{"SECTION.FIELD": value}`` or
+        ``"SECTION.FIELD=VALUE"`` strings).
+    resume : bool
+        Continue the run in ``out`` after its last completed iteration.
+    progress : bool
+        Progress bars and one line per iteration.
+
+    Returns
+    -------
+    learn.dagger.RunResult
+        The best iteration's policy, its index and every iteration's metrics.
+    """
+    from learn.config import resolve
+    from learn.dagger import run
+    from octoolbox.tasks import find_task, make_task
+
+    plant, name = find_task(task)
+    built = make_task(plant, name)
+    config = resolve(plant, built, policy, preset, algo=algo, overrides=overrides, seed=seed,
+                     device=device)
+    return run(config, out, resume, task=built, progress=progress,
+               log=None if progress else (lambda line: None))
+
+
+def load(run_dir: str | os.PathLike, device: str | None = None) -> Any:
+    """The trained policy of ``run_dir`` as a controller for
+    :func:`octoolbox.simulation.simulate` and ``simulate_batch``.
+
+    The controller (:class:`learn.controllers.PolicyController`) is called as
+    ``controller(x, t)`` with one state ``(nx,)`` or a batch ``(B, nx)`` and returns the
+    clamped control(s) in the plant's input units; ``controller.task`` is the run's task
+    (rebuilt by name from ``config.json``, so its module must be imported first), and
+    ``reset()`` starts a new episode. ``device`` is where the policy runs (default: the CPU).
+    """
+    from learn.sources import run_source
+
+    _, make, _ = run_source(run_dir, device=device)
+    return make(1)

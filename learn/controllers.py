@@ -89,7 +89,7 @@ class PolicyController(RecedingHorizon):
         self.kind = policy.kind
         self._kwargs: dict[str, Any] = {}
         if samples is not None or iterations is not None:
-            if policy.config.name != "pinet":
+            if policy.config.planner is None:
                 raise ValueError(
                     f"samples/iterations apply to PI-Net only; policy is {policy.config.name!r}"
                 )
@@ -169,7 +169,7 @@ class PolicyController(RecedingHorizon):
 
     @property
     def _is_pinet(self) -> bool:
-        return self.policy.config.name == "pinet"
+        return self.policy.config.planner is not None
 
     def _clamp(self, U: torch.Tensor) -> torch.Tensor:
         return torch.maximum(torch.minimum(U, self._hi), self._lo)

@@ -190,6 +190,8 @@ class DaggerConfig:
             allowed = ", ".join(map(repr, OFFSET_AXES))
             raise ValueError(f"DaggerConfig.collect_x0_axes must be one of {allowed}; got "
                              f"{self.collect_x0_axes!r}")
+        if not self.collect_x0_offset:  # no offsets: the axes move nothing
+            object.__setattr__(self, "collect_x0_axes", "xyz")
         v = self.state_bound
         if v is not None and (not isinstance(v, (int, float)) or not v > 0 or not np.isfinite(v)):
             raise ValueError(f"DaggerConfig.state_bound must be None or a number > 0; got {v!r}")
@@ -199,9 +201,15 @@ class DaggerConfig:
         return beta_schedule(self.iterations, self.algo)
 
 
+CONFIG_FORMAT = 2
+"""``config.json``'s format: 2 nests the planner as ``policy.planner`` (1, no key: flat)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
-    """Everything that defines an imitation run (``config.json``)."""
+    """Everything that defines an imitation run (``config.json``): the plant and task as
+    registered (:func:`octoolbox.tasks.make_task`), the preset it was resolved from
+    (:func:`learn.config.resolve`), the seed, the device and one record per concern."""
 
     plant: str
     task: str
@@ -215,16 +223,25 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         check_combination(self.policy.name, self.dagger.algo)
+        if policy_kind(self.policy.name) != "sequence":
+            for name, default in (("sequence_noise_std", 0.0), ("first_control_weight", 1.0)):
+                if getattr(self.train, name) != default:
+                    raise ValueError(f"train.{name} applies to the MPC-type policies (pinet, "
+                                     f"mpc-rnn, mpc-fnn) only; got policy "
+                                     f"{self.policy.name!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        """The configuration as ``config.json`` holds it (plain JSON types: tuples are lists)."""
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        """The configuration as ``config.json`` holds it (plain JSON types: tuples are lists),
+        with ``"format"``: :data:`CONFIG_FORMAT`."""
+        return {"format": CONFIG_FORMAT, **json.loads(json.dumps(dataclasses.asdict(self)))}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunConfig:
+        """The configuration of a ``config.json`` of any format (no ``"format"`` key: 1,
+        the planner's settings flat in ``policy``; :meth:`PolicyConfig.from_dict`)."""
         return cls(
             **{k: d[k] for k in ("plant", "task", "preset", "seed", "device")},
-            policy=PolicyConfig(**d["policy"]),
+            policy=PolicyConfig.from_dict(d["policy"]),
             expert=ExpertConfig(**d["expert"]),
             dagger=DaggerConfig(**d["dagger"]),
             train=TrainConfig(**d["train"]),

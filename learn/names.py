@@ -10,6 +10,9 @@ from __future__ import annotations
 POLICY_NAMES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
 """The learned policies (:mod:`learn.policies`)."""
 
+PLANNING_POLICIES = frozenset({"pinet"})
+"""The policies that plan with a learned model (``PolicyConfig.planner``)."""
+
 ALGORITHMS = ("mpc-dagger", "dagger", "supervised")
 """The imitation algorithms (:mod:`learn.dagger`)."""
 

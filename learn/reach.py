@@ -75,8 +75,8 @@ def pinet_ess(policy: Policy, x: torch.Tensor, U: torch.Tensor, generator: torch
 
     nz = policy.normalizer
     _, S = policy.sample_costs(policy.abstract_state(nz.state(x)), nz.control(U),
-                               samples or policy.config.samples, generator)
-    w, _ = softmin_weights(S, policy.config.temperature)
+                               samples or policy.config.planner.samples, generator)
+    w, _ = softmin_weights(S, policy.config.planner.temperature)
     return effective_sample_size(w)
 
 
@@ -97,7 +97,7 @@ def reach(policy: Policy, data: Dataset, seed: int = 0, batch: int = 256,
     x, U_in, E = steps["states"], steps["learner"], steps["expert"]
     if x.shape[0] == 0:
         raise ValueError("reach: the dataset holds no valid record")
-    is_pinet = policy.config.name == "pinet"
+    is_pinet = policy.config.planner is not None
     gen = torch.Generator().manual_seed(seed)
     scaled = policy.normalizer.scaled
     sums = np.zeros(7)
@@ -118,7 +118,7 @@ def reach(policy: Policy, data: Dataset, seed: int = 0, batch: int = 256,
                  move=float(np.sqrt(sums[2] / n)), gap=float(np.sqrt(sums[3] / n)),
                  first_move=float(np.sqrt(sums[5] / n)), first_gap=float(np.sqrt(sums[6] / n)),
                  ess=sums[4] / n if is_pinet else None,
-                 samples=(samples or policy.config.samples) if is_pinet else None)
+                 samples=(samples or policy.config.planner.samples) if is_pinet else None)
 
 
 def collect_records(run_config: Any, policy: Policy, beta: float, episodes: int,

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from learn.names import PLANT_OF_TASK, POLICY_NAMES
+from learn.names import PLANNING_POLICIES, PLANT_OF_TASK, POLICY_NAMES
 
 
 def train_piece(config: Any, run_dir: str, *, log: Callable[[str], None],
@@ -35,6 +35,14 @@ def _summary(reply: dict[str, Any]) -> str:
     return f"best iteration {reply['best_iteration']}, validation success {rate}"
 
 
+def overrides_for(policy: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` without the planner's fields (``policy.planner.*``) for a policy that
+    does not plan, so one ``--set policy.planner.dtype=bfloat16`` serves a whole reproduction."""
+    if policy in PLANNING_POLICIES:
+        return dict(overrides)
+    return {k: v for k, v in overrides.items() if not k.startswith("policy.planner.")}
+
+
 def reproduction_pieces(
     out: str | os.PathLike,
     preset: str = "quick",
@@ -43,8 +51,7 @@ def reproduction_pieces(
     trials: int = 128,
     seed: int = 0,
     device: str = "cpu",
-    overrides: dict[str, int] | None = None,
-    pinet_rollout_dtype: str | None = None,
+    overrides: dict[str, Any] | None = None,
 ) -> tuple[list[Any], list[Path]]:
     """The pieces of the reproduction under ``out``, and its evaluation files in report order.
 
@@ -52,30 +59,30 @@ def reproduction_pieces(
     longest, first: docs/reproduction.md's wall times), then the experts' cells, then the
     runs' cells, which need their training. Arguments as :func:`reproduce`.
     """
+    from learn.config import resolve
     from learn.executor import Piece
-    from learn.presets import resolve
     from learn.rundir import RunDir
     from learn.sources import SourceSpec, evaluation_pieces, protocol_perturbations
-    from octoolbox.tasks import make_task
+    from octoolbox.tasks import find_task, make_task
 
     out = Path(out)
     trainings, experts, evaluations, files = [], [], [], []
-    for task_name in tasks:
-        if task_name not in PLANT_OF_TASK:
-            raise ValueError(f"unknown task {task_name!r}; allowed: {', '.join(PLANT_OF_TASK)}")
-        plant = PLANT_OF_TASK[task_name]
-        perts, sweep = protocol_perturbations(make_task(plant, task_name))
-        expert_file = out / "experts" / task_name / "evaluation.json"
+    for name in tasks:
+        plant, task_name = find_task(name)
+        built = make_task(plant, task_name)
+        # the paper's tasks keep their short names (the committed layout)
+        label = task_name if PLANT_OF_TASK.get(task_name) == plant else f"{plant}-{task_name}"
+        perts, sweep = protocol_perturbations(built)
+        expert_file = out / "experts" / label / "evaluation.json"
         experts += evaluation_pieces(f"expert {task_name}", SourceSpec(
             "expert", plant=plant, task=task_name, seed=seed), expert_file, perts, trials,
             seed, sweep)
         files.append(expert_file)
         for policy in policies:
-            run_dir = out / "runs" / f"{task_name}-{policy}"
-            dtype = pinet_rollout_dtype if policy == "pinet" else None
-            config = resolve(plant, task_name, policy, None, preset, seed=seed, device=device,
-                             rollout_dtype=dtype, **(overrides or {}))
-            train = f"train {task_name}-{policy}"
+            run_dir = out / "runs" / f"{label}-{policy}"
+            config = resolve(plant, built, policy, preset, seed=seed, device=device,
+                             overrides=overrides_for(policy, overrides or {}))
+            train = f"train {label}-{policy}"
             trainings.append((policy, Piece(
                 train, train_piece, (config, str(run_dir)), gpu=device == "cuda",
                 done=lambda config=config, run_dir=run_dir: RunDir(run_dir).is_complete(config),
@@ -101,13 +108,14 @@ def reproduce(
     overrides: dict[str, int] | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
-    pinet_rollout_dtype: str | None = None,
     jobs: int = 1,
     ray: str | None = None,
 ) -> Path:
     """Train, evaluate and report every (task, policy) pair; resumable piece by piece.
 
-    ``pinet_rollout_dtype`` sets PI-Net's ``rollout_dtype`` (default float32). ``jobs``
+    ``tasks`` are ``PLANT/TASK`` or task names one plant alone has
+    (:func:`octoolbox.tasks.find_task`; the paper's ``circle``, ``fig8``, ``swingup``);
+    ``overrides`` ``{"SECTION.FIELD": value}`` for every run (:func:`overrides_for`). ``jobs``
     local worker processes (1: in this process) or, with ``ray`` (an address,
     :func:`learn.cluster.connect`), Ray tasks run the pieces; the results are the same.
 
@@ -125,6 +133,6 @@ def reproduce(
     from learn.report import load_evaluation, write_report
 
     pieces, files = reproduction_pieces(out, preset, tasks, policies, trials, seed, device,
-                                        overrides, pinet_rollout_dtype)
+                                        overrides)
     execute(pieces, make_backend(jobs, ray, log, progress), log)
     return write_report([load_evaluation(f) for f in files], Path(out) / "report")

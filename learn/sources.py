@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from learn.runfiles import RunFileError, read_json, write_json
-from octoolbox.evaluation import CellResult, evaluate
+from octoolbox.evaluation import CellResult, evaluate, evaluation_header
 from octoolbox.perturbations import Perturbation, parse_perturbations
 from octoolbox.tasks import Task, make_task
 
@@ -83,16 +83,18 @@ def run_source(
             raise RunFileError(f"{str(config_path)!r} is not a run configuration: no {key!r}")
     task = make_task(config["plant"], config["task"])
     policy = load_policy(policy_path)
-    if (samples or iterations or rollout_dtype) and policy.config.name != "pinet":
-        raise ValueError(f"K/U and the rollout dtype apply to PI-Net runs only; this run is "
-                         f"{policy.config.name!r}")
+    planner = policy.config.planner
+    if (samples or iterations or rollout_dtype) and planner is None:
+        raise ValueError(f"the planner's K/U and dtype apply to runs of a planning policy "
+                         f"(PI-Net) only; this run is {policy.config.name!r}")
     if samples:
-        check_antithetic_samples(policy.config.antithetic, samples)
+        check_antithetic_samples(planner.antithetic, samples)
     if rollout_dtype:
         if rollout_dtype not in ROLLOUT_DTYPES:
-            raise ValueError(f"rollout dtype {rollout_dtype!r} is not allowed; allowed: "
+            raise ValueError(f"planner dtype {rollout_dtype!r} is not allowed; allowed: "
                              + ", ".join(ROLLOUT_DTYPES))
-        policy.config = dataclasses.replace(policy.config, rollout_dtype=rollout_dtype)
+        policy.config = dataclasses.replace(
+            policy.config, planner=dataclasses.replace(planner, dtype=rollout_dtype))
 
     if device not in (None, "cpu", "cuda"):
         raise ValueError(f"device {device!r} is not allowed; allowed: cpu, cuda")
@@ -256,8 +258,7 @@ def evaluate_source(
     seed are not evaluated again; the caller removes it once the result is saved.
     (:func:`evaluation_pieces` does the same as pieces for :mod:`learn.executor`.)
     """
-    header = {"plant": task.plant.name, "task": task.name, "source": source,
-              "trials": trials, "seed": seed}
+    header = evaluation_header(task.plant.name, task.name, source, trials, seed)
     record = EvaluationRecord(lambda: header, partial)
     record.header(log)
     groups = [("cells", list(perturbations))]
@@ -267,7 +268,7 @@ def evaluate_source(
         for pert in perts:
             if record.has(group, pert.label):
                 if log:
-                    rate = record.saved[group][pert.label]["success_rate"]
+                    rate = 100 * record.saved[group][pert.label]["success_rate"]
                     log(f"  {pert.label:<18} {rate:6.1f} %  (finished earlier)")
                 continue
             start = time.perf_counter()
@@ -322,7 +323,6 @@ def _build_source(spec: SourceSpec, stamp: Any) -> tuple[Task, Callable[[int], A
 def source_header(spec: SourceSpec, trials: int, seed: int) -> dict[str, Any]:
     """The header of the source's ``evaluation.json`` (format, plant, task, source, trials,
     seed: :func:`octoolbox.evaluation.evaluation_header`)."""
-    from octoolbox.evaluation import evaluation_header
 
     task, _, source = spec.build()
     return evaluation_header(task.plant.name, task.name, source, trials, seed)

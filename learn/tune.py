@@ -35,24 +35,29 @@ import math
 import os
 import re
 import sys
-import typing
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from learn.config import (
+    ConfigError,
+    apply,
+    base_type,
+    field_types,
+    parse_value,
+    split_entry,
+    type_name,
+)
 from learn.dagger import RunConfig
 from learn.runfiles import first_line, read_json, read_jsonl, write_json
 
 DISTRIBUTIONS = ("uniform", "loguniform", "randint", "choice")
-SECTIONS = ("policy", "expert", "dagger", "train")
-SECTION_ALIASES = {"pinet": "policy"}  # the issue's and the paper's name of PI-Net's settings
-FIXED_FIELDS = {"policy.name": "--policy", "dagger.algo": "--algo"}  # chosen by these options
 METRIC = "val_success"  # validation success rate of the iteration, a fraction
 TIME_ATTR = "dagger_iteration"  # DAgger iterations completed
 EXPERIMENT = "tune"  # Tune's experiment directory under OUT
 
 
-class SpaceError(ValueError):
+class SpaceError(ConfigError):
     """A search space entry, or the search request, cannot be used; the message is one line."""
 
 
@@ -94,17 +99,6 @@ class Dimension:
         return getattr(tune, self.distribution)(low, high)
 
 
-def field_types() -> dict[str, Any]:
-    """``{"SECTION.FIELD": type}`` of every searchable field (types as annotated)."""
-    hints = typing.get_type_hints(RunConfig)
-    out = {}
-    for section in SECTIONS:
-        for name, kind in typing.get_type_hints(hints[section]).items():
-            if f"{section}.{name}" not in FIXED_FIELDS:
-                out[f"{section}.{name}"] = kind
-    return out
-
-
 def parse_space(entries: Iterable[str], base: RunConfig) -> tuple[Dimension, ...]:
     """The dimensions of ``--space`` entries, checked against ``base``.
 
@@ -123,7 +117,7 @@ def parse_space(entries: Iterable[str], base: RunConfig) -> tuple[Dimension, ...
     types = field_types()
     dims: list[Dimension] = []
     for entry in entries:
-        dim = _parse_entry(entry, types, base.policy.name)
+        dim = _parse_entry(entry, types)
         if any(d.field == dim.field for d in dims):
             raise SpaceError(f"--space {entry!r}: {dim.field} is given twice")
         for value in dim.values:
@@ -137,15 +131,6 @@ def parse_space(entries: Iterable[str], base: RunConfig) -> tuple[Dimension, ...
     if not dims:
         raise SpaceError("give at least one --space SECTION.FIELD=DISTRIBUTION:ARGS")
     return tuple(dims)
-
-
-def apply(base: RunConfig, params: dict[str, Any]) -> RunConfig:
-    """``base`` with ``{"SECTION.FIELD": value}`` replaced (validated by the dataclasses)."""
-    d = base.to_dict()
-    for key, value in params.items():
-        section, name = key.split(".", 1)
-        d[section][name] = value
-    return RunConfig.from_dict(d)
 
 
 def max_iterations(base: RunConfig, dims: Sequence[Dimension]) -> int:
@@ -362,49 +347,33 @@ def _trial(params: dict[str, Any], *, base: dict[str, Any], root: str,
 
 
 # ============================================================================ helpers
-def _parse_entry(entry: str, types: dict[str, Any], policy: str) -> Dimension:
-    allowed_sections = ", ".join(SECTIONS)
-    key, eq, spec = entry.partition("=")
-    section, dot, name = key.strip().partition(".")
-    if not eq or not dot:
-        raise SpaceError(f"--space {entry!r}: write SECTION.FIELD=DISTRIBUTION:ARGS, e.g. "
-                         f"train.lr=loguniform:1e-4:3e-3")
-    if section in SECTION_ALIASES:
-        if policy != "pinet":
-            raise SpaceError(f"--space {entry!r}: section {section!r} names PI-Net's settings "
-                             f"(policy.*) and --policy is {policy!r}; use policy.{name}")
-        section = SECTION_ALIASES[section]
-    if section not in SECTIONS:
-        raise SpaceError(f"--space {entry!r}: unknown section {section!r}; allowed: "
-                         f"{allowed_sections} (and pinet for --policy pinet)")
-    field = f"{section}.{name}"
-    if field in FIXED_FIELDS:
-        raise SpaceError(f"--space {entry!r}: {field} is chosen by {FIXED_FIELDS[field]}, "
-                         f"not searched")
-    if field not in types:
-        names = ", ".join(k.split(".", 1)[1] for k in types if k.startswith(section + "."))
-        raise SpaceError(f"--space {entry!r}: {section} has no field {name!r}; allowed: {names}")
+def _parse_entry(entry: str, types: dict[str, Any]) -> Dimension:
+    try:
+        field, spec = split_entry(entry, types, "DISTRIBUTION:ARGS",
+                                  "train.lr=loguniform:1e-4:3e-3")
+    except ConfigError as exc:
+        raise SpaceError(f"--space {exc}") from None
     kind = types[field]
     distribution, colon, args = spec.partition(":")
     if distribution not in DISTRIBUTIONS:
         raise SpaceError(f"--space {entry!r}: unknown distribution {distribution!r}; allowed: "
                          f"{', '.join(DISTRIBUTIONS)}")
-    base_type, optional = _base_type(kind)
+    plain, _ = base_type(kind)
     if distribution == "choice":
         if not colon or not args.strip():
             raise SpaceError(f"--space {entry!r}: choice needs candidates, choice:A,B,...")
-        values = tuple(_value(v.strip(), base_type, optional, entry) for v in args.split(","))
+        values = tuple(_value(v.strip(), kind, entry) for v in args.split(","))
         return Dimension(field, distribution, values)
     numeric = {"randint": (int,), "uniform": (float,), "loguniform": (float,)}[distribution]
-    if base_type not in numeric:
+    if plain not in numeric:
         fits = {int: "randint or choice", float: "uniform, loguniform or choice"}.get(
-            base_type, "choice")
-        raise SpaceError(f"--space {entry!r}: {field} is {_type_name(base_type)}: use {fits}")
+            plain, "choice")
+        raise SpaceError(f"--space {entry!r}: {field} is {type_name(plain)}: use {fits}")
     bounds = args.split(":")
     if len(bounds) != 2:
         raise SpaceError(f"--space {entry!r}: {distribution} takes two bounds, "
                          f"{distribution}:LOW:HIGH; got {args!r}")
-    low, high = (_value(b.strip(), base_type, False, entry) for b in bounds)
+    low, high = (_value(b.strip(), plain, entry) for b in bounds)
     if not low < high:
         raise SpaceError(f"--space {entry!r}: LOW {low!r} must be below HIGH {high!r}")
     if distribution == "loguniform" and not low > 0:
@@ -412,34 +381,11 @@ def _parse_entry(entry: str, types: dict[str, Any], policy: str) -> Dimension:
     return Dimension(field, distribution, (low, high))
 
 
-def _base_type(kind: Any) -> tuple[Any, bool]:
-    """``(type, optional)`` of an annotation such as ``float | None``."""
-    args = typing.get_args(kind)
-    if args and type(None) in args:
-        rest = [a for a in args if a is not type(None)]
-        return rest[0], True
-    return kind, False
-
-
-def _type_name(kind: Any) -> str:
-    return {int: "an integer", float: "a real number", str: "text", bool: "true or false"}.get(
-        kind, getattr(kind, "__name__", str(kind)))
-
-
-def _value(text: str, kind: Any, optional: bool, entry: str) -> Any:
-    if optional and text.lower() == "none":
-        return None
+def _value(text: str, kind: Any, entry: str) -> Any:
     try:
-        if kind is bool:
-            if text.lower() not in ("true", "false"):
-                raise ValueError(text)
-            return text.lower() == "true"
-        value = kind(text) if kind in (int, str) else float(text)
-    except ValueError:
-        raise SpaceError(f"--space {entry!r}: {text!r} is not {_type_name(kind)}") from None
-    if isinstance(value, float) and not math.isfinite(value):
-        raise SpaceError(f"--space {entry!r}: {text!r} is not a finite number")
-    return value
+        return parse_value(text, kind, f"--space {entry!r}")
+    except ConfigError as exc:
+        raise SpaceError(str(exc)) from None
 
 
 def _rank(row: dict[str, Any]) -> tuple[float, float]:

@@ -27,7 +27,7 @@ from octoolbox.errors import check_int
 from octoolbox.metrics import is_success
 from octoolbox.perturbations import Perturbation
 from octoolbox.simulation import TrajectoryBatch, simulate_batch
-from octoolbox.tasks import Task
+from octoolbox.tasks import Task, canonical_plant
 
 # Table 1's test trials: `octool evaluate --seed 0` (128 trials a cell).
 TEST_SEED = 0
@@ -38,7 +38,6 @@ VALIDATION_SEEDS = range(1, 100)
 # evaluation.json's layout: 2 = success rates as fractions, the plant's canonical name;
 # files without a "format" key (1) hold them in percent and may name the plant "quadcopter".
 EVALUATION_FORMAT = 2
-CANONICAL_PLANTS = {"quad": "quad", "quadcopter": "quad", "cartpole": "cartpole"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -317,12 +316,6 @@ def evaluate_mppi(
 
 
 # ============================================================================ evaluation.json
-def canonical_plant(name: str) -> str:
-    """The plant's name as ``config.json`` and ``evaluation.json`` write it (``"quad"`` for
-    ``"quadcopter"``); a name it does not know is returned unchanged."""
-    return CANONICAL_PLANTS.get(name, name)
-
-
 def evaluation_header(plant: str, task: str, source: dict[str, Any], trials: int,
                       seed: int) -> dict[str, Any]:
     """The header of an ``evaluation.json``: ``format`` (:data:`EVALUATION_FORMAT`) first,

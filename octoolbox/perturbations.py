@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from octoolbox.plant import Plant
-from octoolbox.tasks import Task, make_task, task_plant_names
+from octoolbox.tasks import Task, canonical_plant, make_task, task_plant_names
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
@@ -92,9 +92,10 @@ def task_of(target: Task | Plant) -> Task | None:
         return target
     if not isinstance(target, Plant):
         raise TypeError(f"expected a Task or a Plant; got {type(target).__name__}")
-    if target.name not in task_plant_names():
+    name = canonical_plant(target.name)
+    if name not in task_plant_names():
         return None
-    return dataclasses.replace(make_task(target.name), plant=target)
+    return dataclasses.replace(make_task(name), plant=target)
 
 
 def _allowed(target: Task | Plant) -> str:

@@ -13,7 +13,7 @@ phase at which a quadcopter starts on its curve); the reference at step
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import casadi as ca
@@ -23,6 +23,7 @@ from octoolbox.costs import Cost
 from octoolbox.errors import as_vector, check_choice, check_int, check_positive
 from octoolbox.metrics import (
     FAILURE_THRESHOLD,
+    is_success,
     swingup_cost,
     swingup_step_cost,
     tracking_cost,
@@ -213,7 +214,7 @@ class Task:
 
     def success(self, cost: float) -> bool:
         """Finite cost at most the failure threshold (100)."""
-        return bool(np.isfinite(cost) and cost <= self.failure_threshold)
+        return bool(is_success(cost, self.failure_threshold))
 
     def tracking_errors(self, states: Any, t0: float = 0.0) -> np.ndarray:
         """Distances ``(T+1,)`` [m] from the positions of ``states (T+1, nx)`` to the
@@ -415,6 +416,9 @@ def regulation_task(
     x0_spread: Any = 0.0,
     threshold: float = FAILURE_THRESHOLD,
     name: str = "regulate",
+    perturbations: Sequence[str] | None = None,
+    expert: str = "ilqg",
+    expert_settings: Mapping[str, ExpertSettings] | None = None,
 ) -> Task:
     """A task that brings ``plant`` from around ``x0`` to the state ``x_goal``.
 
@@ -438,6 +442,16 @@ def regulation_task(
     threshold : float
         Success: metric at most this (default the protocol's 100).
     name : str
+    perturbations : sequence of str, optional
+        The task's protocol list (``octool evaluate``'s default cells,
+        :mod:`octoolbox.perturbations` specs). Default (:func:`default_perturbations`):
+        ``baseline``, control noise of :data:`NOISE_FRACTION` of the mean input range, and
+        each nonzero parameter of the plant 20 % above its value.
+    expert : str
+        The expert controller, one of :data:`EXPERT_CONTROLLERS` (default ``"ilqg"``).
+    expert_settings : mapping, optional
+        Controller name -> :class:`ExpertSettings` (horizon, iterations) where the task's
+        expert differs from ``ExpertSettings()``; learners plan over the same horizon.
 
     Notes
     -----
@@ -477,19 +491,45 @@ def regulation_task(
         metric_fn=metric,
         nominal_x0=x0,
         failure_threshold=check_positive(threshold, "threshold"),
+        expert=expert,
+        expert_settings=dict(expert_settings or {}),
+        protocol_perturbations=tuple(perturbations or default_perturbations(plant)),
     )
 
 
+NOISE_FRACTION = 0.05
+"""Std of a user task's default control-noise perturbation, as a fraction of the mean input
+range ``u_max - u_min`` (the paper's ``sigma+0.9`` is 18 % of a rotor's range)."""
+
+
+def default_perturbations(plant: Plant) -> tuple[str, ...]:
+    """A user task's protocol list: ``baseline``, ``sigma+S`` with ``S`` =
+    :data:`NOISE_FRACTION` of the mean input range (omitted for unbounded inputs), and
+    ``NAME=V`` with every nonzero scalar parameter 20 % above its nominal value."""
+    span = np.asarray(plant.u_max, float) - np.asarray(plant.u_min, float)
+    specs = ["baseline"]
+    if np.all(np.isfinite(span)):
+        specs.append(f"sigma+{NOISE_FRACTION * span.mean():.3g}")
+    for key, value in plant.params.as_dict().items():
+        if np.ndim(value) == 0 and value:
+            specs.append(f"{key}={1.2 * float(value):.4g}")
+    return tuple(specs)
+
+
 TASKS: dict[str, dict[str, Callable[..., Task]]] = {
-    "quadcopter": {"circle": lambda plant=None: quad_task("circle", plant),
-                   "fig8": lambda plant=None: quad_task("fig8", plant)},
+    "quad": {"circle": lambda plant=None: quad_task("circle", plant),
+             "fig8": lambda plant=None: quad_task("fig8", plant)},
     "cartpole": {"swingup": swingup_task},
 }
-DEFAULT_TASK = {"quadcopter": "circle", "cartpole": "swingup"}
-PLANT_ALIASES = {"quad": "quadcopter", "quadcopter": "quadcopter", "cartpole": "cartpole"}
-
-
+DEFAULT_TASK = {"quad": "circle", "cartpole": "swingup"}
+PLANT_ALIASES = {"quadcopter": "quad"}
+"""Other names of the built-in plants -> the one every file and command writes."""
 USER_TASKS: dict[str, dict[str, Callable[[Plant], Task]]] = {}
+
+
+def canonical_plant(name: str) -> str:
+    """The name files and commands write for plant ``name`` (``"quadcopter"`` -> ``"quad"``)."""
+    return PLANT_ALIASES.get(name, name)
 
 
 def register_task(
@@ -511,7 +551,8 @@ def register_task(
     """
     from octoolbox.plants import plant_names
 
-    check_choice(plant, "registered plant", [p for p in plant_names() if p not in PLANT_ALIASES])
+    check_choice(plant, "registered plant",
+                 [p for p in plant_names() if canonical_plant(p) not in TASKS])
     if not name or not isinstance(name, str):
         raise ValueError(f"task name must be a non-empty string; got {name!r}")
     tasks = USER_TASKS.setdefault(plant, {})
@@ -521,23 +562,50 @@ def register_task(
 
 
 def task_plant_names() -> tuple[str, ...]:
-    """Plant names that have tasks: the built-in ones and registered ones with a task."""
-    return (*PLANT_ALIASES, *USER_TASKS)
+    """Plant names that have tasks: the built-in ones and registered ones with a task
+    (canonical names; :func:`make_task` also takes :data:`PLANT_ALIASES`)."""
+    return (*TASKS, *USER_TASKS)
 
 
 def task_names(plant: str) -> tuple[str, ...]:
     """Task names available for a plant name (``quad``, ``quadcopter``, ``cartpole`` or a
     plant registered with a task)."""
-    check_choice(plant, "plant", task_plant_names())
-    if plant in USER_TASKS:
-        return tuple(USER_TASKS[plant])
-    return tuple(TASKS[PLANT_ALIASES[plant]])
+    plant = check_task_plant(plant)
+    return tuple(USER_TASKS[plant] if plant in USER_TASKS else TASKS[plant])
+
+
+def check_task_plant(plant: str) -> str:
+    """The canonical name of ``plant``, or ``ValueError`` listing the plants with tasks and
+    how to register one."""
+    plant = canonical_plant(plant)
+    if plant not in task_plant_names():
+        raise ValueError(
+            f"unknown plant {plant!r}; plants with tasks: {', '.join(task_plant_names())}. "
+            f"Register one in a module of yours with octoolbox.plants.register_plant and "
+            f"octoolbox.tasks.register_task, and load it with octool --module MODULE")
+    return plant
+
+
+def find_task(name: str) -> tuple[str, str]:
+    """``(plant, task)`` of ``"PLANT/TASK"`` or of a task name that one plant alone has
+    (``"circle"`` -> ``("quad", "circle")``); ``ValueError`` listing the tasks otherwise."""
+    plant, slash, task = name.rpartition("/")
+    if slash:
+        if task not in task_names(plant):
+            raise ValueError(f"{task!r} is not a task of {plant!r}; allowed: "
+                             f"{', '.join(task_names(plant))}")
+        return check_task_plant(plant), task
+    owners = [p for p in task_plant_names() if task in task_names(p)]
+    if len(owners) != 1:
+        every = ", ".join(f"{p}/{t}" for p in task_plant_names() for t in task_names(p))
+        why = "no plant has it" if not owners else f"plants {', '.join(owners)} have it"
+        raise ValueError(f"task {task!r}: {why}; write PLANT/TASK, one of {every}")
+    return owners[0], task
 
 
 def make_task(plant: str, task: str | None = None) -> Task:
     """Build a registered task; ``task=None`` picks the plant's default."""
-    check_choice(plant, "plant", task_plant_names())
-    key = plant if plant in USER_TASKS else PLANT_ALIASES[plant]
+    plant = key = check_task_plant(plant)
     task = task or DEFAULT_TASK[key]
     check_choice(task, f"task for plant {plant!r}", task_names(plant))
     if plant in USER_TASKS:
@@ -554,7 +622,12 @@ def make_task(plant: str, task: str | None = None) -> Task:
 __all__ = [
     "EXPERT_CONTROLLERS",
     "ExpertSettings",
+    "PLANT_ALIASES",
     "Task",
+    "canonical_plant",
+    "check_task_plant",
+    "default_perturbations",
+    "find_task",
     "make_task",
     "quad_task",
     "register_task",

@@ -119,6 +119,7 @@ def Pendulum(**changes):
     xdot = ca.vertcat(x[1], -p[1] / p[0] * ca.sin(x[0]) + u[0] / p[0] ** 2)
     params = dict({"length": 1.0, "gravity": 9.81}, **changes)
     return Plant.from_expressions(x=x, u=u, p=p, xdot=xdot, params=params,
+                                  param_names=["length", "gravity"],
                                   positive=["length", "gravity"], name="pendulum",
                                   state_names=("theta", "omega"), u_min=[-5.0], u_max=[5.0])
 

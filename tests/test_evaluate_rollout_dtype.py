@@ -1,4 +1,4 @@
-"""PI-Net's planner precision chosen at test time (``octool evaluate --rollout-dtype``).
+"""PI-Net's planner precision chosen at test time (``octool evaluate --planner-dtype``).
 
 A run trained in bfloat16 on a CPU with AMX is evaluated on CPUs without it, where
 bfloat16 is emulated and over ten times slower than float32 (docs/benchmarks.md);
@@ -47,8 +47,8 @@ def test_rollout_dtype_override_changes_only_the_planners_arithmetic():
     own, own_ctrl, own_source = _first_controls(None)
     f32, f32_ctrl, f32_source = _first_controls("float32")
     bf16, bf16_ctrl, bf16_source = _first_controls("bfloat16")
-    assert own_ctrl.policy.config.rollout_dtype == "float32"
-    assert bf16_ctrl.policy.config.rollout_dtype == "bfloat16"
+    assert own_ctrl.policy.config.planner.dtype == "float32"
+    assert bf16_ctrl.policy.config.planner.dtype == "bfloat16"
     # the run's own precision is float32: the explicit float32 is the same planner, bit for bit
     np.testing.assert_array_equal(f32, own)
     assert "rollout_dtype" not in own_source  # earlier evaluation files keep their header
@@ -63,10 +63,10 @@ def test_rollout_dtype_is_refused_for_a_policy_without_a_planner():
     fnn = RUNS / "swingup-fnn"
     if not (fnn / "policy.pt").exists():
         pytest.skip("no committed FNN run")
-    result = CliRunner().invoke(main, ["evaluate", str(fnn), "--rollout-dtype", "float32"])
+    result = CliRunner().invoke(main, ["evaluate", str(fnn), "--planner-dtype", "float32"])
     assert result.exit_code == 2
-    assert "apply to PI-Net runs only" in result.output and "'fnn'" in result.output
-    bad = CliRunner().invoke(main, ["evaluate", str(PINET), "--rollout-dtype", "float16"])
+    assert "planning policy (PI-Net) only" in result.output and "'fnn'" in result.output
+    bad = CliRunner().invoke(main, ["evaluate", str(PINET), "--planner-dtype", "float16"])
     assert bad.exit_code == 2 and "'float16' is not one of" in bad.output
     with pytest.raises(ValueError, match="'float64' is not allowed; allowed: float32, bfloat16"):
         run_source(PINET, rollout_dtype="float64")

@@ -59,11 +59,36 @@ def _custom_plant_mpc(out: str) -> None:
         assert 0.1 < errors["mass +30 %", label] < 0.5
 
 
+def _offset_free(out: str) -> None:
+    errors = {label.strip(): float(e) for label, e in re.findall(
+        r"^\s*(.+?): final position error " + NUMBER + " m", out, re.M)}
+    assert len(errors) == 4, out
+    assert errors["LQR"] > 0.1 and errors["MPC"] > 0.1  # the plain controllers sag
+    assert errors["LQR + integral action"] < 0.01 and errors["offset-free MPC"] < 0.01
+    # the estimate is the missing thrust of the 30 % heavier quadrotor: -0.3 m g / 4 per rotor
+    d = re.search(r"disturbance \[N per rotor\]: \[([^\]]*)\]", out)
+    assert d and all(abs(float(v) + 0.3 * 9.81 / 4) < 1e-3 for v in d.group(1).split())
+
+
+def _ppo_swingup(out: str) -> None:
+    expert = _value(out, r"MPC expert: mean return")
+    zero = _value(out, r"zero action: mean return")
+    # returns are minus the protocol cost: the expert succeeds (cost <= 100) and costs
+    # under a tenth of what doing nothing costs
+    assert -100 <= expert and -expert <= -0.1 * zero
+    if "stable-baselines3 is not installed" in out:
+        return
+    ppo = _value(out, r"PPO after \d+ steps: mean return")
+    assert -1e4 < ppo < expert  # far from converged, as the text says
+
+
 CHECKS = {
     "01_lqr_hover": _lqr_hover,
     "02_cartpole_free_swing": _free_swing,
     "03_user_defined_plant": _user_plant,
     "04_custom_plant_mpc": _custom_plant_mpc,
+    "05_offset_free": _offset_free,
+    "06_ppo_swingup": _ppo_swingup,
 }
 
 

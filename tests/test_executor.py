@@ -156,7 +156,7 @@ def test_a_killed_driver_reruns_only_unfinished_pieces(tmp_path):
     out = tmp_path / "repro"
     args = [sys.executable, "-m", "cli.main", "reproduce", "--preset", "smoke", "--tasks",
             "swingup", "--policies", "fnn", "--trials", "2", "--iterations", "1",
-            "--episodes", "4", "--quiet", "--out", str(out)]
+            "--set", "dagger.episodes=4", "--quiet", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
     driver = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                               text=True, env=env, cwd=ROOT)

@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from learn.config import resolve
 from learn.experts import ExpertConfig, make_expert
-from learn.presets import resolve
 from octoolbox import QuadraticCost
 from octoolbox.experts import build_expert, expert_defaults
 from octoolbox.plants import CartPole
@@ -95,6 +95,6 @@ def test_path_timing_is_refused_where_there_is_no_path():
     with pytest.raises(ValueError, match="the 'lqr' stand-in tracks no reference"):
         make_expert(make_task("quad", "circle"), ExpertConfig("lqr", reference_timing="path"), 1)
     with pytest.raises(ValueError, match="has no path"):
-        resolve("cartpole", "swingup", "mpc-rnn", expert_reference_timing="path")
-    assert resolve("quad", "circle", "mpc-rnn",
-                   expert_reference_timing="path").expert.reference_timing == "path"
+        resolve("cartpole", "swingup", "mpc-rnn", overrides={"expert.reference_timing": "path"})
+    path = resolve("quad", "circle", "mpc-rnn", overrides={"expert.reference_timing": "path"})
+    assert path.expert.reference_timing == "path"

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import torch
 
+from learn.config import resolve
 from learn.controllers import PolicyController
 from learn.dagger import MixingController, RunDirError, collect, run, spec_for
 from learn.experts import FeedbackExpert
 from learn.policies import build_policy
-from learn.presets import resolve
 from octoolbox import Plant
 from octoolbox.controllers import shift_and_pad
 from octoolbox.tasks import Task, make_task
@@ -47,8 +47,10 @@ def test_dagger_fnn_learns_the_lqr_gain(tmp_path):
     sys = plant.linearize(np.zeros(2), np.zeros(1), dt=LINEAR_DT)
     K, _, _ = control.dlqr(sys.A, sys.B, np.eye(2), 0.1 * np.eye(1))  # the truth
     expert = FeedbackExpert(task, 20, gain=K)
-    cfg = resolve("cartpole", "swingup", "fnn", "dagger", iterations=4, epochs=150, episodes=32,
-                  expert="lqr")
+    cfg = resolve("cartpole", "swingup", "fnn", algo="dagger", overrides={"dagger.iterations": 4,
+                                                                          "train.epochs": 150,
+                                                                          "dagger.episodes": 32,
+                                                                          "expert.name": "lqr"})
     cfg = dataclasses.replace(cfg, dagger=dataclasses.replace(cfg.dagger, val_episodes=4),
                               train=dataclasses.replace(cfg.train, batch_size=128, lr=3e-3))
     torch.set_num_threads(1)
@@ -62,7 +64,8 @@ def test_dagger_fnn_learns_the_lqr_gain(tmp_path):
 
 
 def _mpc_fnn_learner(seed: int = 0) -> PolicyController:
-    cfg = resolve("cartpole", "swingup", "mpc-fnn", episodes=6, expert="lqr")
+    cfg = resolve("cartpole", "swingup", "mpc-fnn", overrides={"dagger.episodes": 6,
+                                                               "expert.name": "lqr"})
     policy = build_policy(spec_for(cfg, CARTPOLE), cfg.policy, seed=seed)
     rng = np.random.default_rng(seed)
     policy.normalizer.fit(rng.normal(size=(50, 4)), rng.normal(size=(50, 1)) * 3 + 1.0)
@@ -109,7 +112,9 @@ def test_empirical_mixing_rate_follows_beta(beta):
 
 
 def test_resume_of_a_missing_run_directory_is_refused(tmp_path):
-    cfg = resolve("cartpole", "swingup", "fnn", iterations=1, epochs=1, episodes=2, expert="lqr")
+    cfg = resolve("cartpole", "swingup", "fnn", overrides={"dagger.iterations": 1,
+                                                           "train.epochs": 1, "dagger.episodes": 2,
+                                                           "expert.name": "lqr"})
     with pytest.raises(RunDirError, match="nothing to resume: .* holds no run"):
         run(cfg, tmp_path / "none", resume=True, task=CARTPOLE, progress=False,
             log=lambda s: None)
@@ -121,7 +126,9 @@ def test_a_foreign_directory_is_refused_and_left_untouched(tmp_path, resume):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "notes.txt").write_text("not a run")
-    cfg = resolve("cartpole", "swingup", "fnn", iterations=1, epochs=1, episodes=2, expert="lqr")
+    cfg = resolve("cartpole", "swingup", "fnn", overrides={"dagger.iterations": 1,
+                                                           "train.epochs": 1, "dagger.episodes": 2,
+                                                           "expert.name": "lqr"})
     with pytest.raises(RunDirError, match="notes.txt|holds no run"):
         run(cfg, out, resume=resume, task=CARTPOLE, progress=False, log=lambda s: None)
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
@@ -134,8 +141,10 @@ def test_a_policy_for_another_plant_names_the_dimensions():
 
 
 def test_first_iteration_records_the_learner_with_its_fitted_normalizer(tmp_path):
-    cfg = resolve("cartpole", "swingup", "mpc-fnn", iterations=1, epochs=1, episodes=4,
-                  expert="lqr")
+    cfg = resolve("cartpole", "swingup", "mpc-fnn", overrides={"dagger.iterations": 1,
+                                                               "train.epochs": 1,
+                                                               "dagger.episodes": 4,
+                                                               "expert.name": "lqr"})
     torch.set_num_threads(1)
     expert = FeedbackExpert(CARTPOLE, 20)
     result = run(cfg, tmp_path / "r", task=CARTPOLE, expert=expert, progress=False,

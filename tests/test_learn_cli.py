@@ -10,40 +10,39 @@ from click.testing import CliRunner
 
 from cli.imitate import imitate
 
+S = "--set"
+
 
 @pytest.mark.parametrize("args, message", [
     (["--policy", "fnn", "--algo", "mpc-dagger"], "'mpc-dagger' trains sequence policies"),
     (["--policy", "mpc-fnn", "--algo", "dagger"], "'dagger' trains reactive"),
-    (["--policy", "fnn", "--samples", "10"], "applies to --policy pinet only"),
-    (["--policy", "mpc-rnn", "--rollout-dtype", "bfloat16"], "--rollout-dtype applies to"),
-    (["--policy", "pinet", "--rollout-dtype", "float16"], "Invalid value for '--rollout-dtype'"),
+    (["--policy", "fnn", S, "policy.planner.samples=10"], "policy 'fnn' does not plan"),
+    (["--policy", "pinet", S, "policy.planner.dtype=float16"],
+     "policy.planner.dtype must be one of 'float32', 'bfloat16'; got 'float16'"),
     (["--policy", "fnn", "--plant", "quad", "--task", "swingup"], "not a task of 'quad'"),
+    (["--policy", "fnn", "--plant", "quad2d"], "unknown plant 'quad2d'; plants with tasks: quad,"),
     (["--policy", "cnn"], "Invalid value for '--policy'"),
-    (["--policy", "fnn", "--collect-noise", "-1"], "-1.0 is not in the range x>=0"),
-    (["--policy", "fnn", "--planner-noise", "0.3"], "--planner-noise applies to --policy pinet"),
-    (["--policy", "pinet", "--planner-noise", "0"], "0.0 is not in the range x>0"),
-    (["--policy", "fnn", "--collect-x0-offset", "-0.5"], "-0.5 is not in the range x>=0"),
-    (["--policy", "fnn", "--collect-x0-offset", "0.5"], "'cartpole' task 'swingup' has none"),
-    (["--policy", "fnn", "--plant", "quad", "--collect-x0-axes", "z"], "moves nothing without"),
-    (["--policy", "fnn", "--plant", "quad", "--collect-x0-axes", "x"],
-     "Invalid value for '--collect-x0-axes'"),
-    (["--policy", "fnn", "--planner-temperature", "0.1"], "--planner-temperature applies to"),
-    (["--policy", "fnn", "--planner-iterations", "2"], "--planner-iterations applies to"),
-    (["--policy", "pinet", "--planner-iterations", "0"], "0 is not in the range x>=1"),
-    (["--policy", "mpc-fnn", "--planner-antithetic"], "--planner-antithetic applies to"),
-    (["--policy", "pinet", "--planner-antithetic", "--samples", "9"], "even number of samples"),
-    (["--policy", "fnn", "--planner-cost-init", "zero"], "--planner-cost-init applies to"),
-    (["--policy", "pinet", "--planner-noise-knots", "0,x"], "not a comma-separated list"),
-    (["--policy", "pinet", "--planner-noise-knots", "0,5"], "must end at the last step H - 1"),
-    (["--policy", "fnn", "--sequence-noise", "0.3"], "--sequence-noise applies to the MPC-type"),
-    (["--policy", "rnn", "--first-control-weight", "10"], "--first-control-weight applies to"),
-    (["--policy", "mpc-rnn", "--first-control-weight", "0"], "0.0 is not in the range x>0"),
-    (["--policy", "fnn", "--reference-preview", "1"], "task 'swingup' has nr = 0"),
-    (["--policy", "fnn", "--plant", "quad", "--reference-preview", "-1"],
-     "-1 is not in the range x>=0"),
-    (["--policy", "mpc-rnn", "--expert-reference", "path"], "(--expert-reference path)"),
-    (["--policy", "mpc-rnn", "--plant", "quad", "--expert-reference", "nearest"],
-     "Invalid value for '--expert-reference'"),
+    (["--policy", "fnn", S, "dagger.collect_noise_std=-1"], "collect_noise_std must be a number"),
+    (["--policy", "pinet", S, "policy.planner.noise_std=0"], "noise_std must be a finite number"),
+    (["--policy", "fnn", S, "dagger.collect_x0_offset=0.5"], "'cartpole' task 'swingup' has none"),
+    (["--policy", "fnn", S, "policy.planner"], "write SECTION.FIELD=VALUE"),
+    (["--policy", "fnn", S, "pinet.samples=3"], "unknown section 'pinet'; allowed: policy,"),
+    (["--policy", "fnn", S, "train.rate=3"], "train has no field 'rate'; allowed: epochs,"),
+    (["--policy", "fnn", S, "train.epochs=many"], "'many' is not an integer"),
+    (["--policy", "fnn", S, "policy.name=rnn"], "policy.name is chosen by --policy"),
+    (["--policy", "fnn", S, "train.epochs=3", S, "train.epochs=4"], "train.epochs is given twice"),
+    (["--policy", "fnn", "--plant", "quad", S, "dagger.collect_x0_axes=x"],
+     "collect_x0_axes must be one of 'xyz', 'xy', 'z'"),
+    (["--policy", "pinet", S, "policy.planner.iterations=0"], "must be a positive integer"),
+    (["--policy", "pinet", S, "policy.planner.antithetic=true", S, "policy.planner.samples=9"],
+     "even number of samples"),
+    (["--policy", "pinet", S, "policy.planner.noise_knots=0,x"],
+     "is not a comma-separated list of integers"),
+    (["--policy", "pinet", S, "policy.planner.noise_knots=0,5"], "must end at the last step H - 1"),
+    (["--policy", "fnn", S, "train.sequence_noise_std=0.3"], "applies to the MPC-type policies"),
+    (["--policy", "rnn", S, "train.first_control_weight=10"], "applies to the MPC-type policies"),
+    (["--policy", "fnn", S, "policy.reference_preview=1"], "task 'swingup' has nr = 0"),
+    (["--policy", "mpc-rnn", S, "expert.reference_timing=path"], "has no path to re-time"),
 ])
 def test_usage_errors(tmp_path, args, message):
     result = CliRunner().invoke(imitate, [*args, "--out", str(tmp_path / "r")])
@@ -54,12 +53,13 @@ def test_usage_errors(tmp_path, args, message):
 def test_resume_with_a_different_config_is_refused(tmp_path):
     out = tmp_path / "r"
     out.mkdir()
-    from learn.presets import resolve
+    from learn.config import resolve
 
-    saved = resolve("cartpole", "swingup", "fnn", "dagger", "quick").to_dict()
+    saved = resolve("cartpole", "swingup", "fnn", "quick", algo="dagger").to_dict()
     (out / "config.json").write_text(json.dumps(saved))
     result = CliRunner().invoke(
-        imitate, ["--policy", "fnn", "--epochs", "7", "--out", str(out), "--resume", "--quiet"]
+        imitate, ["--policy", "fnn", "--set", "train.epochs=7", "--out", str(out), "--resume",
+                  "--quiet"]
     )
     assert result.exit_code == 2, result.output
     assert "train.epochs: run dir has 100, requested 7" in result.output
@@ -75,13 +75,15 @@ def resolved(*args: str) -> dict:
 
 
 def test_print_config_shows_the_run_config_and_writes_nothing(tmp_path):
-    from learn.presets import resolve
+    from learn.config import resolve
 
     out = tmp_path / "r"
-    printed = resolved("--policy", "fnn", "--epochs", "7", "--seed", "3", "--out", str(out))
+    printed = resolved("--policy", "fnn", "--set", "train.epochs=7", "--seed", "3", "--out",
+                       str(out))
     assert not out.exists()
     # what a run writes to config.json: the preset with the two options applied
-    expected = resolve("cartpole", "swingup", "fnn", "dagger", "quick", epochs=7, seed=3)
+    expected = resolve("cartpole", "swingup", "fnn", "quick", algo="dagger",
+                       overrides={"train.epochs": 7}, seed=3)
     assert printed == json.loads(json.dumps(expected.to_dict()))
     assert printed["train"]["epochs"] == 7 and printed["seed"] == 3
     assert resolved("--policy", "fnn") == resolved("--policy", "fnn", "--seed", "0")  # no --out
@@ -93,7 +95,7 @@ def test_collect_noise_option_reaches_the_run_config():
     quick = resolved("--plant", "quad", "--task", "circle", "--policy", "fnn")["dagger"]
     assert quick["collect_noise_std"] == 0.5  # the quick preset's, on the quadcopter
     dagger = resolved("--plant", "quad", "--task", "circle", "--policy", "fnn",
-                      "--collect-noise", "0")["dagger"]
+                      "--set", "dagger.collect_noise_std=0")["dagger"]
     assert dagger["collect_noise_std"] == 0.0 and dagger["state_bound"] == 20.0
 
 
@@ -102,14 +104,14 @@ def test_rollout_dtype_option_reaches_the_policy(tmp_path):
     from learn.policies import build_policy, load_policy
     from octoolbox.tasks import make_task
 
-    printed = resolved("--policy", "pinet", "--rollout-dtype", "bfloat16")
-    assert printed["policy"]["rollout_dtype"] == "bfloat16"
-    assert resolved("--policy", "pinet")["policy"]["rollout_dtype"] == "float32"
+    printed = resolved("--policy", "pinet", "--set", "policy.planner.dtype=bfloat16")
+    assert printed["policy"]["planner"]["dtype"] == "bfloat16"
+    assert resolved("--policy", "pinet")["policy"]["planner"]["dtype"] == "float32"
     # the policy built from that configuration runs, and saves, its rollout in bfloat16
     config = RunConfig.from_dict(printed)
     policy = build_policy(spec_for(config, make_task("cartpole")), config.policy, seed=0)
     torch.save(policy.checkpoint(), tmp_path / "policy.pt")
-    assert load_policy(tmp_path / "policy.pt").config.rollout_dtype == "bfloat16"
+    assert load_policy(tmp_path / "policy.pt").config.planner.dtype == "bfloat16"
 
 
 def test_threads_option_sets_torch_threads():

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from learn.config import resolve
 from learn.controllers import PolicyController
 from learn.dagger import (
     PROTOCOL_BETAS,
@@ -21,7 +22,6 @@ from learn.dagger import (
 from learn.datasets import Dataset
 from learn.experts import FeedbackExpert
 from learn.policies import load_policy
-from learn.presets import resolve
 from octoolbox.evaluation import evaluate
 from octoolbox.tasks import make_task
 
@@ -32,9 +32,11 @@ class Killed(RuntimeError):
     pass
 
 
-def tiny(policy="mpc-fnn", iterations=3, **kw):
-    cfg = resolve("cartpole", "swingup", policy, iterations=iterations, epochs=kw.pop("epochs", 3),
-                  episodes=4, expert="lqr", **kw)
+def tiny(policy="mpc-fnn", iterations=3, epochs=3, seed=0, **fields):
+    """A small run; ``fields`` are ``SECTION__FIELD=value`` overrides (``__`` for ``.``)."""
+    overrides = {"dagger.iterations": iterations, "train.epochs": epochs, "dagger.episodes": 4,
+                 "expert.name": "lqr", **{k.replace("__", "."): v for k, v in fields.items()}}
+    cfg = resolve("cartpole", "swingup", policy, overrides=overrides, seed=seed)
     return dataclasses.replace(cfg, dagger=dataclasses.replace(cfg.dagger, val_episodes=2))
 
 
@@ -157,7 +159,8 @@ def test_resume_refuses_a_different_config(tmp_path):
 TIMES = ("seconds", "collect_seconds", "train_seconds")
 
 
-@pytest.mark.parametrize("policy, extra", [("mpc-rnn", {}), ("pinet", {"samples": 8})])
+@pytest.mark.parametrize("policy, extra", [("mpc-rnn", {}),
+                                           ("pinet", {"policy__planner__samples": 8})])
 def test_seeded_runs_are_identical(tmp_path, policy, extra):
     """(MPC-FNN's are: resuming a killed run reproduces the uninterrupted one bit for bit.)"""
     short = dataclasses.replace(TASK, steps=60, train_steps=60)  # 3 s episodes
@@ -240,7 +243,9 @@ def test_policy_file_reloads_with_weights_only(tmp_path):
 
 @pytest.mark.slow
 def test_end_to_end_with_the_mppi_expert(tmp_path):
-    cfg = resolve("cartpole", "swingup", "mpc-fnn", iterations=2, epochs=5, episodes=8)
+    cfg = resolve("cartpole", "swingup", "mpc-fnn", overrides={"dagger.iterations": 2,
+                                                               "train.epochs": 5,
+                                                               "dagger.episodes": 8})
     cfg = dataclasses.replace(cfg, dagger=dataclasses.replace(cfg.dagger, val_episodes=4),
                               expert=dataclasses.replace(cfg.expert, samples=100))
     res = run(cfg, tmp_path / "r", progress=False, log=lambda s: None)
@@ -309,7 +314,8 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
     task = make_task("quad", "circle")
     from learn.experts import make_expert
 
-    cfg = resolve("quad", "fig8", "mpc-rnn", iterations=1, epochs=1, episodes=4)
+    cfg = resolve("quad", "fig8", "mpc-rnn", overrides={"dagger.iterations": 1, "train.epochs": 1,
+                                                        "dagger.episodes": 4})
     learner = PolicyController(build_policy(spec_for(cfg, task), cfg.policy, seed=0))
     short = dataclasses.replace(task, train_steps=2)
     expert = make_expert(short, cfg.expert, 16)
@@ -332,25 +338,28 @@ def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
     with pytest.raises(ValueError, match="collect_x0_axes must be one of 'xyz', 'xy', 'z'; "
                                          "got 'x'"):
         dataclasses.replace(cfg.dagger, collect_x0_axes="x")
-    assert resolve("quad", "circle", "pinet", collect_x0_offset=0.25,
-                   collect_x0_axes="z").dagger.collect_x0_axes == "z"
+    along_z = resolve("quad", "circle", "pinet", overrides={"dagger.collect_x0_offset": 0.25,
+                                                            "dagger.collect_x0_axes": "z"})
+    assert along_z.dagger.collect_x0_axes == "z"
     # the quick preset's quadcopter PI-Nets: two planning iterations; the circle's offsets along
     # z, per-rotor scales and the clock's expert; the figure-of-8's offsets in the ball, whitened
     # controls and the expert timed by the path; the cart-pole's none of these
     circle, fig8 = resolve("quad", "circle", "pinet"), resolve("quad", "fig8", "pinet")
     assert (circle.dagger.collect_x0_offset, circle.dagger.collect_x0_axes) == (0.25, "z")
     assert (fig8.dagger.collect_x0_offset, fig8.dagger.collect_x0_axes) == (0.5, "xyz")
-    assert circle.policy.iterations == fig8.policy.iterations == 2
+    assert circle.policy.planner.iterations == fig8.policy.planner.iterations == 2
     assert (circle.policy.control_scaling, fig8.policy.control_scaling) == ("diagonal", "whitened")
     assert (circle.expert.reference_timing, fig8.expert.reference_timing) == ("clock", "path")
     swingup = resolve("cartpole", "swingup", "pinet")
-    assert swingup.policy.iterations == 1 and swingup.dagger.collect_x0_offset == 0.0
-    assert resolve("quad", "fig8", "pinet", "mpc-dagger", "paper").expert.reference_timing \
+    assert swingup.policy.planner.iterations == 1 and swingup.dagger.collect_x0_offset == 0.0
+    assert resolve("quad", "fig8", "pinet", "paper", algo="mpc-dagger").expert.reference_timing \
         == "clock"
     # turning the preset's offsets off leaves the default axes, the config of a run without
-    offsets_off = resolve("quad", "circle", "pinet", collect_x0_offset=0).dagger
+    offsets_off = resolve("quad", "circle", "pinet",
+                          overrides={"dagger.collect_x0_offset": 0}).dagger
     assert (offsets_off.collect_x0_offset, offsets_off.collect_x0_axes) == (0.0, "xyz")
-    assert resolve("quad", "circle", "pinet", "mpc-dagger", "paper").dagger.collect_x0_offset == 0
+    paper = resolve("quad", "circle", "pinet", "paper", algo="mpc-dagger")
+    assert paper.dagger.collect_x0_offset == 0
     # a task without position states (Task.position_indices = ()) refuses an offset by name
     no_positions = dataclasses.replace(short, position_indices=())
     with pytest.raises(ValueError, match="x0_offset=0.5 m needs a task with position states"):
@@ -378,15 +387,16 @@ def test_collect_pads_a_batch_whose_every_episode_diverged():
 
 
 def test_pinet_trained_with_two_planning_iterations_keeps_them_as_its_default(tmp_path):
-    """``planner_iterations`` (``--planner-iterations``) is PI-Net's U in training, stored in
+    """``policy.planner.iterations`` is PI-Net's U in training, stored in
     the checkpoint, and so the U a loaded policy plans with unless told otherwise."""
     from learn.policies import load_policy
 
-    cfg = tiny("pinet", iterations=1, epochs=1, samples=8, planner_iterations=2)
-    assert cfg.policy.iterations == 2
+    cfg = tiny("pinet", iterations=1, epochs=1, policy__planner__samples=8,
+               policy__planner__iterations=2)
+    assert cfg.policy.planner.iterations == 2
     go(cfg, tmp_path / "r", task=dataclasses.replace(TASK, steps=20, train_steps=20))
     policy = load_policy(tmp_path / "r" / "policy.pt")
-    assert policy.config.iterations == 2
+    assert policy.config.planner.iterations == 2
     xn = policy.normalizer.state(torch.zeros(1, policy.spec.nx))
     Un = torch.zeros(1, policy.spec.horizon, policy.spec.nu)
     eps = torch.zeros(1, 8, policy.spec.horizon, policy.spec.nu)

@@ -61,11 +61,11 @@ def test_bad_bound_options_name_the_value(field, value):
 
 
 def test_quick_preset_collects_quadcopter_data_with_noise_and_leaves_the_paper_preset_alone():
-    from learn.presets import resolve
+    from learn.config import resolve
 
-    quad = resolve("quad", "fig8", "mpc-rnn", None, "quick").dagger
+    quad = resolve("quad", "fig8", "mpc-rnn", "quick").dagger
     assert (quad.collect_noise_std, quad.normalizer_relative_floor, quad.state_bound) == (
         0.5, 0.1, 20.0)
     for plant, task, preset in (("cartpole", "swingup", "quick"), ("quad", "circle", "paper")):
-        d = resolve(plant, task, "fnn", None, preset).dagger
+        d = resolve(plant, task, "fnn", preset).dagger
         assert (d.collect_noise_std, d.normalizer_relative_floor, d.state_bound) == (0.0, 0.0, None)

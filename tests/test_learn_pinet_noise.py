@@ -15,7 +15,13 @@ import pytest
 import torch
 
 from learn.datasets import Dataset
-from learn.policies import PolicyConfig, PolicySpec, build_policy, load_policy
+from learn.policies import (
+    PlannerConfig,
+    PolicyConfig,
+    PolicySpec,
+    build_policy,
+    load_policy,
+)
 from learn.policies.pinet import PINet
 from learn.reach import reach
 
@@ -27,8 +33,8 @@ U_MEAN = torch.tensor([2.0, 2.0])
 def _pinet(noise_std: float | None, *, linear_cost=None, samples=8, temperature=1.0) -> PINet:
     """A PI-Net whose normalizer is set by hand; with ``linear_cost = g (nu,)`` its learned cost
     is ``sum_j g . v_j`` in normalized controls (one tanh unit in its linear range)."""
-    config = PolicyConfig("pinet", hidden=8, samples=samples, temperature=temperature,
-                          noise_std=noise_std)
+    config = PolicyConfig("pinet", hidden=8, planner=PlannerConfig(
+        samples=samples, temperature=temperature, noise_std=noise_std))
     policy = build_policy(SPEC, config, seed=0)
     nz = policy.normalizer
     nz.u_scale.copy_(U_SCALE)
@@ -68,26 +74,27 @@ def test_noise_is_drawn_in_input_units_and_default_is_five_percent_of_the_range(
         assert torch.allclose(policy.noise_std(), torch.tensor(expected))
         assert torch.allclose(policy.noise_scale() * U_SCALE, torch.tensor(expected))
     unbounded = PolicySpec(nx=3, nu=1, horizon=5, u_min=(-np.inf,), u_max=(np.inf,))
-    with pytest.raises(ValueError, match="not finite.*set PolicyConfig.noise_std"):
+    with pytest.raises(ValueError, match="not finite.*set policy.planner.noise_std"):
         build_policy(unbounded, PolicyConfig("pinet", hidden=8))
     with pytest.raises(ValueError, match="noise_std must be a finite number > 0"):
-        PolicyConfig("pinet", noise_std=0.0)
+        PolicyConfig("pinet", planner=PlannerConfig(noise_std=0.0))
 
 
 def test_first_format_checkpoint_noise_in_scales_is_converted_exactly(tmp_path):
     """A checkpoint without "format" held noise_std in control scales: 0.5 scales of a one-input
     plant whose scale is 2.47 N is 1.235 N, and the planner draws the same normalized noise."""
     spec = PolicySpec(nx=4, nu=1, horizon=5, u_min=(-20.0,), u_max=(20.0,))
-    policy = build_policy(spec, PolicyConfig("pinet", samples=4, noise_std=1.0), seed=0)
+    config = PolicyConfig("pinet", planner=PlannerConfig(samples=4, noise_std=1.0))
+    policy = build_policy(spec, config, seed=0)
     policy.normalizer.u_scale.fill_(2.47)
     ckpt = policy.checkpoint()
     del ckpt["format"]
     ckpt["config"] = {**ckpt["config"], "noise_std": 0.5}
     torch.save(ckpt, tmp_path / "old.pt")
     old = load_policy(tmp_path / "old.pt")
-    assert old.config.noise_std == pytest.approx(0.5 * 2.47, rel=1e-7)
+    assert old.config.planner.noise_std == pytest.approx(0.5 * 2.47, rel=1e-7)
     assert old.noise_scale().item() == 0.5  # exactly the normalized noise it was trained with
-    assert load_policy(policy.checkpoint()).config.noise_std == 1.0  # current format unchanged
+    assert load_policy(policy.checkpoint()).config.planner.noise_std == 1.0  # current format
 
 
 def _records(n: int, shift: float) -> Dataset:
@@ -134,7 +141,8 @@ def _plan_rows(policy: PINet, rows: int, seed: int = 0) -> torch.Tensor:
 
 
 def _antithetic(policy: PINet) -> PINet:
-    policy.config = dataclasses.replace(policy.config, antithetic=True)
+    policy.config = dataclasses.replace(
+        policy.config, planner=dataclasses.replace(policy.config.planner, antithetic=True))
     return policy
 
 
@@ -165,13 +173,16 @@ def test_antithetic_pairs_estimate_the_tilted_mean_with_less_error():
 
 def test_antithetic_needs_even_samples_and_old_checkpoints_load_without_it():
     with pytest.raises(ValueError, match="even number of samples"):
-        PolicyConfig("pinet", samples=7, antithetic=True)
+        PolicyConfig("pinet", planner=PlannerConfig(samples=7, antithetic=True))
     policy = _antithetic(_pinet(0.3, samples=8))
     with pytest.raises(ValueError, match="even number of samples; got 5"):
         policy(torch.zeros(1, SPEC.nx), torch.full((1, SPEC.horizon, SPEC.nu), 2.0), samples=5)
-    ckpt = _pinet(0.3).checkpoint()
-    ckpt["config"] = {k: v for k, v in ckpt["config"].items() if k != "antithetic"}
-    assert load_policy(ckpt).config.antithetic is False
+    ckpt = _pinet(0.3).checkpoint()  # format 2 (flat planner fields), written before antithetic
+    flat = {k: v for k, v in ckpt["config"].items() if k != "planner"}
+    flat.update({"rollout_dtype" if k == "dtype" else k: v
+                 for k, v in ckpt["config"]["planner"].items() if k != "antithetic"})
+    ckpt["config"], ckpt["format"] = flat, 2
+    assert load_policy(ckpt).config.planner.antithetic is False
 
 
 def test_zero_cost_init_starts_from_doing_nothing():
@@ -179,19 +190,20 @@ def test_zero_cost_init_starts_from_doing_nothing():
     pairs it returns its input sequence exactly (uniform init: it moves it)."""
     moves = {}
     for init in ("uniform", "zero"):
-        config = PolicyConfig("pinet", hidden=8, samples=16, noise_std=0.5, antithetic=True,
-                              cost_init=init)
+        config = PolicyConfig("pinet", hidden=8, planner=PlannerConfig(
+            samples=16, noise_std=0.5, antithetic=True, cost_init=init))
         policy = build_policy(SPEC, config, seed=0).double()
         policy.normalizer.u_scale.copy_(U_SCALE)
         policy.normalizer.u_mean.copy_(U_MEAN)
         moves[init] = _plan_rows(policy, 64).abs().max().item()
     assert moves["zero"] < 1e-12 and moves["uniform"] > 0.01, moves
     with pytest.raises(ValueError, match="cost_init must be one of 'uniform', 'zero'"):
-        PolicyConfig("pinet", cost_init="small")
+        PolicyConfig("pinet", planner=PlannerConfig(cost_init="small"))
 
 
 def _knotted(knots: tuple[int, ...], samples: int = 8) -> PINet:
-    config = PolicyConfig("pinet", hidden=8, samples=samples, noise_std=0.3, noise_knots=knots)
+    config = PolicyConfig("pinet", hidden=8,
+                          planner=PlannerConfig(samples=samples, noise_std=0.3, noise_knots=knots))
     policy = build_policy(SPEC, config, seed=0)
     policy.normalizer.u_scale.copy_(U_SCALE)
     policy.normalizer.u_mean.copy_(U_MEAN)
@@ -218,14 +230,16 @@ def test_noise_knots_are_checked_against_the_horizon():
     with pytest.raises(ValueError, match="must end at the last step H - 1 = 4"):
         _knotted((0, 2))
     with pytest.raises(ValueError, match="increasing steps starting at 0"):
-        PolicyConfig("pinet", noise_knots=(1, 4))
-    assert PolicyConfig("pinet", noise_knots=[0, 4]).noise_knots == (0, 4)  # from JSON lists
+        PolicyConfig("pinet", planner=PlannerConfig(noise_knots=(1, 4)))
+    from_json = PolicyConfig("pinet", planner=PlannerConfig(noise_knots=[0, 4]))  # JSON lists
+    assert from_json.planner.noise_knots == (0, 4)
 
 
 def test_paper_cost_inputs_fused_rollout_equals_the_readable_loop_and_its_gradient():
     """cost_inputs="paper": the fused path costs (eps_j and j / (H - 1) as extra columns of
     the step's product) equal a plain loop over the steps, and so do their gradients."""
-    config = PolicyConfig("pinet", hidden=8, samples=6, noise_std=0.3, cost_inputs="paper")
+    config = PolicyConfig("pinet", hidden=8,
+                          planner=PlannerConfig(samples=6, noise_std=0.3, cost_inputs="paper"))
     net = build_policy(SPEC, config, seed=1).double()
     gen = torch.Generator().manual_seed(0)
     h0 = net.abstract_state(torch.randn(2, SPEC.nx, generator=gen).double())
@@ -245,7 +259,7 @@ def test_paper_cost_inputs_fused_rollout_equals_the_readable_loop_and_its_gradie
     with pytest.raises(ValueError, match="pass eps"):
         net.path_costs(h0, V)
     with pytest.raises(ValueError, match="cost_inputs must be one of 'control', 'paper'"):
-        PolicyConfig("pinet", cost_inputs="all")
+        PolicyConfig("pinet", planner=PlannerConfig(cost_inputs="all"))
 
 
 def test_the_circle_presets_untrained_pinet_returns_its_warm_start():
@@ -253,11 +267,11 @@ def test_the_circle_presets_untrained_pinet_returns_its_warm_start():
     cost output, the paper's cost inputs) builds on the task's spec and, before training,
     leaves a hover sequence exactly where it is, for any state."""
     task_name = "circle"
+    from learn.config import resolve
     from learn.dagger import spec_for
-    from learn.presets import resolve
     from octoolbox.tasks import make_task
 
-    config = resolve("quad", task_name, "pinet", preset="quick")
+    config = resolve("quad", task_name, "pinet", "quick")
     task = make_task("quad", task_name)
     policy = build_policy(spec_for(config, task), config.policy, seed=0)
     policy.normalizer.u_scale.fill_(0.107)

@@ -7,7 +7,15 @@ import pytest
 import torch
 
 from learn.controllers import PolicyController
-from learn.policies import POLICY_NAMES, PolicyConfig, PolicySpec, build_policy, load_policy
+from learn.policies import (
+    PLANNING_POLICIES,
+    POLICY_NAMES,
+    PlannerConfig,
+    PolicyConfig,
+    PolicySpec,
+    build_policy,
+    load_policy,
+)
 from learn.policies.pinet import PINet, _Rollout
 from octoolbox.controllers import shift_and_pad
 from octoolbox.controllers.path_integral import mppi_iteration, mppi_update
@@ -17,10 +25,16 @@ QUAD_SPEC = PolicySpec(nx=12, nu=4, horizon=20, u_min=(0.0,) * 4, u_max=(4.905,)
 COUNTS = {"pinet": 8513, "mpc-rnn": 4609, "mpc-fnn": 2900, "rnn": 4545, "fnn": 385}
 
 
+def config_of(name: str, **planner) -> PolicyConfig:
+    """Policy ``name`` with ``planner`` settings where it plans."""
+    return PolicyConfig(name, planner=PlannerConfig(**planner) if name in PLANNING_POLICIES
+                        else None)
+
+
 @pytest.mark.parametrize("name", POLICY_NAMES)
 @pytest.mark.parametrize("spec", [SPEC, QUAD_SPEC], ids=["cartpole", "quad"])
 def test_shapes(name, spec):
-    policy = build_policy(spec, PolicyConfig(name, samples=8), seed=0)
+    policy = build_policy(spec, config_of(name, samples=8), seed=0)
     B, H, nx, nu = 3, spec.horizon, spec.nx, spec.nu
     x = torch.randn(B, nx)
     with torch.no_grad():
@@ -53,7 +67,7 @@ def test_periodic_states_enter_as_sin_cos(name, tmp_path):
     spec = PolicySpec(nx=4, nu=1, horizon=20, u_min=(-20.0,), u_max=(20.0,),
                       periodic_states=(1,))
     assert spec.n_features == 5
-    policy = build_policy(spec, PolicyConfig(name, samples=16), seed=0)
+    policy = build_policy(spec, config_of(name, samples=16), seed=0)
     rng = np.random.default_rng(0)
     policy.normalizer.fit(rng.normal(size=(50, 4)) * 3, rng.normal(size=(50, 1)))
     assert policy.normalizer.x_mean.shape == (5,)
@@ -69,7 +83,8 @@ def test_periodic_states_enter_as_sin_cos(name, tmp_path):
 
 def _hand_set_pinet() -> PINet:
     """Weights set by hand: a damped shift dynamics and a near-quadratic cost."""
-    net = build_policy(SPEC, PolicyConfig("pinet", hidden=8, samples=16, temperature=0.5))
+    net = build_policy(SPEC, PolicyConfig("pinet", hidden=8,
+                                          planner=PlannerConfig(samples=16, temperature=0.5)))
     with torch.no_grad():
         n = 8
         net.dyn_W.copy_(0.9 * torch.eye(n) + 0.1 * torch.diag(torch.ones(n - 1), -1))
@@ -129,7 +144,8 @@ def _path_cost_gradients(net: PINet, h0: torch.Tensor, V: torch.Tensor, fused: b
 
 @pytest.mark.parametrize("spec", [SPEC, QUAD_SPEC], ids=["cartpole", "quad"])
 def test_fused_path_cost_gradients_equal_autograd_of_the_tanh_network(spec):
-    net = build_policy(spec, PolicyConfig("pinet", hidden=16, samples=5), seed=3)
+    net = build_policy(spec, PolicyConfig("pinet", hidden=16,
+                                          planner=PlannerConfig(samples=5)), seed=3)
     net = net.double()
     h0 = net.abstract_state(torch.randn(2, spec.n_features, dtype=torch.float64))
     V = torch.randn(2, 5, spec.horizon, spec.nu, dtype=torch.float64, requires_grad=True)
@@ -142,9 +158,8 @@ def test_fused_path_cost_gradients_equal_autograd_of_the_tanh_network(spec):
 
 def test_bfloat16_rollout_stays_close_to_float32():
     torch.manual_seed(1)
-    config = dict(name="pinet", samples=50)
-    net32 = build_policy(SPEC, PolicyConfig(**config), seed=0)
-    net16 = build_policy(SPEC, PolicyConfig(**config, rollout_dtype="bfloat16"), seed=0)
+    net32 = build_policy(SPEC, config_of("pinet", samples=50), seed=0)
+    net16 = build_policy(SPEC, config_of("pinet", samples=50, dtype="bfloat16"), seed=0)
     h0 = net32.abstract_state(torch.randn(4, SPEC.n_features))
     V = torch.randn(4, 50, 20, 1, requires_grad=True)
     S32, g32 = _path_cost_gradients(net32, h0, V, fused=True)
@@ -158,12 +173,13 @@ def test_bfloat16_rollout_stays_close_to_float32():
 
 
 def test_rollout_dtype_is_validated():
-    with pytest.raises(ValueError, match="rollout_dtype must be one of 'float32', 'bfloat16'"):
-        PolicyConfig("pinet", rollout_dtype="float16")
+    with pytest.raises(ValueError, match="planner.dtype must be one of 'float32', 'bfloat16'"):
+        PolicyConfig("pinet", planner=PlannerConfig(dtype="float16"))
 
 
 def test_gradients_reach_every_pinet_parameter():
-    net = build_policy(SPEC, PolicyConfig("pinet", samples=10, iterations=2), seed=0)
+    net = build_policy(SPEC, PolicyConfig("pinet",
+                                          planner=PlannerConfig(samples=10, iterations=2)), seed=0)
     with torch.no_grad():
         net.normalizer.u_scale.fill_(5.0)
     loss = net.loss({"x": torch.randn(4, 4), "U": torch.randn(4, 20, 1),
@@ -199,7 +215,7 @@ def test_controller_clamps_and_accepts_a_single_state():
 
 @pytest.mark.parametrize("name", POLICY_NAMES)
 def test_checkpoint_reload_gives_identical_controls(name, tmp_path):
-    policy = build_policy(SPEC, PolicyConfig(name, samples=16), seed=3)
+    policy = build_policy(SPEC, config_of(name, samples=16), seed=3)
     policy.normalizer.fit(np.random.default_rng(0).normal(size=(50, 4)),
                           np.random.default_rng(1).normal(size=(50, 1)) * 5)
     torch.save(policy.checkpoint(), tmp_path / "p.pt")

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 import torch
 
+from learn.config import resolve
 from learn.controllers import PolicyController, policy_inputs
 from learn.dagger import collect, spec_for
 from learn.experts import make_expert
 from learn.policies import build_policy, load_policy
-from learn.presets import resolve
 from octoolbox.observations import reference_observation
 from octoolbox.tasks import make_task
 
@@ -60,7 +60,7 @@ def test_observation_of_states_on_and_off_the_reference():
 
 
 def test_controller_feeds_the_policy_the_observation():
-    config = resolve("quad", "circle", "mpc-fnn", reference_preview=1)
+    config = resolve("quad", "circle", "mpc-fnn", overrides={"policy.reference_preview": 1})
     spec = spec_for(config, CIRCLE)
     assert (spec.nx, spec.n_reference, spec.n_inputs, spec.n_features) == (12, 16, 28, 28)
     policy = build_policy(spec, config.policy, seed=0)
@@ -83,7 +83,8 @@ def test_controller_feeds_the_policy_the_observation():
 
 
 def test_collected_inputs_carry_the_reference_relative_to_the_state():
-    config = resolve("quad", "circle", "fnn", "dagger", "smoke", reference_preview=1)
+    config = resolve("quad", "circle", "fnn", "smoke", algo="dagger",
+                     overrides={"policy.reference_preview": 1})
     task = dataclasses.replace(CIRCLE, train_steps=5)
     learner = PolicyController(build_policy(spec_for(config, task), config.policy, seed=0),
                                task=task)
@@ -104,14 +105,14 @@ def test_collected_inputs_carry_the_reference_relative_to_the_state():
 
 def test_reference_preview_is_refused_without_a_reference():
     with pytest.raises(ValueError, match="task 'swingup' has nr = 0"):
-        resolve("cartpole", "swingup", "fnn", reference_preview=1)
+        resolve("cartpole", "swingup", "fnn", overrides={"policy.reference_preview": 1})
     assert resolve("quad", "fig8", "pinet").policy.reference_preview == 0  # the protocol's
 
 
 def test_policy_inputs_are_the_environments_observation():
     from octoolbox.envs.episodes import EpisodeBatch, task_spec
 
-    config = resolve("quad", "fig8", "fnn", reference_preview=2)
+    config = resolve("quad", "fig8", "fnn", overrides={"policy.reference_preview": 2})
     policy = build_policy(spec_for(config, make_task("quad", "fig8")), config.policy, seed=0)
     task = make_task("quad", "fig8")
     batch = EpisodeBatch(task_spec(task, preview=2), 3, vectorized=True)

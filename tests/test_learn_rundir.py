@@ -7,10 +7,12 @@ import json
 
 import pytest
 
-from learn.presets import resolve
+from learn.config import resolve
 from learn.rundir import RunDir, RunDirError, config_diff
 
-CONFIG = resolve("cartpole", "swingup", "fnn", iterations=2, epochs=1, episodes=2, expert="lqr")
+CONFIG = resolve("cartpole", "swingup", "fnn", overrides={"dagger.iterations": 2,
+                                                          "train.epochs": 1, "dagger.episodes": 2,
+                                                          "expert.name": "lqr"})
 
 
 def _saved(tmp_path, edit=None):

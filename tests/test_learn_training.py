@@ -7,10 +7,10 @@ import dataclasses
 import pytest
 import torch
 
+from learn.config import resolve
 from learn.dagger import run, spec_for
 from learn.experts import FeedbackExpert
 from learn.policies import PolicyConfig, PolicySpec, build_policy, load_policy
-from learn.presets import resolve
 from learn.training import TrainConfig, make_optimizer, train
 from octoolbox.tasks import make_task
 
@@ -52,8 +52,10 @@ def test_spec_takes_the_plants_periodic_states():
 
 def test_normalizer_fit_on_initial_states_too_then_fixed(tmp_path):
     def go(n_init, out):
-        cfg = resolve("cartpole", "swingup", "mpc-fnn", iterations=2, epochs=1, episodes=4,
-                      expert="lqr")
+        cfg = resolve("cartpole", "swingup", "mpc-fnn", overrides={"dagger.iterations": 2,
+                                                                   "train.epochs": 1,
+                                                                   "dagger.episodes": 4,
+                                                                   "expert.name": "lqr"})
         cfg = dataclasses.replace(cfg, dagger=dataclasses.replace(
             cfg.dagger, val_episodes=2, normalizer_initial_states=n_init))
         run(cfg, out, task=TASK, expert=FeedbackExpert(TASK, 20), progress=False,

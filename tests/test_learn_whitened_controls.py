@@ -6,7 +6,13 @@ import pytest
 import scipy.linalg
 import torch
 
-from learn.policies import PolicyConfig, PolicySpec, build_policy, load_policy
+from learn.policies import (
+    PlannerConfig,
+    PolicyConfig,
+    PolicySpec,
+    build_policy,
+    load_policy,
+)
 from learn.policies.base import Normalizer
 
 # four "rotors" moving mostly together: a large collective mode, small differential ones
@@ -88,8 +94,8 @@ def test_bad_control_scaling_names_the_value(kwargs, match):
 
 def test_whitened_pinet_draws_its_noise_independently_per_input_in_input_units():
     spec = PolicySpec(nx=3, nu=4, horizon=5, u_min=(0.0,) * 4, u_max=(5.0,) * 4)
-    policy = build_policy(spec, PolicyConfig("pinet", hidden=8, noise_std=0.7,
-                                             control_scaling="whitened"))
+    policy = build_policy(spec, PolicyConfig("pinet", hidden=8, control_scaling="whitened",
+                                             planner=PlannerConfig(noise_std=0.7)))
     policy.normalizer.fit(np.random.default_rng(7).normal(0, 1, (100, 3)),
                           _controls(np.random.default_rng(8), 5000))
     h0 = policy.abstract_state(torch.zeros(1, 3))

@@ -44,7 +44,8 @@ def user_plant() -> Plant:
         ca.sqrt(1 + x[1] ** 2) * p[1] - ca.if_else(x[0] > 0, x[2], -x[2]) + x[2] ** 3,
     )
     return Plant.from_expressions(
-        x=x, u=u, p=p, xdot=xdot, params={"k": 0.7, "c": 1.3}, name="toy"
+        x=x, u=u, p=p, xdot=xdot, params={"k": 0.7, "c": 1.3},
+        param_names=["k", "c"], name="toy"
     )
 
 

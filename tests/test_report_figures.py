@@ -6,8 +6,8 @@ import shutil
 import numpy as np
 import pytest
 
+from learn.config import resolve
 from learn.dagger import run
-from learn.presets import resolve
 from learn.report import load_evaluation, run_directory, write_report
 from learn.runfiles import write_json
 from learn.sources import evaluate_source, run_source
@@ -19,8 +19,9 @@ def fig8_runs(tmp_path_factory):
     """Tiny figure-of-8 runs of the two Figure 6 policies, each with an evaluation."""
     root = tmp_path_factory.mktemp("fig8")
     for policy in ("fnn", "mpc-rnn"):
-        config = resolve("quad", "fig8", policy, None, "quick", iterations=1, epochs=1,
-                         episodes=2)
+        config = resolve("quad", "fig8", policy, "quick", overrides={"dagger.iterations": 1,
+                                                                     "train.epochs": 1,
+                                                                     "dagger.episodes": 2})
         run(config, root / policy, progress=False, log=lambda _: None)
         task, make, source = run_source(root / policy)
         perts = parse_perturbations("baseline", task.plant)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from learn.sources import evaluate_source, machine_description, run_source
+from octoolbox.evaluation import read_evaluation
 from octoolbox.perturbations import parse_perturbations
 
 DOCS = Path(__file__).parent.parent / "docs"
@@ -30,7 +31,7 @@ def _costs(cell):
 @pytest.mark.skipif(not CHECKED, reason="no committed cart-pole runs")
 @pytest.mark.parametrize("run_dir", CHECKED, ids=lambda p: p.name)
 def test_reevaluating_a_committed_run_reproduces_its_numbers(run_dir):
-    saved = json.loads((run_dir / "evaluation.json").read_text())
+    saved = read_evaluation(json.loads((run_dir / "evaluation.json").read_text()))
     task, make, source = run_source(run_dir)
     labels = ",".join(c["label"] for c in saved["cells"])
     again = evaluate_source(task, make, source, parse_perturbations(labels, task.plant),
@@ -44,7 +45,7 @@ def test_reevaluating_a_committed_run_reproduces_its_numbers(run_dir):
             # closed loops amplify to <= 1e-5 in a trial's cost (8.5e-6 measured).
             np.testing.assert_allclose(_costs(new), _costs(old), rtol=5e-5)
         else:
-            assert abs(new["success_rate"] - old["success_rate"]) <= 200 / saved["trials"]
+            assert abs(new["success_rate"] - old["success_rate"]) <= 2 / saved["trials"]
             if old["cost_mean"] is not None and new["cost_mean"] is not None:
                 assert new["cost_mean"] == pytest.approx(old["cost_mean"], rel=0.15, abs=0.3)
 
@@ -121,10 +122,11 @@ PRESET_RUNS = ("circle-pinet", "fig8-pinet", "fig8-mpc-rnn", "fig8-mpc-fnn", "ci
 
 @pytest.mark.parametrize("name", PRESET_RUNS)
 def test_the_quick_preset_resolves_to_the_committed_quadcopter_runs(name):
+    from learn.config import resolve
     from learn.dagger import RunConfig
-    from learn.presets import resolve
 
     saved = RunConfig.from_dict(json.loads((RUNS / name / "config.json").read_text()))
-    dtype = saved.policy.rollout_dtype if saved.policy.name == "pinet" else None
-    assert resolve(saved.plant, saved.task, saved.policy.name, saved.dagger.algo, saved.preset,
-                   rollout_dtype=dtype) == saved
+    planner = saved.policy.planner
+    dtype = {"policy.planner.dtype": planner.dtype} if planner else {}
+    assert resolve(saved.plant, saved.task, saved.policy.name, saved.preset,
+                   algo=saved.dagger.algo, overrides=dtype) == saved

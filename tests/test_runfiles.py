@@ -98,8 +98,8 @@ def trained(tmp_path_factory) -> Path:
     """A one-iteration cart-pole FNN run (MPPI expert, two episodes): all run files."""
     out = tmp_path_factory.mktemp("trained") / "run"
     result = CliRunner().invoke(main, ["imitate", "--policy", "fnn", "--iterations", "1",
-                                       "--epochs", "1", "--episodes", "2", "--out", str(out),
-                                       "--quiet"])
+                                       "--set", "train.epochs=1", "--set", "dagger.episodes=2",
+                                       "--out", str(out), "--quiet"])
     assert result.exit_code == 0, result.output
     return out
 
@@ -121,7 +121,7 @@ def test_resume_on_damaged_files_names_them(trained, tmp_path, name, damage):
         _corrupt_json(path)
     # the finished run resumed as it was: resume reads config, state and dataset first
     result = CliRunner().invoke(main, ["imitate", "--policy", "fnn", "--iterations", "1",
-                                       "--epochs", "1", "--episodes", "2", "--out", str(out),
-                                       "--resume", "--quiet"])
+                                       "--set", "train.epochs=1", "--set", "dagger.episodes=2",
+                                       "--out", str(out), "--resume", "--quiet"])
     _one_line_error(result, name)
     assert not marker.exists()

@@ -18,7 +18,7 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import main
-from learn.presets import resolve
+from learn.config import resolve
 from learn.tune import Dimension, SpaceError, parse_space
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,15 +42,15 @@ def fnn():
     ("train.lr=uniform:1e-4:inf", "'inf' is not a finite number"),
     ("train.epochs=uniform:1:5", "train.epochs is an integer: use randint or choice"),
     ("train.lr=randint:1:5", "train.lr is a real number: use uniform, loguniform or choice"),
-    ("policy.rollout_dtype=uniform:1:2", "policy.rollout_dtype is text: use choice"),
+    ("policy.planner.dtype=uniform:1:2", "policy.planner.dtype is text: use choice"),
     ("train.epochs=choice:", "choice needs candidates"),
     ("train.epochs=choice:3,many", "'many' is not an integer"),
     ("policy.name=choice:fnn,rnn", "policy.name is chosen by --policy"),
     ("dagger.algo=choice:dagger", "dagger.algo is chosen by --algo"),
-    ("policy.hidden=randint:0:8", "policy.hidden=0 is refused: PolicyConfig.hidden must be a pos"),
+    ("policy.hidden=randint:0:8", "policy.hidden=0 is refused: policy.hidden must be a pos"),
     ("train.lr=choice:0.01,-1", "train.lr=-1.0 is refused: TrainConfig.lr must be a finite"),
-    ("pinet.noise_std=loguniform:0.1:5", "section 'pinet' names PI-Net's settings (policy.*) and "
-                                         "--policy is 'fnn'; use policy.noise_std"),
+    ("pinet.noise_std=loguniform:0.1:5", "unknown section 'pinet'; allowed: policy, expert"),
+    ("policy.planner.noise_std=loguniform:0.1:5", "policy 'fnn' does not plan"),
 ])
 def test_bad_entries_name_the_bad_part_and_what_is_allowed(fnn, entry, message):
     with pytest.raises(SpaceError) as info:
@@ -68,13 +68,13 @@ def test_a_field_given_twice_or_no_field_is_refused(fnn):
 
 def test_entries_become_typed_dimensions():
     pinet = resolve("cartpole", "swingup", "pinet")
-    dims = parse_space(["pinet.noise_std=loguniform:0.1:5", "train.epochs=randint:1:3",
+    dims = parse_space(["policy.planner.noise_std=loguniform:0.1:5", "train.epochs=randint:1:3",
                         "train.lr_min=choice:none,1e-5", "expert.horizon=choice:10,20"], pinet)
-    assert dims == (Dimension("policy.noise_std", "loguniform", (0.1, 5.0)),
+    assert dims == (Dimension("policy.planner.noise_std", "loguniform", (0.1, 5.0)),
                     Dimension("train.epochs", "randint", (1, 3)),
                     Dimension("train.lr_min", "choice", (None, 1e-5)),
                     Dimension("expert.horizon", "choice", (10, 20)))
-    assert dims[0].text == "policy.noise_std=loguniform:0.1:5.0"
+    assert dims[0].text == "policy.planner.noise_std=loguniform:0.1:5.0"
 
 
 def test_randint_includes_both_ends():
@@ -132,8 +132,8 @@ def start_and_kill_after_one_iteration(args: list[str], out: Path) -> dict[Path,
 @pytest.mark.slow
 def test_search_writes_ordinary_runs_with_the_sampled_values_and_resumes(tmp_path):
     out = tmp_path / "search"
-    args = ["tune", "--policy", "fnn", "--iterations", "3", "--episodes", "2", "--epochs", "1",
-            "--samples", "2", "--grace-period", "3", "--ray", "local",
+    args = ["tune", "--policy", "fnn", "--iterations", "3", "--set", "dagger.episodes=2",
+            "--set", "train.epochs=1", "--trials", "2", "--grace-period", "3", "--ray", "local",
             "--space", "train.lr=loguniform:1e-4:1e-2", "--space", "policy.hidden=randint:8:32",
             "--space", "dagger.val_episodes=choice:2", "--out", str(out)]
     # the driver is killed mid-search; the same command again finishes it
@@ -143,7 +143,8 @@ def test_search_writes_ordinary_runs_with_the_sampled_values_and_resumes(tmp_pat
     summary = json.loads((out / "tune.json").read_text())
     assert [t["trial"] for t in summary["trials"]] == ["00000", "00001"]
 
-    base = resolve("cartpole", "swingup", "fnn", iterations=3, episodes=2, epochs=1).to_dict()
+    base = resolve("cartpole", "swingup", "fnn", overrides={
+        "dagger.iterations": 3, "dagger.episodes": 2, "train.epochs": 1}).to_dict()
     best = None
     for trial in summary["trials"]:
         run_dir = out / trial["run_dir"]

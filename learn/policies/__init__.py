@@ -22,11 +22,12 @@ except ImportError as exc:  # the learned policies are the `learn` extra
 
     raise missing_torch("learn.policies (PI-Net, MPC-RNN, MPC-FNN, RNN, FNN)") from exc
 
-from learn.names import POLICY_NAMES
+from learn.names import PLANNING_POLICIES, POLICY_NAMES
 from learn.policies.base import (
     CHECKPOINT_FORMAT,
     POLICY_KINDS,
     Normalizer,
+    PlannerConfig,
     Policy,
     PolicyConfig,
     PolicySpec,
@@ -87,7 +88,7 @@ def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy
         u_scale = ckpt["state_dict"]["normalizer.u_scale"]
         config["noise_std"] = float(config["noise_std"] * u_scale.double().mean())
     try:
-        policy = policy_class(config["name"])(spec, PolicyConfig(**config))
+        policy = policy_class(config["name"])(spec, PolicyConfig.from_dict(config))
         policy.load_state_dict(ckpt["state_dict"])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise RunFileError(f"{where}: its contents do not fit together ({first_line(exc)})"
@@ -96,7 +97,8 @@ def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy
 
 
 __all__ = [
-    "CHECKPOINT_FORMAT", "POLICY_KINDS", "POLICY_NAMES", "Normalizer", "Policy", "PolicyConfig",
+    "CHECKPOINT_FORMAT", "PLANNING_POLICIES", "POLICY_KINDS", "POLICY_NAMES", "Normalizer",
+    "PlannerConfig", "Policy", "PolicyConfig",
     "PolicySpec",
     "build_policy", "load_policy", "policy_class", "policy_kind",
 ]

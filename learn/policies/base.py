@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from learn.names import POLICY_NAMES
+from learn.names import PLANNING_POLICIES, POLICY_NAMES
 
 POLICY_KINDS = ("sequence", "reactive", "recurrent")
 
@@ -124,8 +124,101 @@ ROLLOUT_DTYPES = ("float32", "bfloat16")
 COST_INITS = ("uniform", "zero")
 COST_INPUTS = ("control", "paper")
 CONTROL_SCALINGS = ("diagonal", "whitened")
-# 2: PolicyConfig.noise_std in input units (format 1, no "format" key: in control scales)
-CHECKPOINT_FORMAT = 2
+# 2: PolicyConfig.noise_std in input units (format 1, no "format" key: in control scales);
+# 3: the planner's settings nested as PolicyConfig.planner (a PlannerConfig), rollout_dtype
+# named dtype (2 and 1 held them flat in PolicyConfig; PolicyConfig.from_dict reads both)
+CHECKPOINT_FORMAT = 3
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """A planning policy's sampling planner (PI-Net's), named as
+    :class:`octoolbox.controllers.mppi.MPPIConfig` names its fields.
+
+    Attributes
+    ----------
+    samples : int
+        Perturbed sequences ``K`` rolled out per planning iteration.
+    iterations : int
+        Planning iterations ``U`` per call.
+    temperature : float
+        MPPI temperature ``lambda`` (> 0).
+    noise_std : float or None
+        Standard deviation of the planner's control perturbations, in the plant's input
+        units, the same for every input; None takes 5 % of each input's range
+        ``u_max - u_min``. (Checkpoints of format 1 held it in multiples of the fitted
+        control scale; :func:`learn.policies.load_policy` converts them.)
+    dtype : str
+        ``"float32"`` or ``"bfloat16"``, the dtype of the planner rollout's matrix products
+        and stored activations (bfloat16 is mixed precision: parameters, cost sums and
+        weight gradients stay float32; fast only on CPUs with AMX or AVX512-BF16, see
+        :mod:`learn.policies.pinet`).
+    antithetic : bool
+        Draw the perturbations in antithetic pairs ``(eps, -eps)`` (``samples`` must then
+        be even). The MPPI estimate stays unbiased; a cost that does not tell a perturbation
+        from its mirror image moves the sequence by exactly 0, so a flat learned cost no
+        longer turns the self-warm-started sequence into a random walk of step
+        ``noise_std / sqrt(ESS)``.
+    cost_init : str
+        ``"uniform"`` (``nn.Linear``'s default for every weight) or ``"zero"``: the cost
+        FNN's output weights and bias start at 0, so the untrained planner weighs its
+        samples uniformly and, with ``antithetic``, returns its input sequence exactly.
+    noise_knots : tuple of int
+        Empty (white perturbations, one draw per step and input, the paper's) or the steps
+        ``0 = k_0 < k_1 < ... = H - 1`` at which perturbations are drawn, linearly
+        interpolated in between; ``noise_std`` is each knot's std.
+    cost_inputs : str
+        What the cost FNN reads at step ``j`` besides the abstract state: ``"control"`` the
+        perturbed control ``v_j`` only, or ``"paper"`` also the perturbation ``eps_j`` and
+        the step ``j / (H - 1)``, as the paper's cost ``q(x_j, u_j, eps_j, j)`` does.
+    """
+
+    samples: int = 100
+    iterations: int = 1
+    temperature: float = 1.0
+    noise_std: float | None = None
+    dtype: str = "float32"
+    antithetic: bool = False
+    cost_init: str = "uniform"
+    noise_knots: tuple[int, ...] = ()
+    cost_inputs: str = "control"
+
+    def __post_init__(self) -> None:
+        for field in ("samples", "iterations"):
+            value = getattr(self, field)
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"policy.planner.{field} must be a positive integer; got "
+                                 f"{value!r}")
+        for field in ("temperature", "noise_std"):
+            value = getattr(self, field)
+            if value is None and field == "noise_std":
+                continue
+            if not (isinstance(value, (int, float, np.floating)) and np.isfinite(value)
+                    and value > 0):
+                raise ValueError(f"policy.planner.{field} must be a finite number > 0; got "
+                                 f"{value!r}")
+        for field, allowed in (("dtype", ROLLOUT_DTYPES), ("cost_inputs", COST_INPUTS),
+                               ("cost_init", COST_INITS)):
+            if getattr(self, field) not in allowed:
+                raise ValueError(f"policy.planner.{field} must be one of "
+                                 f"{', '.join(map(repr, allowed))}; got {getattr(self, field)!r}")
+        if not isinstance(self.antithetic, (bool, np.bool_)):
+            raise ValueError(f"policy.planner.antithetic must be True or False; got "
+                             f"{self.antithetic!r}")
+        knots = tuple(int(k) for k in self.noise_knots)
+        if knots and (knots[0] != 0 or any(b <= a for a, b in zip(knots, knots[1:], strict=False))
+                      or len(knots) < 2):
+            raise ValueError(f"policy.planner.noise_knots must be empty or at least two "
+                             f"increasing steps starting at 0; got {self.noise_knots!r}")
+        object.__setattr__(self, "noise_knots", knots)
+        check_antithetic_samples(self.antithetic, self.samples)
+
+
+# PolicyConfig fields of formats 1 and 2 that PlannerConfig holds now (old name -> new)
+_FLAT_PLANNER_FIELDS = {"samples": "samples", "iterations": "iterations",
+                        "temperature": "temperature", "noise_std": "noise_std",
+                        "rollout_dtype": "dtype", "antithetic": "antithetic",
+                        "cost_init": "cost_init", "noise_knots": "noise_knots",
+                        "cost_inputs": "cost_inputs"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,124 +232,70 @@ class PolicyConfig:
     hidden : int
         Hidden units (PI-Net: of the dynamics RNN and of the cost FNN each);
         PI-Net needs ``hidden >= nx``, its abstract state starts as ``[x, 0]``.
-    samples : int
-        PI-Net: perturbed sequences ``K`` rolled out per planning iteration.
-    iterations : int
-        PI-Net: planning iterations ``U`` per call.
-    temperature : float
-        PI-Net: MPPI temperature ``lambda`` (> 0).
-    noise_std : float or None
-        PI-Net: standard deviation of the planner's control perturbations, in
-        the plant's input units (N for both built-in plants), the same for
-        every input; None takes 5 % of each input's range ``u_max - u_min``.
-        (Checkpoints written before 2026-12-15 held it in multiples of the
-        fitted control scale; :func:`learn.policies.load_policy` converts them.)
-    rollout_dtype : str
-        PI-Net: ``"float32"`` or ``"bfloat16"``, the dtype of the planner
-        rollout's matrix products and stored activations (bfloat16 is mixed
-        precision: parameters, cost sums and weight gradients stay float32;
-        fast only on CPUs with AMX or AVX512-BF16, see :mod:`learn.policies.pinet`).
-    antithetic : bool
-        PI-Net: draw the planner's perturbations in antithetic pairs ``(eps, -eps)``
-        (``samples`` must then be even). The MPPI estimate stays unbiased; a cost
-        that does not tell a perturbation from its mirror image moves the sequence
-        by exactly 0, so a flat learned cost no longer turns the self-warm-started
-        sequence into a random walk of step ``noise_std / sqrt(ESS)``.
-    cost_init : str
-        PI-Net: ``"uniform"`` (``nn.Linear``'s default for every weight) or ``"zero"``:
-        the cost FNN's output weights and bias start at 0, so the untrained planner
-        weighs its samples uniformly and, with ``antithetic``, returns its input
-        sequence exactly; training then starts from doing nothing instead of from
-        the random moves of a random cost.
-    noise_knots : tuple of int
-        PI-Net: empty (white perturbations, one draw per step and input, the paper's)
-        or the steps ``0 = k_0 < k_1 < ... = H - 1`` at which perturbations are drawn,
-        linearly interpolated in between (the covariance of a piecewise-linear
-        perturbation). Knots close together at the start put the sampling where the
-        expert's plan departs from the warm start most (its first controls) and cut
-        the dimensions the ``K`` samples must cover; ``noise_std`` is each knot's std.
-    cost_inputs : str
-        PI-Net: what the cost FNN reads at step ``j`` besides the abstract state:
-        ``"control"`` the perturbed control ``v_j`` only, or ``"paper"`` also the
-        perturbation ``eps_j`` and the step ``j / (H - 1)``, as the paper's cost
-        ``q(x_j, u_j, eps_j, j)`` does (a stage cost that can weigh the first, applied
-        controls apart from the rest of the horizon).
     reference_preview : int
-        Every policy: rows of the task's reference, at the current time and the next
+        Rows of the task's reference, at the current time and the next
         ``reference_preview - 1`` steps, that the policy reads after the state (each row
         ``r[:nx] - x`` then the reference's feed-forward inputs, as the environments'
         observation). 0, the default and the protocol's, gives the state alone; more is
         an extension of the paper (docs/reproduction.md, *Reference in the inputs*).
     control_scaling : str
-        Every policy: how controls are scaled for the network and the loss.
-        ``"diagonal"`` (the default): each input by its own standard deviation;
-        ``"whitened"``: by the square root of the controls' covariance, so that the loss
-        is the Mahalanobis distance and the coordinates the data hardly vary in count as
-        much as the others. On the quadcopter the four rotors move mostly together: with
-        altitude recoveries in the data the collective thrust sets every rotor's scale
-        and the differential thrusts that tilt the body weigh several times less.
-        PI-Net still draws its planner noise independently per input, in input units
-        (docs/reproduction.md, *Whitened controls*).
+        How controls are scaled for the network and the loss. ``"diagonal"`` (the
+        default): each input by its own standard deviation; ``"whitened"``: by the square
+        root of the controls' covariance, so that the loss is the Mahalanobis distance and
+        the coordinates the data hardly vary in count as much as the others (on the
+        quadcopter the four rotors move mostly together; docs/reproduction.md, *Whitened
+        controls*). A planner still draws its noise independently per input.
+    planner : PlannerConfig or None
+        The planner of a policy in :data:`PLANNING_POLICIES` (``None`` there becomes
+        ``PlannerConfig()``; a mapping is converted); must be ``None`` for the others.
     """
 
     name: str
     hidden: int = 64
-    samples: int = 100
-    iterations: int = 1
-    temperature: float = 1.0
-    noise_std: float | None = None
-    rollout_dtype: str = "float32"
-    antithetic: bool = False
-    cost_init: str = "uniform"
-    noise_knots: tuple[int, ...] = ()
-    cost_inputs: str = "control"
     reference_preview: int = 0
     control_scaling: str = "diagonal"
+    planner: PlannerConfig | None = None
 
     def __post_init__(self) -> None:
         if self.name not in POLICY_NAMES:
             raise ValueError(
                 f"unknown policy {self.name!r}; allowed: {', '.join(map(repr, POLICY_NAMES))}"
             )
-        for field in ("hidden", "samples", "iterations"):
-            value = getattr(self, field)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"PolicyConfig.{field} must be a positive integer; got {value!r}")
-        for field in ("temperature", "noise_std"):
-            value = getattr(self, field)
-            if value is None and field == "noise_std":
-                continue
-            if not (isinstance(value, (int, float, np.floating)) and np.isfinite(value)
-                    and value > 0):
-                raise ValueError(f"PolicyConfig.{field} must be a finite number > 0; got {value!r}")
-        if self.rollout_dtype not in ROLLOUT_DTYPES:
-            raise ValueError(
-                f"PolicyConfig.rollout_dtype must be one of "
-                f"{', '.join(map(repr, ROLLOUT_DTYPES))}; got {self.rollout_dtype!r}"
-            )
-        if not isinstance(self.antithetic, (bool, np.bool_)):
-            raise ValueError(f"PolicyConfig.antithetic must be True or False; got "
-                             f"{self.antithetic!r}")
-        knots = tuple(int(k) for k in self.noise_knots)
-        if knots and (knots[0] != 0 or any(b <= a for a, b in zip(knots, knots[1:], strict=False))
-                      or len(knots) < 2):
-            raise ValueError(f"PolicyConfig.noise_knots must be empty or at least two "
-                             f"increasing steps starting at 0; got {self.noise_knots!r}")
-        object.__setattr__(self, "noise_knots", knots)
-        if self.cost_inputs not in COST_INPUTS:
-            raise ValueError(f"PolicyConfig.cost_inputs must be one of "
-                             f"{', '.join(map(repr, COST_INPUTS))}; got {self.cost_inputs!r}")
-        if self.cost_init not in COST_INITS:
-            raise ValueError(f"PolicyConfig.cost_init must be one of "
-                             f"{', '.join(map(repr, COST_INITS))}; got {self.cost_init!r}")
-        check_antithetic_samples(self.antithetic, self.samples)
+        if not isinstance(self.hidden, (int, np.integer)) or self.hidden < 1:
+            raise ValueError(f"policy.hidden must be a positive integer; got {self.hidden!r}")
         if self.control_scaling not in CONTROL_SCALINGS:
-            raise ValueError(f"PolicyConfig.control_scaling must be one of "
+            raise ValueError(f"policy.control_scaling must be one of "
                              f"{', '.join(map(repr, CONTROL_SCALINGS))}; got "
                              f"{self.control_scaling!r}")
         if not isinstance(self.reference_preview, (int, np.integer)) or self.reference_preview < 0:
-            raise ValueError(f"PolicyConfig.reference_preview must be an integer >= 0; got "
+            raise ValueError(f"policy.reference_preview must be an integer >= 0; got "
                              f"{self.reference_preview!r}")
+        planner = self.planner
+        if isinstance(planner, dict):
+            planner = PlannerConfig(**planner)
+        if self.name in PLANNING_POLICIES:
+            planner = planner or PlannerConfig()
+        elif planner is not None:
+            planning = ", ".join(sorted(PLANNING_POLICIES))
+            raise ValueError(f"policy {self.name!r} does not plan: policy.planner applies to "
+                             f"{planning} only; got {planner!r}")
+        if planner is not None and not isinstance(planner, PlannerConfig):
+            raise TypeError(f"policy.planner must be a PlannerConfig or a mapping; got "
+                            f"{type(planner).__name__}")
+        object.__setattr__(self, "planner", planner)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PolicyConfig:
+        """The configuration of a ``config.json`` or checkpoint, of any format.
+
+        Formats 1 and 2 held the planner's fields flat (``rollout_dtype`` for ``dtype``);
+        a policy that does not plan ignores them (they were unused defaults).
+        """
+        d = dict(d)
+        flat = {new: d.pop(old) for old, new in _FLAT_PLANNER_FIELDS.items() if old in d}
+        if flat and d.get("name") in PLANNING_POLICIES:
+            d["planner"] = flat
+        return cls(**d)
 
 
 def check_antithetic_samples(antithetic: bool, samples: int) -> None:
@@ -381,6 +420,9 @@ class Policy(nn.Module):
     """
 
     kind: ClassVar[str] = ""
+    batch_size: ClassVar[int] = 512
+    """Default minibatch size (``TrainConfig.batch_size``): samples, episodes for a recurrent
+    policy, or (PI-Net) states whose ``K`` rollouts each are rows."""
 
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__()

@@ -15,14 +15,14 @@ and applies the toolbox's MPPI update ``U <- U + sum_k softmax(-S / lambda)_k ep
 (:func:`octoolbox.controllers.path_integral.mppi_update`, the paper's eq. ``finalcontrol``),
 ``U`` times. The result is denormalized to input units.
 
-Options of the planner (``PolicyConfig``, all off by default, on in the circle's presets):
+Options of the planner (``PlannerConfig``, all off by default, on in the circle's presets):
 ``antithetic`` draws ``eps`` in pairs ``(eps, -eps)``; ``noise_knots`` draws it at a few
 steps and interpolates linearly in between; ``cost_init = "zero"`` starts the cost's output
 weights at 0 (the untrained planner does nothing); ``cost_inputs = "paper"`` lets the cost
 read ``eps_j`` and ``j / (H - 1)`` too, as the paper's ``q(x_j, u_j, eps_j, j)``:
 ``q_j = w . tanh(C h_{j+1} + C_u v_j + C_e eps_j + C_t j / (H - 1) + c) + c_0``.
 
-``sigma`` is ``PolicyConfig.noise_std``, in the plant's input units, as in the
+``sigma`` is ``PlannerConfig.noise_std``, in the plant's input units, as in the
 paper's update ``u + sum_k w_k eps_k / sqrt(dt)`` (a step in physical units);
 in normalized units it is ``sigma / u_scale`` per input. (It was once in
 multiples of the fitted control scale; docs/reproduction.md, *PI-Net's reach*,
@@ -46,7 +46,7 @@ are returned to the system when freed and page-faulted in again on every
 training step (docs/benchmarks.md, *PI-Net training step*). The function is mathematically
 the tanh network above, exactly.
 
-``PolicyConfig.rollout_dtype = "bfloat16"`` runs the rollout's matrix products
+``PlannerConfig.dtype = "bfloat16"`` runs the rollout's matrix products
 and stored activations in bfloat16 (mixed precision: parameters, the summed
 costs, the weight gradient's sum over steps and everything outside the
 rollout stay float32). It is faster only on CPUs with AMX or AVX512-BF16;
@@ -232,10 +232,11 @@ class PINet(Policy):
     """PI-Net sequence policy (see the module docstring).
 
     ``forward(x (B, nx), U (B, H, nu)) -> (B, H, nu)``; K, U, lambda and the
-    noise come from :class:`PolicyConfig` unless overridden per call.
+    noise come from :class:`PlannerConfig` unless overridden per call.
     """
 
     kind = "sequence"
+    batch_size = 64  # states, each with K rollouts
 
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__(spec, config)
@@ -245,14 +246,14 @@ class PINet(Policy):
                 f"PI-Net hidden={n} must be >= {spec.n_features} state features: the abstract "
                 f"state starts as [features(x), 0]"
             )
-        check_noise_knots(config.noise_knots, spec.horizon)
-        if config.noise_std is None and not all(
+        check_noise_knots(config.planner.noise_knots, spec.horizon)
+        if config.planner.noise_std is None and not all(
             math.isfinite(hi - lo) for lo, hi in zip(spec.u_min, spec.u_max, strict=True)
         ):
             raise ValueError(
                 "PI-Net with noise_std=None takes 5 % of each input's range, but the input "
                 f"bounds are not finite (u_min={spec.u_min}, u_max={spec.u_max}); set "
-                "PolicyConfig.noise_std [input units]"
+                "policy.planner.noise_std [input units]"
             )
         self.dyn_W = nn.Parameter(torch.empty(n, n))
         self.dyn_U = nn.Parameter(torch.empty(nu, n))
@@ -262,18 +263,19 @@ class PINet(Policy):
         self.cost_b = nn.Parameter(torch.empty(m))
         self.cost_w = nn.Parameter(torch.empty(m))
         self.cost_c = nn.Parameter(torch.empty(()))
-        if config.cost_inputs == "paper":  # the cost also reads eps_j and j / (H - 1)
+        if config.planner.cost_inputs == "paper":  # the cost also reads eps_j and j / (H - 1)
             self.cost_E = nn.Parameter(torch.empty(nu, m))
             self.cost_T = nn.Parameter(torch.empty(m))
         # not in the state dict: derived from the config, so checkpoints stay as they were
-        self.register_buffer("knot_basis", _knot_basis(config.noise_knots, spec.horizon),
+        self.register_buffer("knot_basis", _knot_basis(config.planner.noise_knots, spec.horizon),
                              persistent=False)
         self.reset_parameters()
 
     @torch.no_grad()
     def reset_parameters(self) -> None:
         """``nn.Linear``'s default: uniform in ``+-1/sqrt(fan_in)``; with
-        ``config.cost_init == "zero"`` the cost's output weights ``cost_w, cost_c`` are 0."""
+        ``config.planner.cost_init == "zero"`` the cost's output weights ``cost_w, cost_c``
+        are 0."""
         n, nu, m = self.config.hidden, self.spec.nu, self.config.hidden
         cost_layer, cost_fan_in = (self.cost_W, self.cost_U, self.cost_b), n + nu
         if self.paper_cost:
@@ -286,14 +288,14 @@ class PINet(Policy):
             bound = 1.0 / math.sqrt(fan_in)
             for p in params:
                 p.uniform_(-bound, bound)
-        if self.config.cost_init == "zero":
+        if self.config.planner.cost_init == "zero":
             self.cost_w.zero_()
             self.cost_c.zero_()
 
     @property
     def paper_cost(self) -> bool:
         """Whether the cost also reads the perturbation and the step (``cost_inputs``)."""
-        return self.config.cost_inputs == "paper"
+        return self.config.planner.cost_inputs == "paper"
 
     def step_features(self, H: int) -> torch.Tensor:
         """``(H,)``: the cost's step input ``j / (H - 1)`` (0 for ``H = 1``)."""
@@ -352,7 +354,7 @@ class PINet(Policy):
             torch.cat([2 * (self.dyn_b - Wd.sum(0)), 2 * (self.cost_b - Wc.sum(0))])[None],
         ])
         a1 = (2 * (h0 @ Wd + self.dyn_b)).unsqueeze(1) + (2 * V[:, :, 0]) @ self.dyn_U
-        bf16 = self.config.rollout_dtype == "bfloat16"
+        bf16 = self.config.planner.dtype == "bfloat16"
         acc = _Rollout.apply(a1.reshape(N, n), Vc, Waug, torch.bfloat16 if bf16 else a1.dtype)
         S = 2 * (acc @ self.cost_w) + H * (self.cost_c - self.cost_w.sum())
         return S.view(B, K)
@@ -383,8 +385,8 @@ class PINet(Policy):
     # -- the policy ---------------------------------------------------------------------
     def noise_std(self) -> torch.Tensor:
         """``(nu,)``: the planner's perturbation std per input [input units]."""
-        if self.config.noise_std is not None:
-            return torch.full((self.spec.nu,), float(self.config.noise_std))
+        if self.config.planner.noise_std is not None:
+            return torch.full((self.spec.nu,), float(self.config.planner.noise_std))
         span = torch.as_tensor(self.spec.u_max) - torch.as_tensor(self.spec.u_min)
         return (DEFAULT_NOISE_FRACTION * span).float()
 
@@ -406,8 +408,8 @@ class PINet(Policy):
 
         ``noise`` (one ``(B, K, H, nu)`` tensor per iteration) replaces sampling.
         """
-        K = samples or self.config.samples
-        iters = iterations or self.config.iterations
+        K = samples or self.config.planner.samples
+        iters = iterations or self.config.planner.iterations
         if noise is not None and len(noise) != iters:
             raise ValueError(
                 f"noise must hold {iters} tensors (one per iteration); got {len(noise)}"
@@ -416,7 +418,7 @@ class PINet(Policy):
         h0 = self.abstract_state(xn)
         for i in range(iters):
             eps, S = self.sample_costs(h0, Un, K, generator, None if noise is None else noise[i])
-            Un = update(Un, eps, S, self.config.temperature)
+            Un = update(Un, eps, S, self.config.planner.temperature)
         return Un
 
     def sample_costs(
@@ -430,14 +432,14 @@ class PINet(Policy):
         """One iteration's perturbations ``eps (B, K, H, nu)`` (drawn unless given) of
         ``Un (B, H, nu)`` [normalized units] and their path costs ``S (B, K)`` from ``h0``.
 
-        With ``config.antithetic`` the drawn ``eps`` are ``K / 2`` draws followed by
+        With ``config.planner.antithetic`` the drawn ``eps`` are ``K / 2`` draws followed by
         their negatives (``ValueError`` for an odd ``samples``)."""
         if eps is None:
             B, H, nu = Un.shape
-            antithetic = self.config.antithetic
+            antithetic = self.config.planner.antithetic
             check_antithetic_samples(antithetic, samples)
             drawn = samples // 2 if antithetic else samples
-            knots = self.config.noise_knots
+            knots = self.config.planner.noise_knots
             eps = torch.randn((B, drawn, len(knots) or H, nu), generator=generator,
                               dtype=Un.dtype, device=Un.device)
             if knots:

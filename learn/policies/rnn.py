@@ -50,6 +50,7 @@ class RNNPolicy(Policy):
     """
 
     kind = "recurrent"
+    batch_size = 16  # episodes
 
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__(spec, config)
