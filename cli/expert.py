@@ -169,7 +169,7 @@ def _animate(path: str, traj, plant, task) -> None:
               help="Planning horizon [steps]; default per expert (quad 20).")
 @click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Episode length [s]; default the task's test episode.")
-@click.option("--iterations", type=click.IntRange(min=1), default=None,
+@click.option("--solver-iterations", "iterations", type=click.IntRange(min=1), default=None,
               help="Solver iterations per MPC step; default per expert.")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the control noise and the planner.")
