@@ -12,7 +12,7 @@ Figure 6). Runs whose policies read the previewed reference (an extension,
 ``PolicyConfig.reference_preview > 0``) are indexed as ``"POLICY+reference"``: they never
 replace a Table 1 cell and are laid out in a table of their own
 (:func:`extension_markdown`). PI-Net evaluations run at a test-time ``K``/``U`` of their own
-(``octool evaluate --K --U --rollout-dtype --device``) are indexed as ``"pinet@K=...,U=..."``
+(``octool evaluate --K --U --planner-dtype --device``) are indexed as ``"pinet@K=...,U=..."``
 (:func:`policy_key`):
 they never replace Table 1's PI-Net cell either, and :func:`test_time_markdown` lays them
 beside it.
@@ -104,7 +104,7 @@ def policy_key(evaluation: dict[str, Any]) -> str:
     """The evaluation's policy name (``"expert"`` for an expert), with
     :data:`EXTENSION_SUFFIX` when its run reads the previewed reference, and
     ``"@K=2000,U=2"`` when PI-Net ran at a test setting set for the evaluation (any of
-    :data:`TEST_SETTINGS`: ``octool evaluate --K/--U/--rollout-dtype/--device``; the suffix
+    :data:`TEST_SETTINGS`: ``octool evaluate --K/--U/--planner-dtype/--device``; the suffix
     names the ``K`` and ``U`` it ran at, the run's own where unset)."""
     source = evaluation["source"]
     policy = source.get("policy", "expert")
@@ -137,7 +137,7 @@ def collect(evaluations: list[dict[str, Any]]) -> tuple[dict, dict]:
     A later evaluation of the same cell replaces an earlier one, except that a cell of
     fewer trials never replaces one of more. Each cell gets a ``"setting"`` note naming its
     evaluation's planner precision and device where they were set for it (``octool evaluate
-    --rollout-dtype/--device``).
+    --planner-dtype/--device``).
     """
     cells: dict[tuple[str, str, str], dict[str, Any]] = {}
     sweeps: dict[tuple[str, str, str], dict[str, Any]] = {}

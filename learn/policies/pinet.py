@@ -142,8 +142,9 @@ def emulated_bfloat16_warning(dtype: str, flags: str | None = None) -> str | Non
     if dtype != "bfloat16" or bfloat16_is_native(flags) is not False:
         return None
     return ("warning: PI-Net's planner computes in bfloat16, which this CPU (without AMX-BF16 "
-            "or AVX512-BF16) emulates, over 10x slower than float32; --rollout-dtype float32 "
-            "runs it in float32 (docs/benchmarks.md)")
+            "or AVX512-BF16) emulates, over 10x slower than float32; --set "
+            "policy.planner.dtype=float32 (octool evaluate: --planner-dtype float32) runs it "
+            "in float32 (docs/benchmarks.md)")
 
 
 def _knot_basis(knots: tuple[int, ...], horizon: int) -> torch.Tensor:
