@@ -557,3 +557,35 @@ def test_torch_autograd_all_ops_match_casadi_jacobian():
         ga, gb = torch.autograd.grad(yt[:, i].sum(), [At, Bt], retain_graph=True)
         assert_close(ga, ref_a[:, i, :], rtol=1e-10, atol=1e-10)
         assert_close(gb, ref_b[:, i], rtol=1e-10, atol=1e-10)
+
+
+# ----------------------------------------------------------------------------
+# comparisons at equality (random inputs never hit it)
+# ----------------------------------------------------------------------------
+def comparisons() -> ca.Function:
+    """Every comparison operator on ``(a, b)`` and against a constant, bare and as the
+    condition of an ``if_else``."""
+    a, b = ca.SX.sym("a"), ca.SX.sym("b")
+    tests = [a <= b, a < b, a >= b, a > b, ca.eq(a, b), ca.ne(a, b),
+             a <= 1.5, a < 1.5, a >= 1.5, a > 1.5, ca.eq(a, 1.5), ca.ne(a, 1.5)]
+    chosen = [ca.if_else(c, a + 10.0, b - 10.0) for c in tests]
+    return ca.Function("cmp", [a, b], [ca.vertcat(*tests), ca.vertcat(*chosen)],
+                       ["a", "b"], ["c", "chosen"])
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_comparisons_at_equal_inputs_match_casadi(backend):
+    f = comparisons()
+    ops = {f.instruction_id(k) for k in range(f.n_instructions())}
+    assert {ca.OP_LE, ca.OP_LT, ca.OP_EQ, ca.OP_NE} <= ops
+    # equal pairs (signed zeros, the constant 1.5, large and negative values), then unequal ones
+    a = np.array([1.5, 0.0, -0.0, 0.0, -2.0, 1e300, 1.5, 1.0, 2.0, 1.5])
+    b = np.array([1.5, 0.0, 0.0, -0.0, -2.0, 1e300, 1.0, 2.0, 1.0, 3.0])
+    ref = casadi_ref(f, [a, b], [True, True], len(a))
+    # CasADi's own truth at the equal pairs: <=, >=, == hold; <, >, != do not
+    np.testing.assert_array_equal(ref[0][:6, :6], np.tile([1, 0, 1, 0, 1, 0], (6, 1)))
+    np.testing.assert_array_equal(ref[0][0, 6:], [1, 0, 1, 0, 1, 0])
+    args = [a, b] if backend == "numpy" else [torch.tensor(a), torch.tensor(b)]
+    got = lower(f, backend)(*args)
+    for g, r in zip(got, ref, strict=True):
+        assert_close(g, r, rtol=0, atol=0)
