@@ -82,6 +82,24 @@ def _ppo_swingup(out: str) -> None:
     assert -1e4 < ppo < expert  # far from converged, as the text says
 
 
+def _learn_own_plant(out: str) -> None:
+    for policy in ("mpc-fnn", "pinet"):  # both runs trained, saved and loaded back
+        files = re.search(policy + r": best DAgger iteration \d+, files \[([^\]]*)\]", out)
+        assert files, out
+        assert {"'config.json'", "'metrics.jsonl'", "'policy.pt'"} <= {
+            f.strip() for f in files.group(1).split(",")}
+        nominal = _value(out, policy + r": nominal cost")
+        torque = _value(out, policy + r": nominal cost \S+, largest \|torque\|")
+        assert np.isfinite(nominal) and 0 <= torque <= 2.0  # within the motor's 2 N m
+        assert 0 <= _value(out, policy + r": .*success on 16 starts") <= 1
+    # the task is one a policy can learn: the expert brings most starts up, doing nothing none
+    expert = _value(out, r"expert \(iLQG-MPC\): success on 16 starts")
+    zero = _value(out, r"zero torque: success on 16 starts")
+    assert expert >= 0.5 and zero == 0
+    expert_cost = _value(out, r"expert \(iLQG-MPC\): .*mean cost")
+    assert expert_cost < _value(out, r"zero torque: .*mean cost")
+
+
 CHECKS = {
     "01_lqr_hover": _lqr_hover,
     "02_cartpole_free_swing": _free_swing,
@@ -89,6 +107,7 @@ CHECKS = {
     "04_custom_plant_mpc": _custom_plant_mpc,
     "05_offset_free": _offset_free,
     "06_ppo_swingup": _ppo_swingup,
+    "07_learn_own_plant": _learn_own_plant,
 }
 
 
