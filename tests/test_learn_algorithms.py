@@ -19,7 +19,6 @@ from learn.dagger import MixingController, RunDirError, collect, run, spec_for
 from learn.experts import FeedbackExpert
 from learn.policies import build_policy
 from octoolbox import Plant
-from octoolbox.controllers import shift_and_pad
 from octoolbox.tasks import Task, make_task
 
 CARTPOLE = make_task("cartpole")
@@ -63,6 +62,13 @@ def test_dagger_fnn_learns_the_lqr_gain(tmp_path):
     assert np.linalg.norm(learned - K) / np.linalg.norm(K) < 0.05, (learned, K)
 
 
+def assert_shifted_and_padded(warm: np.ndarray, plan: np.ndarray) -> None:
+    """``warm (B, H, nu)`` is ``plan (B, H, nu)`` one step ahead, its last control repeated."""
+    H = plan.shape[1]
+    np.testing.assert_allclose(warm[:, :H - 1], plan[:, 1:], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(warm[:, H - 1], plan[:, H - 1], rtol=1e-5, atol=1e-5)
+
+
 def _mpc_fnn_learner(seed: int = 0) -> PolicyController:
     cfg = resolve("cartpole", "swingup", "mpc-fnn", overrides={"dagger.episodes": 6,
                                                                "expert.name": "lqr"})
@@ -84,8 +90,7 @@ def test_mpc_dagger_pairs_the_learners_own_sequence_with_the_experts_plan():
         with torch.no_grad():
             out = learner._clamp(policy(x, torch.as_tensor(data.learner[:, k])))
         # the next input is the learner's own output, shifted and padded
-        np.testing.assert_allclose(data.learner[:, k + 1], shift_and_pad(out.numpy()),
-                                   rtol=1e-5, atol=1e-5)
+        assert_shifted_and_padded(data.learner[:, k + 1], out.numpy())
         # the label is the expert's plan from the visited state
         plan = expert.plan_batch(data.states[:, k].astype(float), data.learner[:, k],
                                  np.zeros(6))
@@ -158,5 +163,4 @@ def test_first_iteration_records_the_learner_with_its_fitted_normalizer(tmp_path
     controller = PolicyController(initial)
     controller.warm_start(data.learner[:, 0])
     controller(data.states[:, 0].astype(float))
-    np.testing.assert_allclose(data.learner[:, 1], shift_and_pad(controller.last_output),
-                               rtol=1e-5, atol=1e-5)
+    assert_shifted_and_padded(data.learner[:, 1], controller.last_output)

@@ -13,6 +13,7 @@ from learn.config import resolve
 from learn.controllers import PolicyController
 from learn.dagger import (
     PROTOCOL_BETAS,
+    MixingController,
     RunDirError,
     beta_schedule,
     check_combination,
@@ -94,6 +95,66 @@ def test_mixing_labels_every_state_and_respects_beta(tmp_path):
     # iteration 1 has beta = 0: the learner alone drives, the expert still labels
     assert np.isfinite(data.expert).all()
     assert res.metrics[1]["beta"] == 0.0
+
+
+class _RecordedDraws:
+    """A generator that keeps every batch of uniform draws it hands out."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.draws: list[np.ndarray] = []
+
+    def random(self, n: int) -> np.ndarray:
+        self.draws.append(self.rng.random(n))
+        return self.draws[-1]
+
+
+class _PlusExpert:
+    """Plans ``1 + x_0`` at every step: never what :class:`_MinusLearner` applies."""
+
+    def initial_sequence(self, n: int) -> np.ndarray:
+        return np.zeros((n, 3, 1))
+
+    def plan_batch(self, X: np.ndarray, U: np.ndarray, t: np.ndarray) -> np.ndarray:
+        return np.repeat(1.0 + X[:, None, :1], 3, axis=1)
+
+
+class _MinusLearner:
+    """A reactive learner applying ``-1 - x_0``."""
+
+    kind = "reactive"
+    last_input = None
+
+    def reset(self, seeds=None) -> None:
+        pass
+
+    def __call__(self, X: np.ndarray, t: np.ndarray) -> np.ndarray:
+        return -1.0 - X[:, :1]
+
+
+@pytest.mark.parametrize("beta", [0.0, 0.4, 1.0])
+def test_mixing_applies_whom_the_draws_choose_and_labels_every_state(beta):
+    draws = _RecordedDraws(0)
+    mixer = MixingController(_PlusExpert(), _MinusLearner(), beta, draws)
+    mixer.reset()
+    rng = np.random.default_rng(1)
+    chose_expert = []
+    for step in range(10):
+        X = rng.normal(size=(16, 4))
+        u = mixer(X, np.full(16, 0.05 * step))
+        assert len(draws.draws) == step + 1  # one draw per episode and step
+        expert = draws.draws[-1] < beta  # drawn below beta: the expert applies (Alg. 1)
+        np.testing.assert_array_equal(u[:, 0], np.where(expert, 1.0 + X[:, 0], -1.0 - X[:, 0]))
+        # the expert labels every state, whoever applied the control
+        np.testing.assert_array_equal(mixer.records[-1][0], X)
+        np.testing.assert_array_equal(mixer.records[-1][1][:, :, 0],
+                                      np.repeat(1.0 + X[:, :1], 3, axis=1))
+        chose_expert.append(expert)
+    chose_expert = np.concatenate(chose_expert)
+    if beta in (0.0, 1.0):
+        assert (chose_expert == (beta == 1.0)).all()
+    else:  # both were applied
+        assert chose_expert.any() and not chose_expert.all()
 
 
 @pytest.mark.parametrize("stage", ["collected", "trained", "dataset-saved"])

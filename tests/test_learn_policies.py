@@ -16,8 +16,8 @@ from learn.policies import (
     build_policy,
     load_policy,
 )
+from learn.policies.base import Normalizer
 from learn.policies.pinet import PINet, _Rollout
-from octoolbox.controllers import shift_and_pad
 from octoolbox.controllers.path_integral import mppi_iteration, mppi_update
 
 SPEC = PolicySpec(nx=4, nu=1, horizon=20, u_min=(-20.0,), u_max=(20.0,))
@@ -199,10 +199,29 @@ def test_controller_warm_starts_by_shift_and_pad():
     first_out = ctrl.last_output
     np.testing.assert_allclose(u0, first_out[:, 0])
     ctrl(X, np.zeros(5))
-    np.testing.assert_allclose(ctrl.last_input, shift_and_pad(first_out), rtol=1e-6)
+    # written out: steps 1..H-1 moved one ahead, the last step repeated at the end
+    H = first_out.shape[1]
+    np.testing.assert_allclose(ctrl.last_input[:, :H - 1], first_out[:, 1:], rtol=1e-6)
+    np.testing.assert_allclose(ctrl.last_input[:, H - 1], first_out[:, H - 1], rtol=1e-6)
     ctrl.reset()
     ctrl(X, np.zeros(5))
     np.testing.assert_allclose(ctrl.last_input, policy.initial_sequence(5).numpy())
+
+
+def test_normalizer_scales_by_the_standard_deviation():
+    # columns of known (population) mean and std, worked out by hand: each entry is its
+    # column's mean +- one std; a std of 2, 3 or 0.5 is not its own variance (4, 9, 0.25)
+    states = np.array([[-1.0, 5.0, 0.5], [-1.0, -1.0, -0.5], [3.0, 5.0, 0.5], [3.0, -1.0, -0.5]])
+    controls = np.array([[10.0, 0.0], [10.0, 1.0], [14.0, 0.0], [14.0, 1.0]])
+    norm = Normalizer(3, 2)
+    norm.fit(states, controls)
+    np.testing.assert_allclose(norm.x_mean.numpy(), [1.0, 2.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(norm.x_scale.numpy(), [2.0, 3.0, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(norm.u_mean.numpy(), [12.0, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(norm.u_scale.numpy(), [2.0, 0.5], rtol=1e-12)
+    # every fitted entry is one scale from its mean
+    z = norm.state(torch.as_tensor(states, dtype=norm.x_mean.dtype)).numpy()
+    np.testing.assert_allclose(np.abs(z), 1.0, rtol=1e-12)
 
 
 def test_controller_clamps_and_accepts_a_single_state():
