@@ -12,17 +12,13 @@ several repeats and the ratio.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 
+import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
-import gymnasium as gym  # noqa: E402
-
-from octoolbox.envs import ENV_IDS  # noqa: E402
+from octoolbox.envs import ENV_IDS
 
 CHECKED_STEPS = 10
 

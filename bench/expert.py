@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -35,12 +34,10 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
-from octoolbox.controllers.base import MPC, shift_and_pad  # noqa: E402
-from octoolbox.controllers.ilqg import ILQG, ILQGConfig  # noqa: E402
-from octoolbox.simulation import simulate  # noqa: E402
-from octoolbox.tasks import Task, make_task  # noqa: E402
+from octoolbox.controllers.base import MPC, shift_and_pad
+from octoolbox.controllers.ilqg import ILQG, ILQGConfig
+from octoolbox.simulation import simulate
+from octoolbox.tasks import Task, make_task
 
 _OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded")
 

@@ -17,12 +17,10 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from learn.controllers import PolicyController  # noqa: E402
-from learn.policies import load_policy  # noqa: E402
-from learn.sources import evaluate_source, run_source  # noqa: E402
-from octoolbox.perturbations import parse_perturbations  # noqa: E402
+from learn.controllers import PolicyController
+from learn.policies import load_policy
+from learn.sources import evaluate_source, run_source
+from octoolbox.perturbations import parse_perturbations
 
 
 def main() -> None:

@@ -17,17 +17,13 @@ Takes well under a minute.
 
 from __future__ import annotations
 
-import os
-import sys
 import time
 from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
-from octoolbox.lowering import lower  # noqa: E402
+from octoolbox.lowering import lower
 
 N = 64_000
 DT = 0.05

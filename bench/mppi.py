@@ -32,17 +32,14 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from octoolbox.controllers import MPC  # noqa: E402
-from octoolbox.controllers.mppi import MPPI, MPPIConfig  # noqa: E402
-from octoolbox.lowering import lower  # noqa: E402
-from octoolbox.tasks import make_task  # noqa: E402
+from octoolbox.controllers import MPC
+from octoolbox.controllers.mppi import MPPI, MPPIConfig
+from octoolbox.lowering import lower
+from octoolbox.tasks import make_task
 
 HORIZON = 20
 

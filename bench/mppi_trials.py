@@ -13,14 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from octoolbox.evaluation import evaluate_mppi  # noqa: E402
-from octoolbox.experts import SWINGUP_CONFIG  # noqa: E402
-from octoolbox.tasks import make_task  # noqa: E402
+from octoolbox.evaluation import evaluate_mppi
+from octoolbox.experts import swingup_config
+from octoolbox.tasks import make_task
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.param:
         conditions = conditions[1:]
     task = make_task("cartpole")
-    print(f"MPPI expert: {SWINGUP_CONFIG}" + (f", samples={args.samples}" if args.samples else ""))
+    samples = f", samples={args.samples}" if args.samples else ""
+    print(f"MPPI expert: {swingup_config()}{samples}")
     for params in conditions:
         r = evaluate_mppi(
             task,

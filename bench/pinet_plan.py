@@ -11,17 +11,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 from unittest import mock
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import learn.policies.pinet as pinet  # noqa: E402
-from learn.policies import PlannerConfig, PolicyConfig, PolicySpec, build_policy  # noqa: E402
+import learn.policies.pinet as pinet
+from learn.policies import PlannerConfig, PolicyConfig, PolicySpec, build_policy
 
 
 def step_ms(policy, x, U, repeats: int, block: int) -> float:

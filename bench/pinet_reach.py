@@ -15,17 +15,14 @@ import argparse
 import copy
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from learn.dagger import RunConfig  # noqa: E402
-from learn.policies import load_policy  # noqa: E402
-from learn.reach import collect_records, reach  # noqa: E402
+from learn.dagger import RunConfig
+from learn.policies import load_policy
+from learn.reach import collect_records, reach
 
 
 def main() -> None:

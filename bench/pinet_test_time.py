@@ -21,12 +21,10 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from learn.controllers import PolicyController  # noqa: E402
-from learn.sources import run_source  # noqa: E402
-from octoolbox.evaluation import evaluate  # noqa: E402
-from octoolbox.perturbations import parse_perturbations  # noqa: E402
+from learn.controllers import PolicyController
+from learn.sources import run_source
+from octoolbox.evaluation import evaluate
+from octoolbox.perturbations import parse_perturbations
 
 
 def main() -> None:

@@ -17,18 +17,15 @@ applications of the policy to its own output at the episode's first state.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from learn.controllers import PolicyController  # noqa: E402
-from learn.sources import run_source  # noqa: E402
-from octoolbox.evaluation import run_trials, score  # noqa: E402
-from octoolbox.perturbations import parse_perturbations  # noqa: E402
+from learn.controllers import PolicyController
+from learn.sources import run_source
+from octoolbox.evaluation import run_trials, score
+from octoolbox.perturbations import parse_perturbations
 
 
 def _median(values: np.ndarray, mask: np.ndarray) -> str:
