@@ -12,11 +12,11 @@ learner's experts (``learn.experts``) both read them there, so there is one sour
   MPC step, warm-started by shifting (protocol);
 - cart-pole, iLQG: ``H = 40`` (2 s; a longer horizon than the protocol's 20
   is allowed and reported as such), two iterations per step. The first
-  warm start is a constant push of ``SWINGUP_PUSH`` N
+  warm start is a constant push of :data:`~octoolbox.tasks.SWINGUP_PUSH` N
   (``ExpertSettings.warm_start_offset``): at the hanging equilibrium every derivative of
   the swing-up cost vanishes, so a plan of zeros would stay there;
 - MPPI (the cart-pole expert of the paper): ``H = 20``, one iteration,
-  :func:`mppi_expert` with the tuned :data:`SWINGUP_CONFIG` (how it was chosen:
+  :func:`mppi_expert` with the tuned :func:`swingup_config` (how it was chosen:
   docs/reproduction.md, "The experts' tuning").
 
 - imitation labels (``learn.experts``): the same planners, iLQG solved to convergence (up
@@ -34,16 +34,14 @@ import numpy as np
 
 from octoolbox.controllers.base import MPC
 from octoolbox.errors import check_choice
-from octoolbox.tasks import EXPERT_CONTROLLERS, SWINGUP_PUSH, ExpertSettings, Task
+from octoolbox.tasks import EXPERT_CONTROLLERS, ExpertSettings, Task
 
 if TYPE_CHECKING:
     from octoolbox.controllers.mppi import MPPI, MPPIConfig
 
-CONTROLLERS = EXPERT_CONTROLLERS
 REFERENCE_TIMINGS = ("clock", "path")
 """How an expert times its reference: at the trial's clock, or from the path point nearest
 the state (``Task.path_time``)."""
-ExpertDefaults = ExpertSettings  # the former name, kept for callers
 SWINGUP_SAMPLES = 4000
 """``K`` of the MPPI swing-up expert."""
 SWINGUP_SETTINGS: dict[str, Any] = {
@@ -51,7 +49,7 @@ SWINGUP_SETTINGS: dict[str, Any] = {
     "zero_noise_samples": 1,
 }
 """The :class:`~octoolbox.controllers.mppi.MPPIConfig` fields of the MPPI swing-up expert
-(``SWINGUP_CONFIG`` builds the config; it needs torch). The noise implies the control cost
+(:func:`swingup_config` builds the config; it needs torch). The noise implies the control cost
 ``lambda / sigma^2 = 0.11 u^2`` per step."""
 
 
@@ -62,12 +60,6 @@ def swingup_config() -> MPPIConfig:
     return MPPIConfig(**SWINGUP_SETTINGS)
 
 
-def __getattr__(name: str) -> Any:
-    if name == "SWINGUP_CONFIG":  # built on use: MPPIConfig needs torch
-        return swingup_config()
-    raise AttributeError(f"module 'octoolbox.experts' has no attribute {name!r}")
-
-
 def default_controller(task: Task) -> str:
     """The task's expert controller (:attr:`Task.expert`): ``"ilqg"`` or ``"mppi"``."""
     return task.expert
@@ -76,7 +68,7 @@ def default_controller(task: Task) -> str:
 def expert_defaults(task: Task, controller: str) -> ExpertSettings:
     """The settings (horizon, iterations, ...) of ``controller`` on ``task``
     (:meth:`Task.settings_of <octoolbox.tasks.Task.settings_of>`)."""
-    check_choice(controller, "controller", CONTROLLERS)
+    check_choice(controller, "controller", EXPERT_CONTROLLERS)
     return task.settings_of(controller)
 
 
@@ -167,7 +159,7 @@ def build_trial_controllers(
     """
     path_time = path_time_for(task, reference_timing)
     controller = default_controller(task) if controller is None else controller
-    check_choice(controller, "controller", CONTROLLERS)
+    check_choice(controller, "controller", EXPERT_CONTROLLERS)
     if controller == "ilqg":
         return lambda i: build_expert(task, "ilqg", horizon, iterations, seed, compile,
                                       reference_timing)
@@ -212,7 +204,7 @@ def mppi_expert(
     """The project's MPPI expert for a task (tuned for the cart-pole swing-up).
 
     Uses the task's nominal model (RK4 at ``task.dt``) and cost with
-    :data:`SWINGUP_CONFIG`.
+    :func:`swingup_config`.
 
     Parameters
     ----------
@@ -243,11 +235,7 @@ def mppi_expert(
 
 
 __all__ = [
-    "CONTROLLERS",
     "REFERENCE_TIMINGS",
-    "SWINGUP_PUSH",
-    "ExpertDefaults",
-    "ExpertSettings",
     "SWINGUP_SAMPLES",
     "SWINGUP_SETTINGS",
     "build_expert",

@@ -198,8 +198,3 @@ def _polyline_distance(P: np.ndarray, V: np.ndarray, chunk: int = 2048) -> np.nd
             best = np.minimum(best, np.linalg.norm(pts - (a + s[:, None] * ab), axis=1))
         out[start : start + chunk] = best
     return out
-
-
-def make_curve(kind: str, **kwargs) -> Curve:
-    """``Curve(kind, ...)``; ``kind`` is ``"circle"`` or ``"fig8"``."""
-    return Curve(kind=kind, **kwargs)

@@ -59,18 +59,6 @@ def test_user_tasks_get_the_generic_settings_and_may_name_their_own():
     assert isinstance(custom, Task)
 
 
-def test_mppi_batch_keeps_its_deprecated_name():
-    from octoolbox.controllers.mppi import MPPI, MPPIConfig
-
-    task = make_task("cartpole")
-    with pytest.warns(DeprecationWarning, match="batch"):
-        old = MPPI(task.model(), task.cost, 5, MPPIConfig(samples=8), experts=3)
-    assert old.batch == old.experts == 3
-    X = np.zeros((3, 4))
-    new = MPPI(task.model(), task.cost, 5, MPPIConfig(samples=8), batch=3)
-    np.testing.assert_array_equal(old.plan_batch(X), new.plan_batch(X))  # same seeds
-
-
 def test_path_timed_labels_follow_the_state_not_the_clock():
     """A state on the circle at phase time tau: the path-timed expert's plan equals the
     clock-timed plan at tau, whatever the trial's clock says, and a clock-timed plan at

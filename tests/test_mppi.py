@@ -12,10 +12,9 @@ import pytest
 import torch
 
 from octoolbox import Plant
-from octoolbox.controllers import MPC
+from octoolbox.controllers import MPC, PlanStatus
 from octoolbox.controllers.mppi import (
     MPPI,
-    STATUS_ALL_INFINITE,
     MPPIConfig,
     horizon_cost_function,
 )
@@ -150,7 +149,7 @@ def test_all_infinite_costs_keep_the_plan_and_say_so():
     mppi = MPPI(model, nan_cost, H, MPPIConfig(samples=50))
     U0 = np.full((H, 1), 0.25)
     plan = mppi.plan(np.array([1.0, 0.0]), U0)
-    assert plan.status is STATUS_ALL_INFINITE and not plan.success
+    assert plan.status is PlanStatus.ALL_SAMPLES_NON_FINITE and not plan.success
     np.testing.assert_allclose(plan.inputs, U0)
     assert mppi.failures == 1
 

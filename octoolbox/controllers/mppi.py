@@ -90,7 +90,6 @@ import contextlib
 import dataclasses
 import math
 import time
-import warnings
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -120,8 +119,6 @@ from octoolbox.plant import DiscreteModel
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 ROLLOUTS = ("auto", "c", "numpy", "torch")
-STATUS_OK = PlanStatus.MAX_ITERATIONS
-STATUS_ALL_INFINITE = PlanStatus.ALL_SAMPLES_NON_FINITE
 
 
 # ============================================================================ configuration
@@ -323,8 +320,6 @@ class MPPI:
         paper's parallel experts).
     seed : int or sequence of E ints
         Initial seeds (see :meth:`reset`).
-    experts : int, optional
-        Deprecated name of ``batch``.
 
     Attributes
     ----------
@@ -352,13 +347,7 @@ class MPPI:
         config: MPPIConfig | None = None,
         batch: int = 1,
         seed: int | Sequence[int] = 0,
-        *,
-        experts: int | None = None,
     ) -> None:
-        if experts is not None:
-            warnings.warn("MPPI(experts=...) is deprecated; use batch=...", DeprecationWarning,
-                          stacklevel=2)
-            batch = experts
         config = MPPIConfig() if config is None else config
         if not isinstance(config, MPPIConfig):
             raise TypeError(f"config must be an MPPIConfig; got {type(config).__name__}")
@@ -409,16 +398,11 @@ class MPPI:
                 torch.compile(rollout, dynamic=False) if config.compile else rollout
             )
         self.failures = 0
-        self.last_status: tuple[PlanStatus, ...] = (STATUS_OK,) * self.batch
+        self.last_status: tuple[PlanStatus, ...] = (PlanStatus.MAX_ITERATIONS,) * self.batch
         self._generators = [torch.Generator(device=self.device) for _ in range(self.batch)]
         self.reset(seed)
 
     # ------------------------------------------------------------------ protocol
-    @property
-    def experts(self) -> int:
-        """Deprecated name of :attr:`batch`."""
-        return self.batch
-
     def default_inputs(self) -> np.ndarray:
         """Initial sequence ``(H, nu)``: the cost's reference input
         (:attr:`Cost.reference_input`, e.g. the hover thrust), else zeros, clamped to
@@ -547,7 +531,8 @@ class MPPI:
             ok = ok & valid
         bad = (~ok).cpu().numpy()
         self.failures += int(bad.sum())
-        self.last_status = tuple(STATUS_ALL_INFINITE if b else STATUS_OK for b in bad)
+        self.last_status = tuple(
+            PlanStatus.ALL_SAMPLES_NON_FINITE if b else PlanStatus.MAX_ITERATIONS for b in bad)
         return U
 
     @property
