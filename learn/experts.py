@@ -58,7 +58,8 @@ class SequenceExpert(Protocol):
 
 class _PlannerAdapter:
     """What both planner adapters share: the planner, its horizon, first warm start and
-    references (``reference_timing``: :attr:`ExpertConfig.reference_timing`)."""
+    references (``reference_timing``: :attr:`ExpertConfig.reference_timing`). The planner
+    (ILQG, MPPI) has ``horizon``, ``default_inputs()`` and ``reset``."""
 
     def __init__(self, planner: Any, task: Any, reference_timing: str = "clock") -> None:
         self.planner = planner
@@ -76,10 +77,8 @@ class _PlannerAdapter:
         return preview_references(self.task.reference, self.horizon, X, t, self.path_time)
 
     def initial_sequence(self, batch: int) -> np.ndarray:
-        """The planner's default inputs (or zeros), one ``(H, nu)`` copy per episode."""
-        default = getattr(self.planner, "default_inputs", None)
-        U = default() if callable(default) else np.zeros((self.horizon, self.nu))
-        return np.tile(np.asarray(U, float), (batch, 1, 1))
+        """The planner's default inputs, one ``(H, nu)`` copy per episode."""
+        return np.tile(np.asarray(self.planner.default_inputs(), float), (batch, 1, 1))
 
 
 class PlannerExpert(_PlannerAdapter):
@@ -98,11 +97,11 @@ class PlannerExpert(_PlannerAdapter):
 
 
 class BatchPlannerExpert(_PlannerAdapter):
-    """A batched planner (``plan_batch(X (E, nx), U_init (E, H, nu), reference)``)."""
+    """A batched planner (``plan_batch(X (E, nx), U_init (E, H, nu), reference)``; its
+    ``batch`` is ``E``, ``reset`` takes ``E`` seeds)."""
 
     def reset(self, seed: int) -> None:
-        batch = int(getattr(self.planner, "batch", 1))
-        self.planner.reset([int(seed) * 1009 + e for e in range(batch)])
+        self.planner.reset([int(seed) * 1009 + e for e in range(self.planner.batch)])
 
     def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
         R = self.references(X, t)
