@@ -130,11 +130,11 @@ controllers = {"LQR": lqr, "iLQG-MPC": ilqg_mpc}
 # them out through the model (lowered to batched numpy code) and averages
 # them, weighted by ``exp(-cost / lambda)``. The sampling noise ``Sigma``
 # implies a control cost ``R = lambda Sigma^-1`` on top of the task's (see
-# :class:`~octoolbox.controllers.MPPI`), so ``lambda`` is kept small next to
+# :class:`~octoolbox.controllers.mppi.MPPI`), so ``lambda`` is kept small next to
 # the task's weights. It is warm-started at hover thrust. MPPI needs torch
 # (``pip install 'octoolbox[learn]'``); without it this part is left out.
 if importlib.util.find_spec("torch") is not None:
-    from octoolbox.controllers import MPPI, MPPIConfig
+    from octoolbox.controllers.mppi import MPPI, MPPIConfig
 
     config = MPPIConfig(
         samples=400, temperature=0.05, noise_std=0.5, zero_noise_samples=1

@@ -354,7 +354,7 @@ def swingup_cost_function(
     the cost has no seam at ``theta = pi``. No reference (``nr = 0``).
 
     The defaults were tuned for the MPPI expert (H = 20, see
-    :data:`octoolbox.experts.SWINGUP_CONFIG`) on the protocol metric (how:
+    :func:`octoolbox.experts.swingup_config`) on the protocol metric (how:
     docs/reproduction.md, "The swing-up expert").
     """
     x = ca.SX.sym("x", 4)

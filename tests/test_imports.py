@@ -36,34 +36,13 @@ def test_toolbox_imports_do_not_load_torch_learn_or_cli():
 
 def test_torch_modules_of_the_toolbox_do_not_load_learn_or_cli():
     loaded = _loaded_after(
-        "import octoolbox.controllers.mppi, octoolbox.lowering, octoolbox.evaluation\n"
-        "import octoolbox.controllers as c, octoolbox.experts as x\n"
-        "c.MPPI, c.mppi_update, x.mppi_expert, x.SWINGUP_CONFIG"
+        "import octoolbox.lowering, octoolbox.evaluation, octoolbox.experts as x\n"
+        "from octoolbox.controllers.mppi import MPPI\n"
+        "from octoolbox.controllers.path_integral import mppi_update\n"
+        "x.mppi_expert, x.swingup_config()"
     )
     assert "torch" in loaded  # sanity: this probe does see torch
     assert "learn" not in loaded and "cli" not in loaded
-
-
-def test_controllers_are_discoverable_without_importing_them():
-    """``dir()``, tab completion and ``help()`` list the lazily imported controllers."""
-    code = (
-        "import importlib.util, json, pydoc, sys\n"
-        "import octoolbox, octoolbox.controllers as c\n"
-        "names = dir(c)\n"
-        "before = sorted(m for m in sys.modules if m.startswith('octoolbox.controllers.'))\n"
-        "text = pydoc.render_doc(c, renderer=pydoc.plaintext)\n"
-        "print(json.dumps({'dir': names, 'all': c.__all__, 'before': before, 'help': text,\n"
-        "    'top': dir(octoolbox), 'torch': importlib.util.find_spec('torch') is not None}))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    seen = json.loads(out.stdout.strip().splitlines()[-1])
-    expected = {"LQR", "ILQG", "MPC"} | ({"MPPI"} if seen["torch"] else set())
-    assert expected <= set(seen["dir"]) and expected <= set(seen["all"])
-    # dir() alone imported no controller module beyond the always-loaded base
-    assert seen["before"] == ["octoolbox.controllers.base"]
-    for name in expected:
-        assert f"class {name}" in seen["help"], name
-    assert {"QuadraticCost", "Cost"} <= set(seen["top"])
 
 
 def _import_graph() -> dict[str, set[str]]:

@@ -67,7 +67,7 @@ def message(code):
         return str(exc)
     return None
 
-out["mppi"] = message("from octoolbox.controllers import MPPI")
+out["mppi"] = message("from octoolbox.experts import swingup_config\nswingup_config()")
 out["mppi_module"] = message("import octoolbox.controllers.mppi")
 out["lowering"] = message(
     "from octoolbox.lowering import lower\nfrom octoolbox import CartPole\n"
