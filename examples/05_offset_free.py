@@ -27,6 +27,7 @@ import numpy as np
 from octoolbox import Quadcopter, QuadraticCost
 from octoolbox.controllers import ILQG, LQR, MPC, ILQGConfig
 from octoolbox.plants.quadcopter import hover_state
+from octoolbox.plotting import plot_trajectories
 from octoolbox.simulation import simulate
 
 out = Path(os.environ.get("OCTOOLBOX_OUT", "out/examples"))
@@ -73,27 +74,26 @@ print("estimated input disturbance [N per rotor]:", np.round(d, 4),
       f"(the missing thrust -0.3 m g / 4 = {-0.3 * plant.params.hover_thrust:.4f})")
 
 # %%
-# Height and disturbance estimate
-# -------------------------------
-# Left: the height error of each controller (the plain ones settle about
+# Positions, thrusts and the disturbance estimate
+# -----------------------------------------------
+# :func:`~octoolbox.plotting.plot_trajectories` overlays the four runs, one
+# panel per signal and one line per controller: the height against the set
+# point (dashed) and the thrust of rotor 1 (the four are equal here, as ``x``
+# and ``y`` stay on their set points). The plain controllers settle about
 # 16 and 23 cm low; the LQR's integrators also sum the initial 30 cm error, so
-# it overshoots: a smaller integral weight trades speed for overshoot). Right:
-# the offset-free MPC's estimate of the input disturbance converges to the
-# thrust the model lacks.
-fig, (ax_z, ax_d) = plt.subplots(1, 2, figsize=(11, 4))
-for label, traj in runs.items():
-    ax_z.plot(traj.times, traj.states[:, 2] - x_set[2], label=label)
-ax_z.axhline(0.0, color="k", lw=0.6, ls=":")
-ax_z.set(xlabel="time [s]", ylabel="height error z - z_set [m]", title="1.3 kg on a 1 kg model")
-ax_z.legend(fontsize="small")
+# it overshoots (a smaller integral weight trades speed for overshoot). The
+# second figure shows the offset-free MPC's estimate of the input disturbance
+# converging to the thrust the model lacks.
+out.mkdir(parents=True, exist_ok=True)
+plot_trajectories(runs, heavy, out / "05_offset_free.png", states=("z",), inputs=("f1",),
+                  reference_states=x_set, title="1.3 kg on a 1 kg model")
+fig, ax_d = plt.subplots(figsize=(6, 4))
 estimates = np.array(controllers["offset-free MPC"].disturbances)
 ax_d.plot(runs["offset-free MPC"].times[:-1], estimates[:, 0], label="estimate d (each rotor)")
 ax_d.axhline(-0.3 * plant.params.hover_thrust, color="k", lw=0.8, ls="--",
              label="-0.3 m g / 4")
 ax_d.set(xlabel="time [s]", ylabel="input disturbance [N]", title="offset-free MPC")
 ax_d.legend(fontsize="small")
-for ax in (ax_z, ax_d):
-    ax.grid(alpha=0.3)
+ax_d.grid(alpha=0.3)
 fig.tight_layout()
-out.mkdir(parents=True, exist_ok=True)
-fig.savefig(out / "05_offset_free.png", dpi=110)
+fig.savefig(out / "05_offset_free_disturbance.png", dpi=110)

@@ -194,7 +194,8 @@ def plot_trajectories(
 
     Each trajectory keeps its colour in every panel (state panels first, then
     input panels, in a grid of one or two columns); the first panel's legend
-    names them. Input bounds are drawn dotted, ``reference_states`` dashed black.
+    names them (beside it when the panels are one column). Input bounds are
+    drawn dotted, ``reference_states`` dashed black.
 
     Parameters
     ----------
@@ -265,7 +266,10 @@ def plot_trajectories(
         ax.set_visible(False)
     for ax in (axes[rows - 1], axes[panels - 1]):
         ax.set_xlabel("time [s]")
-    axes[0].legend(fontsize="small")
+    if cols == 1:  # beside the first panel, off the lines
+        axes[0].legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        axes[0].legend(fontsize="small")
     if title:
         fig.suptitle(title)
     fig.tight_layout()
