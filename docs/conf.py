@@ -1,9 +1,10 @@
 """Sphinx configuration of the octoolbox documentation (``make docs``).
 
 numpydoc reads the docstrings, autosummary writes one page per public object
-(``docs/api/generated``), sphinx-gallery runs ``examples/`` at build time and
-keeps their figures (``docs/auto_examples``), myst-parser reads the markdown
-pages as they are. Both generated folders and ``docs/_build`` are gitignored.
+(``docs/api/generated``; a module's page lists its members, ``_templates/autosummary``),
+sphinx-gallery runs ``examples/`` at build time and keeps their figures
+(``docs/auto_examples``), myst-parser reads the markdown pages as they are. Both
+generated folders and ``docs/_build`` are gitignored.
 """
 
 from __future__ import annotations
@@ -22,6 +23,57 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import octoolbox  # noqa: E402
+
+
+def public_modules() -> list[str]:
+    """Every public module of ``octoolbox`` and ``learn`` (no part starting with ``_``)."""
+    import pkgutil
+
+    import learn
+
+    names = []
+    for package in (octoolbox, learn):
+        names.append(package.__name__)
+        names += [m.name for m in pkgutil.walk_packages(package.__path__, package.__name__ + ".")
+                  if not any(part.startswith("_") for part in m.name.split("."))]
+    return names
+
+
+def module_all() -> dict[str, list[str]]:
+    """``__all__`` of each public module that has one (the module template lists its data)."""
+    import importlib
+
+    exported = {}
+    for name in public_modules():
+        names = getattr(importlib.import_module(name), "__all__", None)
+        if names is not None:
+            exported[name] = list(names)
+    return exported
+
+
+def class_aliases() -> dict[str, str]:
+    """``{name: full page}`` for a class re-exported by more than one package.
+
+    ``octoolbox.CartPoleParams`` and ``octoolbox.plants.CartPoleParams`` are one class: the
+    shortest name gets the full page, the others a page pointing to it (two full pages of one
+    class would both claim its canonical name, a duplicate object description).
+    """
+    import importlib
+    import inspect
+
+    names: dict[str, list[str]] = {}
+    for module, exported in module_all().items():
+        for name in exported:
+            obj = getattr(importlib.import_module(module), name, None)
+            if inspect.isclass(obj) and obj.__module__ != module:
+                names.setdefault(f"{obj.__module__}.{obj.__qualname__}", []).append(
+                    f"{module}.{name}")
+    aliases = {}
+    for full in names.values():
+        first, *others = sorted(full, key=lambda n: (n.count("."), n))
+        aliases.update(dict.fromkeys(others, first))
+    return aliases
+
 
 project = "octoolbox"
 author = "the octoolbox developers"
@@ -42,6 +94,11 @@ exclude_patterns = ["_build", "reproduction/*/**", "reproduction/report.md",
                     "sg_execution_times.rst"]
 
 autosummary_generate = True
+# module pages list __all__ where a module has one (re-exports included), else its own members
+autosummary_ignore_module_all = False
+autosummary_context = {"module_all": module_all(), "class_aliases": class_aliases()}
+# `name` in a docstring links to the object where one has that name (else it is emphasis)
+default_role = "autolink"
 autodoc_default_options = {"member-order": "bysource"}
 autodoc_typehints = "none"  # the numpydoc Parameters sections state the types
 numpydoc_show_class_members = False  # the class template lists members once, via autodoc

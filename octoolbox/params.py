@@ -3,7 +3,8 @@
 A plant's parameters are a frozen dataclass whose fields are SI quantities
 (each documented with its unit). They flatten to the numeric vector ``p``
 that is the third, symbolic input of every CasADi function the plant builds,
-so a perturbed plant (``with_params``) is only a new vector, never a rebuild.
+so a perturbed plant (:meth:`Plant.with_params <octoolbox.Plant.with_params>`) is only a
+new vector, never a rebuild.
 """
 
 from __future__ import annotations
@@ -23,14 +24,15 @@ class PlantParams:
 
     Fields are floats or tuples of floats: a float field takes one number, a
     tuple field a sequence of numbers (as many as its default has), and any
-    other value raises ``ValueError`` naming the parameter, so ``replace`` (and
-    ``Plant.with_params``) cannot change the length of ``p``. ``positive``
+    other value raises ``ValueError`` naming the parameter, so :meth:`replace` (and
+    :meth:`Plant.with_params <octoolbox.Plant.with_params>`) cannot change the length of
+    ``p``. ``positive``
     names the fields that must be strictly positive, ``nonnegative`` those that
     may also be zero, and ``bounds`` maps a field to its closed range
     ``(low, high)`` (``-inf``/``inf`` for an open side). Every value (each
-    entry of a tuple field) is checked on construction and so by ``replace``
-    and ``Plant.with_params``; a violation raises ``ValueError`` naming the
-    parameter, its value and the allowed range.
+    entry of a tuple field) is checked on construction and so by :meth:`replace`
+    and :meth:`Plant.with_params <octoolbox.Plant.with_params>`; a violation raises
+    ``ValueError`` naming the parameter, its value and the allowed range.
     """
 
     positive: ClassVar[tuple[str, ...]] = ()
@@ -141,12 +143,13 @@ def params_from_mapping(
     positive: Iterable[str] = (),
     bounds: Mapping[str, tuple[float, float]] | None = None,
 ) -> PlantParams:
-    """Build a frozen ``PlantParams`` subclass with one float field per entry.
+    """Build a frozen :class:`PlantParams` subclass with one float field per entry.
 
-    Used by ``Plant.from_expressions`` when the user gives parameters as a dict.
+    Used by :meth:`Plant.from_expressions <octoolbox.Plant.from_expressions>` when the user
+    gives parameters as a dict.
     ``positive`` names parameters that must be > 0 and ``bounds`` gives closed
     ranges ``{name: (low, high)}``; both are checked now and on every
-    ``replace``.
+    :meth:`~PlantParams.replace`.
 
     Raises
     ------

@@ -1,4 +1,9 @@
-"""Registered plants: name -> factory (used by the CLI and tasks)."""
+"""Registered plants: name -> factory (used by the CLI and tasks).
+
+The built-in plants are :func:`CartPole` (``"cartpole"``) and :func:`Quadcopter` (``"quad"``,
+``"quadcopter"``); :func:`register_plant` adds one of the user's, :func:`make_plant` builds
+one by name.
+"""
 
 from __future__ import annotations
 
@@ -22,7 +27,21 @@ def plant_names() -> tuple[str, ...]:
 
 
 def make_plant(name: str, **params: float) -> Plant:
-    """Build a registered plant by name, optionally with changed parameters."""
+    """Build a registered plant by name, optionally with changed parameters.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`plant_names` (built in, or added by :func:`register_plant`).
+    **params : float
+        Parameter changes passed to the factory, e.g. ``pole_length=0.7`` for
+        :func:`CartPole`; an unknown name raises ``ValueError``.
+
+    Raises
+    ------
+    ValueError
+        ``name`` is not registered (the message lists the registered names).
+    """
     check_choice(name, "plant", REGISTRY)
     return REGISTRY[name](**params)
 
@@ -30,10 +49,24 @@ def make_plant(name: str, **params: float) -> Plant:
 def register_plant(name: str, factory: Callable[..., Plant]) -> None:
     """Add a user-defined plant factory under ``name``.
 
-    ``factory(**params) -> Plant`` builds the plant (keyword arguments change its
-    parameters). To run experts on it from :func:`octoolbox.tasks.make_task`
+    To run experts on it from :func:`octoolbox.tasks.make_task`
     and ``octool expert --plant NAME``, register a task for it with
-    :func:`octoolbox.tasks.register_task`.
+    :func:`octoolbox.tasks.register_task`; ``octool --module MODULE`` imports a module that
+    does both.
+
+    Parameters
+    ----------
+    name : str
+        The name :func:`make_plant` and ``--plant`` take; registering it again replaces the
+        factory.
+    factory : callable
+        ``factory(**params) -> Plant`` builds the plant (keyword arguments change its
+        parameters), like :func:`CartPole`.
+
+    Raises
+    ------
+    ValueError
+        ``name`` is empty or not a string.
     """
     if not name or not isinstance(name, str):
         raise ValueError(f"plant name must be a non-empty string; got {name!r}")

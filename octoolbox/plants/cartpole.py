@@ -5,8 +5,9 @@ State ``x = [x, theta, xdot, thetadot]`` in ``[m, rad, m/s, rad/s]``;
 the pole towards ``+x``. Input ``u`` [N] is the horizontal force on the cart,
 bounded to ``[-20, 20]``. The pole is massless with a point mass ``m`` at its
 tip, a distance ``l`` from the pivot. The cart runs on an unbounded track (no
-``Plant.state_bound``): stopping runs of a far-away cart would change which states
-imitation learning collects, and such runs fail the protocol's metric anyway.
+:attr:`Plant.state_bound <octoolbox.Plant.state_bound>`): stopping runs of a far-away
+cart would change which states imitation learning collects, and such runs fail the
+protocol's metric anyway.
 
 With ``s = sin(theta)``, ``c = cos(theta)`` the Lagrangian
 ``L = (M + m) xdot^2 / 2 + m l c xdot thetadot + m l^2 thetadot^2 / 2 - m g l c``
@@ -34,7 +35,26 @@ FORCE_LIMIT = 20.0  # N
 
 @dataclasses.dataclass(frozen=True)
 class CartPoleParams(PlantParams):
-    """Cart-pole parameters (SI units)."""
+    """Cart-pole parameters (SI units); the defaults are the protocol's nominal values.
+
+    Parameters
+    ----------
+    cart_mass : float, default 1.0
+        Cart mass ``M`` [kg], > 0.
+    pole_mass : float, default 0.1
+        Point mass ``m`` at the pole tip [kg], > 0 (the pole itself is massless).
+    pole_length : float, default 0.5
+        Pivot-to-tip length ``l`` [m], > 0.
+    friction : float, default 0.1
+        Viscous cart friction ``b`` [N s/m], >= 0.
+    gravity : float, default 9.81
+        Gravitational acceleration ``g`` [m/s^2], > 0.
+
+    Raises
+    ------
+    ValueError
+        A value that is not a finite number in its range, named in the message.
+    """
 
     cart_mass: float = 1.0
     """Cart mass ``M`` [kg], > 0."""
@@ -77,7 +97,36 @@ def cartpole_energy(x, params: CartPoleParams):
 
 
 def CartPole(params: CartPoleParams | None = None, **changes: float) -> Plant:
-    """The protocol's cart-pole; keyword arguments override nominal parameters."""
+    """The protocol's cart-pole; keyword arguments override nominal parameters.
+
+    Parameters
+    ----------
+    params : CartPoleParams, optional
+        All five parameters at once; default the nominal :class:`CartPoleParams`.
+    cart_mass : float, default 1.0
+        Cart mass ``M`` [kg], > 0.
+    pole_mass : float, default 0.1
+        Point mass ``m`` at the pole tip [kg], > 0.
+    pole_length : float, default 0.5
+        Pivot-to-tip length ``l`` [m], > 0.
+    friction : float, default 0.1
+        Viscous cart friction ``b`` [N s/m], >= 0.
+    gravity : float, default 9.81
+        Gravitational acceleration ``g`` [m/s^2], > 0.
+
+    Returns
+    -------
+    Plant
+        State ``[x, theta, xdot, thetadot]`` in ``[m, rad, m/s, rad/s]``, input the cart
+        force [N] in ``[-20, 20]``; the parameters stay symbolic
+        (:meth:`~octoolbox.Plant.with_params` changes them without a rebuild).
+
+    Examples
+    --------
+    >>> from octoolbox import CartPole
+    >>> CartPole(pole_length=0.7).params.pole_length
+    0.7
+    """
     params = (params or CartPoleParams()).replace(**changes)
     x = ca.SX.sym("x", 4)
     u = ca.SX.sym("u", 1)

@@ -6,9 +6,9 @@ world frame, body angular rates ``[p, q, r]`` [rad/s]. Inputs: rotor thrusts
 ``f1..f4`` [N], each in ``[0, 4.905]`` (twice the nominal hover thrust; the
 bound stays fixed when the mass is perturbed). Rotor 1 sits at ``+l`` on the
 body x axis, rotor 2 at ``+l`` on y, rotor 3 at ``-l`` on x, rotor 4 at ``-l``
-on y. The domain (``Plant.state_bound``) is ``|x|, |y|, |z| <= 100`` m and
-``|vx|, |vy|, |vz| <= 100`` m/s: a simulation that leaves it (a fall, a fly-away)
-is stopped as diverged.
+on y. The domain (:attr:`Plant.state_bound <octoolbox.Plant.state_bound>`) is
+``|x|, |y|, |z| <= 100`` m and ``|vx|, |vy|, |vz| <= 100`` m/s: a simulation that
+leaves it (a fall, a fly-away) is stopped as diverged.
 
 Equations, with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (body to world),
 ``F = f1 + f2 + f3 + f4``, ``J = diag(inertia) (l / 0.25)^2``::
@@ -43,7 +43,27 @@ SPEED_RANGE = 100.0  # m/s, the domain |vx|, |vy|, |vz| <= 100 m/s
 
 @dataclasses.dataclass(frozen=True)
 class QuadcopterParams(PlantParams):
-    """Quadcopter parameters (SI units)."""
+    """Quadcopter parameters (SI units); the defaults are the protocol's nominal values.
+
+    Parameters
+    ----------
+    mass : float, default 1.0
+        Total mass ``m`` [kg], > 0.
+    arm_length : float, default 0.25
+        Centre-to-rotor distance ``l`` [m], > 0.
+    inertia : tuple of 3 float, default (0.0082, 0.0082, 0.0164)
+        Principal moments of inertia ``diag(Jx, Jy, Jz)`` [kg m^2] at the nominal arm
+        length 0.25 m, each > 0; the plant scales them by ``(l / 0.25)^2``.
+    yaw_coefficient : float, default 0.01
+        Rotor drag-torque coefficient ``k`` [m]: yaw torque = ``k (f1 - f2 + f3 - f4)``.
+    gravity : float, default 9.81
+        Gravitational acceleration ``g`` [m/s^2], > 0.
+
+    Raises
+    ------
+    ValueError
+        A value that is not a finite number in its range, named in the message.
+    """
 
     mass: float = 1.0
     """Total mass ``m`` [kg], > 0."""
@@ -107,7 +127,38 @@ def quadcopter_dynamics(x: ca.SX, u: ca.SX, p: ca.SX) -> ca.SX:
 
 
 def Quadcopter(params: QuadcopterParams | None = None, **changes) -> Plant:
-    """The protocol's quadcopter; keyword arguments override nominal parameters."""
+    """The protocol's quadcopter; keyword arguments override nominal parameters.
+
+    Parameters
+    ----------
+    params : QuadcopterParams, optional
+        All parameters at once; default the nominal :class:`QuadcopterParams`.
+    mass : float, default 1.0
+        Total mass ``m`` [kg], > 0.
+    arm_length : float, default 0.25
+        Centre-to-rotor distance ``l`` [m], > 0.
+    inertia : tuple of 3 float, default (0.0082, 0.0082, 0.0164)
+        Principal moments of inertia [kg m^2] at the nominal arm length 0.25 m, each > 0;
+        scaled by ``(l / 0.25)^2`` when the arm length changes (the rotors at the arm tips
+        dominate the inertia).
+    yaw_coefficient : float, default 0.01
+        Rotor drag-torque coefficient ``k`` [m]: yaw torque = ``k (f1 - f2 + f3 - f4)``.
+    gravity : float, default 9.81
+        Gravitational acceleration ``g`` [m/s^2], > 0.
+
+    Returns
+    -------
+    Plant
+        12 states (position [m], ZYX Euler angles [rad], world-frame velocity [m/s], body
+        rates [rad/s]) and 4 rotor thrusts [N] in ``[0, 4.905]``; the parameters stay
+        symbolic (:meth:`~octoolbox.Plant.with_params` changes them without a rebuild).
+
+    Examples
+    --------
+    >>> from octoolbox import Quadcopter
+    >>> Quadcopter(mass=1.3).params.mass
+    1.3
+    """
     params = (params or QuadcopterParams()).replace(**changes)
     x = ca.SX.sym("x", 12)
     u = ca.SX.sym("u", 4)
