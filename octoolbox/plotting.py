@@ -21,21 +21,8 @@ writes a file when ``path`` is given.
 A drawing hook ``draw(ax) -> update`` draws a plant as a body: it is called once
 with an empty axes, adds the artists the drawing is made of (and preferably
 sets the axes limits), and returns ``update(state) -> artists``, which moves
-those artists to the state ``(nx,)`` and returns them. A pendulum of length
-``l`` with its angle ``theta`` in state 0 (``theta = 0`` hanging down)::
-
-    def pendulum(ax):
-        ax.set(xlim=(-1.2 * l, 1.2 * l), ylim=(-1.2 * l, 1.2 * l), aspect="equal")
-        (rod,) = ax.plot([], [], "-o", lw=2)
-
-        def update(state):
-            theta = state[0]
-            rod.set_data([0.0, l * np.sin(theta)], [0.0, -l * np.cos(theta)])
-            return (rod,)
-
-        return update
-
-    animate(traj, plant, "pendulum.gif", draw=pendulum)
+those artists to the state ``(nx,)`` and returns them; :func:`animate` shows a
+pendulum drawn so.
 """
 
 from __future__ import annotations
@@ -316,10 +303,17 @@ class Scene:
 
     The figure and its artists are made once; :meth:`load` binds a trajectory
     (setting limits and the plotted signals), :meth:`show` moves the artists to
-    a step of it, and :meth:`image` draws that step: the first time after
-    :meth:`load` the whole figure, which it keeps as the background, then only
-    the moving artists over that background (blitting). :func:`animate` and
-    :func:`render_frame` draw through a scene.
+    a step of it, and :meth:`image` draws that step: the whole figure the first
+    time and whenever a still artist or a limit changed (matplotlib marks the
+    figure stale then, as a moving artist does not), keeping it as the
+    background, and otherwise only the moving artists over that background
+    (blitting). :func:`animate` and :func:`render_frame` draw through a scene.
+
+    Examples
+    --------
+    >>> scene = Scene(plant, draw=pendulum)  # doctest: +SKIP
+    >>> scene.load(traj)
+    >>> frames = [scene.image(k).copy() for k in range(len(traj.times))]
 
     Parameters
     ----------
@@ -344,9 +338,14 @@ class Scene:
     ----------
     fig : matplotlib.figure.Figure
         The one figure (not registered with pyplot), on an Agg canvas.
+    canvas : matplotlib.backends.backend_agg.FigureCanvasAgg
+        ``fig``'s canvas.
     artists : tuple of matplotlib.artist.Artist
         The moving artists, as the last :meth:`show` returned them (the same
         objects every frame).
+    background_rgba : ndarray, shape (height, width, 4), uint8, or None
+        The figure without its moving artists, as last drawn whole (``None``
+        before the first :meth:`image`).
     """
 
     def __init__(self, plant: Plant, curve: Curve | None = None, draw: Draw | None = None):
@@ -365,7 +364,6 @@ class Scene:
         self._update: Callable[[int], Iterable] | None = None
         self._background = None
         self.background_rgba: np.ndarray | None = None
-        """The figure without its moving artists, ``(height, width, 4)`` uint8, once drawn."""
 
     def load(self, traj: Trajectory) -> None:
         """Bind ``traj`` (``states (T+1, nx)``, ``times (T+1,)`` [s]). The kept background
