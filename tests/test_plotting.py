@@ -219,7 +219,8 @@ def test_a_hook_without_limits_is_framed_by_the_whole_swing(swing):
 def test_render_frame_reuses_its_figure_step_after_step(monkeypatch, swing):
     from matplotlib.figure import Figure
 
-    plant, traj = swing
+    _, traj = swing
+    plant = _pendulum()  # objects no earlier render_frame has seen: no kept figure yet
     figures = _count(monkeypatch, Figure, "__init__")
     hook = _hook({})
     cart = make_task("cartpole")
