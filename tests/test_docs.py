@@ -105,7 +105,8 @@ def _inventory() -> dict[str, str]:
     for kind, items in data.items():
         if kind.startswith("py:"):
             for name, item in items.items():
-                objects[name] = tuple(item)[2].partition("#")[0]
+                uri = item.uri if hasattr(item, "uri") else item[2]  # Sphinx < 8.2: a tuple
+                objects[name] = uri.partition("#")[0]
     return objects
 
 
@@ -152,7 +153,7 @@ def test_built_plant_pages_list_their_parameters():
                                                    "yaw_coefficient", "gravity"))):
         text = _page_text(objects[name])
         for field in fields:
-            assert re.search(rf"{field} : float|{field} : tuple", text), (name, field)
+            assert re.search(rf"\b{field} :? ?(float|tuple[\w ]*), default", text), (name, field)
         assert "[kg]" in text and "[m/s^2]" in text, name
 
 
