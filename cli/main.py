@@ -70,47 +70,14 @@ def main(threads: int | None, modules: tuple[str, ...]) -> None:
 
 
 def import_modules(modules: tuple[str, ...]) -> None:
-    """Import user modules by name; the current directory is searched after everything else.
+    """Import user modules by name, the current directory searched after everything else
+    (:func:`octoolbox.plants.import_user_modules`); a usage error names one that fails."""
+    from octoolbox.plants import import_user_modules
 
-    A module (or package) of the current directory is found only when no installed module
-    has its name: a ``learn.py`` or ``cli/`` there never replaces the toolbox's own packages,
-    now or when a command imports them later. A finder at the end of ``sys.meta_path`` does
-    this (appending the directory to ``sys.path`` would not: the finder of an editable
-    install runs after every ``sys.path`` entry).
-    """
-    import importlib
-
-    if modules:
-        _search_last(os.getcwd())
-    for name in modules:
-        try:
-            importlib.import_module(name)
-        except ImportError as exc:
-            raise click.BadParameter(f"cannot import {name!r}: {exc}",
-                                     param_hint="'--module'") from None
-
-
-class _LastFinder:
-    """A meta path finder for the top-level modules of one directory, consulted last."""
-
-    def __init__(self, directory: str):
-        self.directory = directory
-
-    def find_spec(self, fullname, path=None, target=None):
-        if path is not None:  # a submodule: its package's __path__ finds it
-            return None
-        from importlib.machinery import PathFinder
-
-        return PathFinder.find_spec(fullname, [self.directory])
-
-
-def _search_last(directory: str) -> None:
-    """Let ``import`` find the modules of ``directory`` when nothing else has their name."""
-    directory = os.path.abspath(directory)
-    if directory in map(os.path.abspath, sys.path):
-        return  # python -m cli.main from there, or PYTHONPATH: already searched, as before
-    if not any(isinstance(f, _LastFinder) and f.directory == directory for f in sys.meta_path):
-        sys.meta_path.append(_LastFinder(directory))
+    try:
+        import_user_modules(modules, os.getcwd())
+    except ImportError as exc:
+        raise click.BadParameter(str(exc), param_hint="'--module'") from None
 
 
 def _register() -> None:

@@ -2,6 +2,8 @@
 
 Modules
 -------
+
+===========  ==============================================================================
 names        the names of policies, algorithms, presets and tasks (torch-free)
 policies     the five learned policies (``pinet``, ``mpc-rnn``, ``mpc-fnn``, ``rnn``, ``fnn``);
              ``policies.pinet``: a differentiable MPPI planner on learned dynamics and cost
@@ -20,9 +22,10 @@ executor     pieces of work with needs, run in this process, on local workers or
 report       Table 1, the sweeps and Figure 6 from evaluation files
 reach        how far a sequence policy can move its input toward the expert's plan
 paper        the paper's published numbers (Table 1 and the sweeps)
+===========  ==============================================================================
 
-torch is imported here (``learn`` is the torch half of the project); the
-toolbox is used only through its public modules (protocol trials and their
+``learn`` is the torch half of the project (its modules import torch; this one does not);
+the toolbox is used only through its public modules (protocol trials and their
 scores: ``octoolbox.evaluation``).
 
 The short route from Python, for any registered plant and task::

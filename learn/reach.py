@@ -6,14 +6,20 @@ reweighting of perturbations of ``U_in`` (an MPPI update), so it can move only a
 sampling noise reaches. On recorded DAgger data (:class:`learn.datasets.Dataset`) this module
 measures, per record set:
 
-``do_nothing``  ``mean(((E - U_in) / s)^2)``: the loss of returning the input unchanged
-``loss``        ``mean(((pi(x, U_in) - E) / s)^2)``: the policy's loss on the same records
-``move``        ``rms(pi(x, U_in) - U_in)`` [input units]: how far the policy moved
-``gap``         ``rms(E - U_in)`` [input units]: how far the expert asked it to move
-``first_move``, ``first_gap``  the same two over the first control only (the one applied):
-                the expert's feedback to the current state shows there most
-``ess``         PI-Net only: mean effective sample size ``1 / sum_k w_k^2`` of the softmin
-                weights of the first planning iteration, out of ``K``
+``do_nothing``
+    ``mean(((E - U_in) / s)^2)``: the loss of returning the input unchanged
+``loss``
+    ``mean(((pi(x, U_in) - E) / s)^2)``: the policy's loss on the same records
+``move``
+    ``rms(pi(x, U_in) - U_in)`` [input units]: how far the policy moved
+``gap``
+    ``rms(E - U_in)`` [input units]: how far the expert asked it to move
+``first_move``, ``first_gap``
+    the same two over the first control only (the one applied): the expert's feedback to
+    the current state shows there most
+``ess``
+    PI-Net only: mean effective sample size ``1 / sum_k w_k^2`` of the softmin weights of
+    the first planning iteration, out of ``K``
 
 (``s`` is the policy's fitted control scale.) A policy with ``loss`` close to
 ``do_nothing`` and ``move`` far below ``gap`` cannot reach the expert's plans.

@@ -34,7 +34,6 @@ import dataclasses
 import math
 import os
 import re
-import sys
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -318,13 +317,9 @@ def _trial(params: dict[str, Any], *, base: dict[str, Any], root: str,
     from ray import tune
 
     from learn.dagger import run
+    from octoolbox.plants import import_user_modules
 
-    if modules:
-        import importlib
-
-        sys.path.insert(0, module_path)
-        for name in modules:
-            importlib.import_module(name)
+    import_user_modules(modules, module_path)
     run_dir = Path(root) / "trials" / trial_name(tune.get_context().get_trial_id())
     metrics_path = run_dir / "metrics.jsonl"
 

@@ -32,7 +32,7 @@ class FNNPolicy(Policy):
 
 
 class MPCFNNPolicy(Policy):
-    """Sequence policy on ``[x, u_1 .. u_H]`` flattened, ``H * nu`` controls out."""
+    """Sequence policy on ``[x, u_1, ..., u_H]`` flattened, ``H * nu`` controls out."""
 
     kind = "sequence"
 

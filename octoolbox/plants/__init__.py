@@ -7,7 +7,10 @@ one by name.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import importlib
+import os
+import sys
+from collections.abc import Callable, Sequence
 
 from octoolbox.errors import check_choice
 from octoolbox.plant import Plant
@@ -73,12 +76,60 @@ def register_plant(name: str, factory: Callable[..., Plant]) -> None:
     REGISTRY[name] = factory
 
 
+def import_user_modules(names: Sequence[str], directory: str) -> None:
+    """Import the modules ``names`` (e.g. ones that call :func:`register_plant`), looking in
+    ``directory`` after everything else.
+
+    A module or package of ``directory`` is found only when no installed module has its
+    name: a ``learn.py`` or ``cli/`` there never replaces the toolbox's own packages, now or
+    when they are imported later. A finder at the end of ``sys.meta_path`` does this
+    (appending the directory to ``sys.path`` would not: the finder of an editable install
+    runs after every ``sys.path`` entry). ``octool --module`` and Ray Tune's trials use it.
+
+    Raises
+    ------
+    ImportError
+        Naming the module that cannot be imported and why.
+    """
+    if names:
+        _search_last(directory)
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except ImportError as exc:
+            raise ImportError(f"cannot import {name!r}: {exc}") from None
+
+
+class _LastFinder:
+    """A meta path finder for the top-level modules of one directory, consulted last."""
+
+    def __init__(self, directory: str):
+        self.directory = directory
+
+    def find_spec(self, fullname, path=None, target=None):
+        if path is not None:  # a submodule: its package's __path__ finds it
+            return None
+        from importlib.machinery import PathFinder
+
+        return PathFinder.find_spec(fullname, [self.directory])
+
+
+def _search_last(directory: str) -> None:
+    """Let ``import`` find the modules of ``directory`` when nothing else has their name."""
+    directory = os.path.abspath(directory)
+    if directory in map(os.path.abspath, sys.path):
+        return  # python -m cli.main from there, or PYTHONPATH: already searched, as before
+    if not any(isinstance(f, _LastFinder) and f.directory == directory for f in sys.meta_path):
+        sys.meta_path.append(_LastFinder(directory))
+
+
 __all__ = [
     "CartPole",
     "CartPoleParams",
     "Quadcopter",
     "QuadcopterParams",
     "REGISTRY",
+    "import_user_modules",
     "make_plant",
     "plant_names",
     "register_plant",
