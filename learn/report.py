@@ -35,6 +35,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from learn.names import nest_planner
 from learn.paper import PERTURBATIONS, POLICIES, POLICY_TITLES, SWEEPS, TABLE1, TASK_TITLES
 from learn.runfiles import RunFileError, read_json, read_jsonl
 from octoolbox.evaluation import TEST_SEED, read_evaluation
@@ -325,16 +326,33 @@ def marks_legend(cells: dict) -> str | None:
 
 
 def config_differences(config: dict[str, Any], reference: dict[str, Any],
-                       ignore: tuple[str, ...] = ("seed", "device")) -> list[str]:
+                       ignore: tuple[str, ...] = ("seed", "device", "format")) -> list[str]:
     """``"section.key=value"`` for every key of ``config`` whose value differs from
-    ``reference``'s: the :data:`TRAINING_OPTIONS` (with their defaults where a file lacks
-    them), and the other keys both files have (a key only one has is a field added later,
-    with the default the older file ran with)."""
-    ours, theirs = _flat(config), _flat(reference)
+    ``reference``'s, both read in today's format (:func:`current_config`): the
+    :data:`TRAINING_OPTIONS` (with their defaults where a file lacks them), and the other keys
+    both files have (a key only one has is a field added later, with the default the older
+    file ran with)."""
+    ours, theirs = _flat(current_config(config)), _flat(current_config(reference))
     ours.update(training_options(config))
     theirs.update(training_options(reference))
     return [f"{k}={_short(ours[k])}" for k in sorted(ours)
             if k in theirs and k.split(".")[0] not in ignore and ours[k] != theirs[k]]
+
+
+RUN_CONFIG_KEYS = {"plant", "task", "preset", "seed", "device", "policy", "expert", "dagger",
+                   "train"}
+
+
+def current_config(config: dict[str, Any]) -> dict[str, Any]:
+    """A ``config.json`` of any format in today's, every field filled in
+    (:meth:`learn.dagger.RunConfig.from_dict`: a field an older file lacks gets the default
+    that file ran with); a partial one (not a run's) gets the planner's fields nested only
+    (:func:`learn.names.nest_planner`)."""
+    if RUN_CONFIG_KEYS <= config.keys():
+        from learn.dagger import RunConfig
+
+        return RunConfig.from_dict(config).to_dict()
+    return {**config, "policy": nest_planner(config.get("policy", {}))}
 
 
 def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from learn.names import PLANNING_POLICIES, POLICY_NAMES
+from learn.names import PLANNING_POLICIES, POLICY_NAMES, nest_planner
 
 POLICY_KINDS = ("sequence", "reactive", "recurrent")
 
@@ -213,14 +213,6 @@ class PlannerConfig:
         check_antithetic_samples(self.antithetic, self.samples)
 
 
-# PolicyConfig fields of formats 1 and 2 that PlannerConfig holds now (old name -> new)
-_FLAT_PLANNER_FIELDS = {"samples": "samples", "iterations": "iterations",
-                        "temperature": "temperature", "noise_std": "noise_std",
-                        "rollout_dtype": "dtype", "antithetic": "antithetic",
-                        "cost_init": "cost_init", "noise_knots": "noise_knots",
-                        "cost_inputs": "cost_inputs"}
-
-
 @dataclasses.dataclass(frozen=True)
 class PolicyConfig:
     """Architecture of a learned policy (one hidden layer of ``hidden`` tanh units).
@@ -291,11 +283,7 @@ class PolicyConfig:
         Formats 1 and 2 held the planner's fields flat (``rollout_dtype`` for ``dtype``);
         a policy that does not plan ignores them (they were unused defaults).
         """
-        d = dict(d)
-        flat = {new: d.pop(old) for old, new in _FLAT_PLANNER_FIELDS.items() if old in d}
-        if flat and d.get("name") in PLANNING_POLICIES:
-            d["planner"] = flat
-        return cls(**d)
+        return cls(**nest_planner(d))
 
 
 def check_antithetic_samples(antithetic: bool, samples: int) -> None:
