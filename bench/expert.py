@@ -36,8 +36,8 @@ import numpy as np
 
 from octoolbox.controllers.base import MPC, shift_and_pad
 from octoolbox.controllers.ilqg import ILQG, ILQGConfig
+from octoolbox.protocol.tasks import Task, make_task
 from octoolbox.simulation import simulate
-from octoolbox.tasks import Task, make_task
 
 _OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded")
 

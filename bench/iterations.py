@@ -18,9 +18,9 @@ from pathlib import Path
 import torch
 
 from learn.controllers import PolicyController
+from learn.experiments.sources import evaluate_source, run_source
 from learn.policies import load_policy
-from learn.sources import evaluate_source, run_source
-from octoolbox.perturbations import parse_perturbations
+from octoolbox.protocol.perturbations import parse_perturbations
 
 
 def main() -> None:

@@ -114,7 +114,7 @@ def main() -> None:
         print("torch not installed: skipping torch rows")
 
     # (d) compiled SIMD C, preallocated outputs
-    from octoolbox import native
+    from octoolbox.lowering import native
 
     if native.available():
         bc = lower(F, "c")

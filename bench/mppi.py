@@ -39,7 +39,7 @@ import torch
 from octoolbox.controllers import MPC
 from octoolbox.controllers.mppi import MPPI, MPPIConfig
 from octoolbox.lowering import lower
-from octoolbox.tasks import make_task
+from octoolbox.protocol.tasks import make_task
 
 HORIZON = 20
 

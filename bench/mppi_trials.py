@@ -14,9 +14,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from octoolbox.evaluation import evaluate_mppi
-from octoolbox.experts import swingup_config
-from octoolbox.tasks import make_task
+from octoolbox.protocol.evaluation import evaluate_mppi
+from octoolbox.protocol.experts import swingup_config
+from octoolbox.protocol.tasks import make_task
 
 
 def main(argv: list[str] | None = None) -> int:

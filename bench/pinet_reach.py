@@ -1,4 +1,4 @@
-"""Reach diagnostic of a trained PI-Net (or other sequence policy) run: learn/reach.py.
+"""Reach diagnostic of a trained PI-Net (or other sequence policy) run: learn/experiments/reach.py.
 
 Collects DAgger records with the run's learner at each beta (the run's task, expert and
 collection noise) and prints, per beta, the do-nothing loss, the policy's loss, its RMS move
@@ -21,8 +21,8 @@ from pathlib import Path
 import torch
 
 from learn.dagger import RunConfig
+from learn.experiments.reach import collect_records, reach
 from learn.policies import load_policy
-from learn.reach import collect_records, reach
 
 
 def main() -> None:

@@ -22,9 +22,9 @@ from pathlib import Path
 import torch
 
 from learn.controllers import PolicyController
-from learn.sources import run_source
-from octoolbox.evaluation import evaluate
-from octoolbox.perturbations import parse_perturbations
+from learn.experiments.sources import run_source
+from octoolbox.protocol.evaluation import evaluate
+from octoolbox.protocol.perturbations import parse_perturbations
 
 
 def main() -> None:

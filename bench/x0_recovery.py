@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 from learn.controllers import PolicyController
-from learn.sources import run_source
-from octoolbox.evaluation import run_trials, score
-from octoolbox.perturbations import parse_perturbations
+from learn.experiments.sources import run_source
+from octoolbox.protocol.evaluation import run_trials, score
+from octoolbox.protocol.perturbations import parse_perturbations
 
 
 def _median(values: np.ndarray, mask: np.ndarray) -> str:

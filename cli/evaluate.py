@@ -72,12 +72,12 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
                      jobs, ray_address) -> None:
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
     from learn.dagger import RunConfig
-    from learn.executor import execute, make_backend
+    from learn.execution.executor import execute, make_backend
+    from learn.experiments.sources import SourceSpec, evaluation_pieces
     from learn.policies.pinet import emulated_bfloat16_warning
     from learn.runfiles import read_json
-    from learn.sources import SourceSpec, evaluation_pieces
-    from octoolbox.perturbations import parse_perturbations, parse_sweep
-    from octoolbox.tasks import check_task_plant, task_names
+    from octoolbox.protocol.perturbations import parse_perturbations, parse_sweep
+    from octoolbox.protocol.tasks import check_task_plant, task_names
 
     if expert == bool(run_dirs) or len(run_dirs) > 1:
         raise click.UsageError("give exactly one RUN_DIR, or --expert with --plant")

@@ -17,7 +17,7 @@ from typing import Any
 import click
 import numpy as np
 
-from octoolbox.compile import MODES
+from octoolbox.lowering.compile import MODES
 
 
 def _parse_params(values: tuple[str, ...], plant) -> dict[str, Any]:
@@ -159,7 +159,8 @@ def _animate(path: str, traj, plant, task) -> None:
 @click.command("expert")
 @click.option("--plant", "plant_name", default="quad", show_default=True,
               help="Plant to control: quad, quadcopter, cartpole, or a plant registered with a "
-                   "task (octoolbox.tasks.register_task) by a module given to octool --module.")
+                   "task (octoolbox.protocol.tasks.register_task) by a module given to octool "
+                   "--module.")
 @click.option("--task", "task_name", default=None,
               help="circle|fig8 (quadcopter), swingup (cart-pole) or a registered task; "
                    "default per plant.")
@@ -197,16 +198,16 @@ def expert(plant_name, task_name, controller, horizon, duration, iterations, see
            params, compile_mode, plot, animation_path, out, trials, reference_timing,
            as_json) -> None:
     """Run one episode of an expert controller and report protocol cost and solve times."""
-    from octoolbox.experts import build_expert, default_controller, expert_defaults
+    from octoolbox.protocol.experts import build_expert, default_controller, expert_defaults
+    from octoolbox.protocol.tasks import make_task, task_names, task_plant_names
     from octoolbox.simulation import simulate
-    from octoolbox.tasks import make_task, task_names, task_plant_names
 
     if plant_name not in task_plant_names():
         raise click.BadParameter(
             f"{plant_name!r} is not a plant with a task; allowed: "
             + ", ".join(task_plant_names())
             + " (a plant registered by a module needs octool --module MODULE and a task, "
-            "octoolbox.tasks.register_task)",
+            "octoolbox.protocol.tasks.register_task)",
             param_hint="'--plant'",
         )
     allowed = task_names(plant_name)
@@ -264,9 +265,9 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
     """``--trials N``: N seeded protocol trials as one batch; success rate and cost."""
     import time
 
-    from octoolbox.evaluation import run_trials, score
-    from octoolbox.experts import build_trial_controllers, expert_defaults
-    from octoolbox.perturbations import Perturbation
+    from octoolbox.protocol.evaluation import run_trials, score
+    from octoolbox.protocol.experts import build_trial_controllers, expert_defaults
+    from octoolbox.protocol.perturbations import Perturbation
 
     label = ",".join(f"{k}={v}" for k, v in changes.items()) or "baseline"
     if noise:

@@ -56,7 +56,7 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
     :class:`learn.dagger.RunConfig` of the options (``head``: seed, device), or a click
     usage error naming the option."""
     from learn.config import parse_overrides, resolve
-    from octoolbox.tasks import make_task, task_names
+    from octoolbox.protocol.tasks import make_task, task_names
 
     try:
         names = task_names(plant)

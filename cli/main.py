@@ -25,12 +25,12 @@ def set_threads(threads: int) -> None:
 
 class _Group(click.Group):
     """Turns a damaged run file, or a command that needs PyTorch where it is missing, into a
-    one-line error (exit 1), and a cluster that cannot be used (``learn.cluster.ClusterError``:
-    Ray missing, a bad or unreachable ``--ray`` address, a relative ``--out``) into a one-line
-    error with exit 2; no traceback."""
+    one-line error (exit 1), and a cluster that cannot be used
+    (``learn.execution.cluster.ClusterError``: Ray missing, a bad or unreachable ``--ray`` address,
+    a relative ``--out``) into a one-line error with exit 2; no traceback."""
 
     def invoke(self, ctx: click.Context):
-        from octoolbox.errors import LEARN_INSTALL, is_missing_torch
+        from octoolbox.checks import LEARN_INSTALL, is_missing_torch
 
         try:
             return super().invoke(ctx)
@@ -40,7 +40,7 @@ class _Group(click.Group):
             runfiles = sys.modules.get("learn.runfiles")
             if runfiles is not None and isinstance(exc, runfiles.RunFileError):
                 raise click.ClickException(str(exc)) from None
-            cluster = sys.modules.get("learn.cluster")
+            cluster = sys.modules.get("learn.execution.cluster")
             if cluster is not None and isinstance(exc, cluster.ClusterError):
                 raise click.UsageError(str(exc)) from None  # no context: one line
             if is_missing_torch(exc):
@@ -61,7 +61,7 @@ class _Group(click.Group):
               help="Import MODULE first (repeatable; the current directory is searched last, so "
                    "its files never replace installed packages): a "
                    "module that registers plants and tasks (octoolbox.plants.register_plant, "
-                   "octoolbox.tasks.register_task) makes them usable by --plant.")
+                   "octoolbox.protocol.tasks.register_task) makes them usable by --plant.")
 def main(threads: int | None, modules: tuple[str, ...]) -> None:
     """octoolbox: optimal control on symbolic CasADi plants."""
     if threads is not None or "OMP_NUM_THREADS" not in os.environ:

@@ -52,11 +52,11 @@ def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]
 def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, settings, quiet,
               jobs, ray_address) -> None:
     """Train, evaluate and report all policies on all tasks (resumable)."""
-    from learn.reproduce import reproduce as run_reproduction
+    from learn.experiments.reproduce import reproduce as run_reproduction
 
     out = check_out(out, ray_address, jobs)
     from learn.config import parse_overrides
-    from octoolbox.tasks import find_task
+    from octoolbox.protocol.tasks import find_task
 
     try:
         overrides = parse_overrides(settings)

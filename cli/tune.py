@@ -1,10 +1,10 @@
 """``octool tune``: hyperparameter search over a run configuration with Ray Tune.
 
 Resolves the run configuration as ``octool imitate`` does (the same options), parses the
-``--space`` entries (:func:`learn.tune.parse_space`), connects to ``--ray`` and runs
-:func:`learn.tune.search`: every trial an ordinary run directory under ``--out/trials/``,
-ASHA early stopping on the validation success after each DAgger iteration, the summary
-printed and written to ``--out/tune.json``. Rerunning the same command resumes the search.
+``--space`` entries (:func:`learn.experiments.tune.parse_space`), connects to ``--ray`` and runs
+:func:`learn.experiments.tune.search`: every trial an ordinary run directory under
+``--out/trials/``, ASHA early stopping on the validation success after each DAgger iteration, the
+summary printed and written to ``--out/tune.json``. Rerunning the same command resumes the search.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from cli.imitate import resolve_run, run_options
 def tune(plant, task, policy, algo, preset, iterations, settings, space, trials,
          grace_period, address, device, seed, out) -> None:
     """Search hyperparameters of POLICY's imitation run with Ray Tune (resumable)."""
-    from learn.tune import SpaceError, parse_space, search, summary_table
+    from learn.experiments.tune import SpaceError, parse_space, search, summary_table
 
     _, config = resolve_run(plant, task, policy, algo, preset, iterations, settings, seed=seed,
                             device=device)

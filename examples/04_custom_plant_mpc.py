@@ -4,7 +4,7 @@ Coursework: a planar quadrotor from LQR to MPC and MPPI
 
 A student's own plant, written in a few lines of CasADi, taken through the
 whole toolbox: linearize it, design an LQR, state the task as a
-:func:`~octoolbox.costs.QuadraticCost`, control it with iLQG in a receding
+:func:`~octoolbox.model.costs.QuadraticCost`, control it with iLQG in a receding
 horizon (:class:`~octoolbox.controllers.MPC`), then with the sampling
 controller MPPI, and finally fly all three against a plant heavier than their
 model. The figures compare the controllers side by side.
@@ -75,7 +75,7 @@ except ValueError as error:
 # Linearize at hover
 # ------------------
 # Hover one metre up: every state zero except the height, each rotor carrying
-# half the weight. :meth:`~octoolbox.plant.Plant.linearize` returns a
+# half the weight. :meth:`~octoolbox.model.plant.Plant.linearize` returns a
 # ``control.StateSpace`` of the sampled (RK4) map with exact CasADi Jacobians,
 # ready for python-control.
 dt = 0.02
@@ -102,7 +102,7 @@ print("largest closed-loop pole magnitude:",
 # %%
 # The task as a cost
 # ------------------
-# The same weights as a :func:`~octoolbox.costs.QuadraticCost`: the running
+# The same weights as a :func:`~octoolbox.model.costs.QuadraticCost`: the running
 # cost penalizes the distance to ``(x_target, u_hover)``, the terminal cost
 # (ten times heavier here) the state at the end of the horizon. Its reference
 # input ``u_hover`` is also iLQG's initial guess.

@@ -68,8 +68,8 @@ def plot(results, path):
 # %%
 # The baselines on the evaluation episodes: the MPC expert
 # (:func:`octoolbox.envs.expert_policy` builds it from the task with
-# :func:`octoolbox.experts.build_expert`; it reads the plant's state and maps its force into
-# ``[-1, 1]``) and the zero action.
+# :func:`octoolbox.protocol.experts.build_expert`; it reads the plant's state and maps its force
+# into ``[-1, 1]``) and the zero action.
 env = make_env()
 results = {
     "MPC expert": evaluate(expert_policy(env)),

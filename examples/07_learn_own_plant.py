@@ -26,12 +26,12 @@ import numpy as np
 
 import learn
 from octoolbox import Plant
-from octoolbox.costs import QuadraticCost
-from octoolbox.experts import build_expert
+from octoolbox.model.costs import QuadraticCost
 from octoolbox.plants import register_plant
 from octoolbox.plotting import plot_trajectory
+from octoolbox.protocol.experts import build_expert
+from octoolbox.protocol.tasks import register_task, regulation_task
 from octoolbox.simulation import simulate, simulate_batch
-from octoolbox.tasks import register_task, regulation_task
 
 out = Path(os.environ.get("OCTOOLBOX_OUT", "out/examples"))
 TORQUE = 2.0  # [N m]: less than gravity's 4.9 N m at the horizontal
@@ -59,7 +59,7 @@ def TorquePendulum(**changes) -> Plant:
 # The task: bring the pendulum upright and hold it there for 80 steps of 0.05 s, from
 # starts 0 to 0.6 rad past upright with up to 0.3 rad/s. The torque holds it still at most
 # ``asin(2 / 4.9) = 0.42`` rad from upright, so from the farther starts it must fall
-# through and swing back. :func:`~octoolbox.tasks.regulation_task` supplies the sampler,
+# through and swing back. :func:`~octoolbox.protocol.tasks.regulation_task` supplies the sampler,
 # the metric (mean squared state error, the angle wrapped) and the success threshold (1.0);
 # the expert is the toolbox's iLQG-MPC on the same cost.
 

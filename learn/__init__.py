@@ -26,7 +26,7 @@ paper        the paper's published numbers (Table 1 and the sweeps)
 
 ``learn`` is the torch half of the project (its modules import torch; this one does not);
 the toolbox is used only through its public modules (protocol trials and their
-scores: ``octoolbox.evaluation``).
+scores: ``octoolbox.protocol.evaluation``).
 
 The short route from Python, for any registered plant and task::
 
@@ -49,7 +49,7 @@ def train(task: str, policy: str, out: str | os.PathLike, *, preset: str = "quic
     Parameters
     ----------
     task : str
-        ``"PLANT/TASK"`` of a registered task (:func:`octoolbox.tasks.register_task`), or a
+        ``"PLANT/TASK"`` of a registered task (:func:`octoolbox.protocol.tasks.register_task`), or a
         task name one plant alone has (the paper's ``"circle"``, ``"fig8"``, ``"swingup"``).
     policy : str
         One of :data:`learn.names.POLICY_NAMES`.
@@ -70,7 +70,7 @@ def train(task: str, policy: str, out: str | os.PathLike, *, preset: str = "quic
     """
     from learn.config import resolve
     from learn.dagger import run
-    from octoolbox.tasks import find_task, make_task
+    from octoolbox.protocol.tasks import find_task, make_task
 
     plant, name = find_task(task)
     built = make_task(plant, name)
@@ -90,7 +90,7 @@ def load(run_dir: str | os.PathLike, device: str | None = None) -> Any:
     (rebuilt by name from ``config.json``, so its module must be imported first), and
     ``reset()`` starts a new episode. ``device`` is where the policy runs (default: the CPU).
     """
-    from learn.sources import run_source
+    from learn.experiments.sources import run_source
 
     _, make, _ = run_source(run_dir, device=device)
     return make(1)

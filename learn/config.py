@@ -6,7 +6,7 @@ preset) from three layers, each a flat mapping ``{"SECTION.FIELD": value}`` appl
 one before (``policy.planner.noise_std`` for a nested field):
 
 1. :func:`task_defaults`, derived from the task and the policy, for any registered task: the
-   task's expert and its horizon (:meth:`octoolbox.tasks.Task.settings_of`), the policy's
+   task's expert and its horizon (:meth:`octoolbox.protocol.tasks.Task.settings_of`), the policy's
    default algorithm and minibatch size, collection noise as a fraction
    (:data:`COLLECT_NOISE_FRACTION`) of the mean input range; a planner's noise is left to
    the policy (``None``: 5 % of each input's range), the scales are fitted on the data;
@@ -34,8 +34,8 @@ from learn.dagger import RunConfig, default_algorithm
 from learn.names import POLICY_NAMES, PRESETS
 from learn.policies import PolicySpec, policy_class
 from learn.policies.base import PlannerConfig, check_noise_knots
-from octoolbox.errors import check_choice
-from octoolbox.tasks import Task, canonical_plant, make_task
+from octoolbox.checks import check_choice
+from octoolbox.protocol.tasks import Task, canonical_plant, make_task
 
 COLLECT_NOISE_FRACTION = 0.05
 """Default std of the control noise injected while collecting (DART), as a fraction of the
@@ -127,7 +127,7 @@ def resolve(plant: str, task: str | Task, policy: str, preset: str = "quick", *,
             seed: int = 0, device: str = "cpu") -> RunConfig:
     """The validated configuration of one run.
 
-    ``task`` is a registered task's name or the :class:`~octoolbox.tasks.Task` itself
+    ``task`` is a registered task's name or the :class:`~octoolbox.protocol.tasks.Task` itself
     (built once by the caller, e.g. ``make_task(plant, name)``); ``overrides`` a mapping
     ``{"SECTION.FIELD": value}`` or ``SECTION.FIELD=VALUE`` strings (:func:`parse_overrides`).
     """

@@ -21,7 +21,7 @@ import torch
 
 from learn.policies import Policy
 from octoolbox.controllers import RecedingHorizon
-from octoolbox.observations import reference_observation
+from octoolbox.protocol.observations import reference_observation
 
 
 def policy_inputs(policy: Policy, task: Any, X: Any, times: Any) -> np.ndarray:

@@ -59,10 +59,10 @@ from learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, polic
 from learn.rundir import RunDir, RunDirError  # noqa: F401 - run raises RunDirError
 from learn.training import TrainConfig, make_optimizer, train
 from octoolbox.controllers import RecedingHorizon
-from octoolbox.evaluation import CellResult, evaluate, position_offsets, score
-from octoolbox.perturbations import OFFSET_AXES
+from octoolbox.protocol.evaluation import CellResult, evaluate, position_offsets, score
+from octoolbox.protocol.perturbations import OFFSET_AXES
+from octoolbox.protocol.tasks import make_task
 from octoolbox.simulation import simulate_batch
-from octoolbox.tasks import make_task
 
 PROTOCOL_BETAS = (
     1.0, 0.8, 0.7, 0.6, 0.5, 0.45, 0.4, 0.35, 0.30, 0.25, 0.2, 0.18, 0.16, 0.14, 0.12, 0.10,
@@ -151,8 +151,9 @@ class DaggerConfig:
         position; the quadcopter), so that the data show recoveries onto the
         reference; 0 is the paper's protocol (episodes start on the curve).
     collect_x0_axes : str
-        The position axes those offsets move along (``octoolbox.perturbations.OFFSET_AXES``):
-        ``"xyz"`` the ball, ``"xy"`` the horizontal disc, ``"z"`` the vertical segment.
+        The position axes those offsets move along
+        (``octoolbox.protocol.perturbations.OFFSET_AXES``): ``"xyz"`` the ball, ``"xy"`` the
+        horizontal disc, ``"z"`` the vertical segment.
     """
 
     algo: str
@@ -208,7 +209,7 @@ CONFIG_FORMAT = 2
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
     """Everything that defines an imitation run (``config.json``): the plant and task as
-    registered (:func:`octoolbox.tasks.make_task`), the preset it was resolved from
+    registered (:func:`octoolbox.protocol.tasks.make_task`), the preset it was resolved from
     (:func:`learn.config.resolve`), the seed, the device and one record per concern."""
 
     plant: str
@@ -333,10 +334,10 @@ def collect(
     """Roll out ``episodes`` training episodes of iteration ``iteration`` as one batch.
 
     Returns the new episodes (tagged ``iteration``) and their protocol score
-    (:func:`octoolbox.evaluation.score`; ``success_rate`` a fraction).
+    (:func:`octoolbox.protocol.evaluation.score`; ``success_rate`` a fraction).
     ``noise_std`` is added to every applied control (input units); ``x0_offset``
     [m] moves every initial position by a random offset inside that ball (disc, segment:
-    ``x0_axes``, a key of ``octoolbox.perturbations.OFFSET_AXES``).
+    ``x0_axes``, a key of ``octoolbox.protocol.perturbations.OFFSET_AXES``).
     """
     s_x0, s_mix, s_expert, s_learner, s_noise, s_offset = _iteration_seeds(
         seed, iteration).spawn(6)
@@ -408,7 +409,7 @@ def _int_seed(ss: np.random.SeedSequence) -> int:
 def validation_seed(seed: int) -> int:
     """The evaluation seed of a run's validation episodes (one per run, every iteration).
 
-    ``octoolbox.evaluation.evaluate(task, PolicyController(policy, task=task), None,
+    ``octoolbox.protocol.evaluation.evaluate(task, PolicyController(policy, task=task), None,
     config.dagger.val_episodes, validation_seed(config.seed))`` reproduces the
     ``val_success`` / ``val_cost`` that a run recorded for ``policy``.
     """

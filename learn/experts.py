@@ -13,8 +13,8 @@ reference)``, e.g. ``E`` MPPI experts stepped at once). :class:`FeedbackExpert`
 is a cheap stand-in for tests: the nominal model rolled out under a linear
 state feedback.
 
-The experts' settings have one source, the task (:class:`octoolbox.tasks.ExpertSettings`,
-read through :func:`octoolbox.experts.expert_defaults`, as ``octool expert`` does): which
+The experts' settings have one source, the task (:class:`octoolbox.protocol.tasks.ExpertSettings`,
+read through :func:`octoolbox.protocol.experts.expert_defaults`, as ``octool expert`` does): which
 expert a task uses (``Task.expert``) and how many solver iterations label a state
 (``ExpertSettings.label_iterations``; ``None``, every built-in task: iLQG's own
 ``ILQGConfig()`` default of up to 10, as in the committed runs). Labelling solves further
@@ -31,7 +31,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from octoolbox.controllers.base import preview_references
-from octoolbox.experts import REFERENCE_TIMINGS, path_time_for
+from octoolbox.protocol.experts import REFERENCE_TIMINGS, path_time_for
 
 EXPERT_NAMES = ("mppi", "ilqg", "lqr")
 
@@ -168,7 +168,7 @@ class ExpertConfig:
     reference_timing : {"clock", "path"}
         ``"clock"`` (protocol): the expert tracks the reference at each trial's time.
         ``"path"``: at the time whose reference best matches the state
-        (:meth:`octoolbox.tasks.Task.path_time`), so the expert follows the path from
+        (:meth:`octoolbox.protocol.tasks.Task.path_time`), so the expert follows the path from
         wherever the state is, and its plans are a function of the state alone, as the
         state-only policies that copy them are.
     """
@@ -214,11 +214,11 @@ def make_expert(task: Any, config: ExpertConfig, batch: int, device: str = "cpu"
     path_time_for(task, config.reference_timing)  # a task without a path, before any build
     if config.name == "lqr":
         return FeedbackExpert(task, config.horizon)
-    from octoolbox.experts import expert_defaults
+    from octoolbox.protocol.experts import expert_defaults
 
     label_iterations = expert_defaults(task, config.name).label_iterations
     if config.name == "mppi":
-        from octoolbox.experts import mppi_expert
+        from octoolbox.protocol.experts import mppi_expert
 
         extra = {} if label_iterations is None else {"iterations": label_iterations}
         planner = mppi_expert(task, horizon=config.horizon, samples=config.samples,

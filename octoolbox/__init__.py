@@ -6,9 +6,9 @@ numpy/torch code, simulates them, and controls them (LQR, iLQG, MPPI).
 torch is imported only lazily, by the batched torch backend.
 """
 
-from octoolbox.costs import Cost, QuadraticCost
-from octoolbox.params import PlantParams
-from octoolbox.plant import DiscreteModel, Plant
+from octoolbox.model.costs import Cost, QuadraticCost
+from octoolbox.model.params import PlantParams
+from octoolbox.model.plant import DiscreteModel, Plant
 from octoolbox.plants import CartPole, CartPoleParams, Quadcopter, QuadcopterParams, make_plant
 
 __version__ = "0.1.0"

@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from octoolbox.plant import Plant
+from octoolbox.model.plant import Plant
+from octoolbox.protocol.curves import Curve
 from octoolbox.simulation import Trajectory
-from octoolbox.trajectories import Curve
 
 Draw = Callable[[Any], Callable[[np.ndarray], Any]]
 """A drawing hook: ``draw(ax) -> update``, ``update(state (nx,)) -> artists``."""

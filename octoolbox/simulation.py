@@ -29,9 +29,9 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from octoolbox.errors import as_matrix, check_positive
+from octoolbox.checks import as_matrix, check_positive
 from octoolbox.files import atomic_write
-from octoolbox.plant import Plant
+from octoolbox.model.plant import Plant
 
 DIVERGENCE_LIMIT = 1e6
 

@@ -24,7 +24,7 @@ REQUIRED = ("Plant", "DiscreteModel", "Cost", "QuadraticCost", "LQR", "ILQG", "M
             "default_perturbations", "register_plant", "build_expert", "train", "load",
             "config.resolve", "config.PRESET_ENTRIES", "config.parse_overrides",
             "dagger.RunConfig", "policies.PolicyConfig", "policies.PlannerConfig")
-REQUIRED_MODULES = ("octoolbox.integrators", "octoolbox.plotting", "learn", "learn.config")
+REQUIRED_MODULES = ("octoolbox.model.integrators", "octoolbox.plotting", "learn", "learn.config")
 
 
 def _autosummary_entries() -> list[tuple[str, str]]:

@@ -8,11 +8,11 @@ import sys
 
 LIGHT_MODULES = (
     "octoolbox",
-    "octoolbox.tasks",
+    "octoolbox.protocol.tasks",
     "octoolbox.simulation",
     "octoolbox.controllers",
-    "octoolbox.evaluation",
-    "octoolbox.experts",
+    "octoolbox.protocol.evaluation",
+    "octoolbox.protocol.experts",
     "octoolbox.plotting",
 )
 
@@ -36,7 +36,8 @@ def test_toolbox_imports_do_not_load_torch_learn_or_cli():
 
 def test_torch_modules_of_the_toolbox_do_not_load_learn_or_cli():
     loaded = _loaded_after(
-        "import octoolbox.lowering, octoolbox.evaluation, octoolbox.experts as x\n"
+        "import octoolbox.lowering, octoolbox.protocol.evaluation, octoolbox.protocol.experts as "
+        "x\n"
         "from octoolbox.controllers.mppi import MPPI\n"
         "from octoolbox.controllers.path_integral import mppi_update\n"
         "x.mppi_expert, x.swingup_config()"
@@ -111,3 +112,55 @@ def test_no_import_circles_in_a_static_read_of_all_imports():
 def test_the_cycle_finder_finds_a_planted_cycle():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+# The layers, lowest first (docs/design.md), as the code imports them, lazy imports included:
+# a module imports only from its own layer or the layers below it. The package front doors
+# (``octoolbox``, ``learn``: re-exports and the lazy ``learn.train``/``learn.load``) are not
+# placed. Lowering sits below model (``Plant.batch`` lowers its step; the lowering imports no
+# model module) and simulation below protocol (``protocol.evaluation`` simulates trials).
+LAYERS = (
+    ("checks", ("octoolbox.checks", "octoolbox.files")),
+    ("lowering", ("octoolbox.lowering",)),
+    ("model", ("octoolbox.model", "octoolbox.plants")),
+    ("controllers", ("octoolbox.controllers",)),
+    ("simulation", ("octoolbox.simulation",)),
+    ("protocol", ("octoolbox.protocol",)),
+    ("plotting", ("octoolbox.plotting",)),
+    ("envs", ("octoolbox.envs",)),
+    ("learn", ("learn",)),
+    ("execution", ("learn.execution",)),
+    ("experiments", ("learn.experiments",)),
+    ("cli", ("cli",)),
+)
+# Imports against the layers, each one known: (importer, imported).
+UPWARD_IMPORTS: set[tuple[str, str]] = set()
+
+
+def _layer(module: str) -> int | None:
+    """Index in ``LAYERS`` of ``module`` (its longest matching prefix), None if unplaced."""
+    if module in ("octoolbox", "learn"):
+        return None
+    best = None
+    for rank, (_, prefixes) in enumerate(LAYERS):
+        for prefix in prefixes:
+            if (module == prefix or module.startswith(prefix + ".")) and (
+                    best is None or len(prefix) > best[1]):
+                best = (rank, len(prefix))
+    return None if best is None else best[0]
+
+
+def test_layers_import_only_downwards():
+    graph = _import_graph()
+    unplaced = sorted(n for n in graph if _layer(n) is None and n not in ("octoolbox", "learn"))
+    assert not unplaced, f"modules in no layer of LAYERS: {unplaced}"
+    upward = []
+    for name, targets in sorted(graph.items()):
+        for target in sorted(targets):
+            low, high = _layer(name), _layer(target)
+            if low is not None and high is not None and high > low and (
+                    (name, target) not in UPWARD_IMPORTS):
+                upward.append(f"{name} ({LAYERS[low][0]}) -> {target} ({LAYERS[high][0]})")
+    assert not upward, "imports against the layers:\n" + "\n".join(upward)
+    stale = [edge for edge in UPWARD_IMPORTS if edge[1] not in graph.get(edge[0], ())]
+    assert not stale, f"UPWARD_IMPORTS lists imports that are gone: {stale}"

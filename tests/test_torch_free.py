@@ -31,7 +31,7 @@ out = {}
 from octoolbox import CartPole, Quadcopter
 from octoolbox.controllers import ILQG, LQR, MPC
 from octoolbox.controllers.ilqg import ILQGConfig
-from octoolbox.costs import QuadraticCost
+from octoolbox.model.costs import QuadraticCost
 from octoolbox.plants.quadcopter import hover_state
 from octoolbox.plotting import plot_trajectory
 from octoolbox.simulation import simulate
@@ -67,7 +67,7 @@ def message(code):
         return str(exc)
     return None
 
-out["mppi"] = message("from octoolbox.experts import swingup_config\nswingup_config()")
+out["mppi"] = message("from octoolbox.protocol.experts import swingup_config\nswingup_config()")
 out["mppi_module"] = message("import octoolbox.controllers.mppi")
 out["lowering"] = message(
     "from octoolbox.lowering import lower\nfrom octoolbox import CartPole\n"

@@ -34,7 +34,7 @@ def octool(*args: str) -> str:
 def test_the_arm_model_matches_its_kinematics_and_holds_where_gravity_is_balanced(user_module):
     """Independent checks of the test plant itself: the inverse kinematics put the tip at the
     point, and the holding torques of the reach task make the goal an equilibrium."""
-    from octoolbox.tasks import make_task
+    from octoolbox.protocol.tasks import make_task
 
     q = user_module.reach_angles(user_module.REACH_POINT)
     np.testing.assert_allclose(user_module.tip(q), user_module.REACH_POINT, atol=1e-12)

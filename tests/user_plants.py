@@ -9,7 +9,7 @@ Neither is one of the paper's and nothing in ``learn`` was tuned for them:
   ends, gravity, joint friction, torques of at most 6 and 3 N m) moving its tip from
   random configurations to a point, whose joint angles come from the inverse kinematics.
 
-The metric is :func:`octoolbox.tasks.regulation_task`'s: the mean squared state error over
+The metric is :func:`octoolbox.protocol.tasks.regulation_task`'s: the mean squared state error over
 the episode; success is the tight threshold each task sets (the angles wrapped).
 """
 
@@ -19,9 +19,9 @@ import casadi as ca
 import numpy as np
 
 from octoolbox import Plant
-from octoolbox.costs import QuadraticCost
+from octoolbox.model.costs import QuadraticCost
 from octoolbox.plants import register_plant
-from octoolbox.tasks import register_task, regulation_task
+from octoolbox.protocol.tasks import register_task, regulation_task
 
 
 def Pendulum(**changes) -> Plant:

@@ -18,7 +18,7 @@ from typing import Any
 try:
     import torch
 except ImportError as exc:  # the learned policies are the `learn` extra
-    from octoolbox.errors import missing_torch
+    from octoolbox.checks import missing_torch
 
     raise missing_torch("learn.policies (PI-Net, MPC-RNN, MPC-FNN, RNN, FNN)") from exc
 

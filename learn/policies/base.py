@@ -55,7 +55,7 @@ class PolicySpec:
         Inputs after the state: the previewed reference
         (:attr:`PolicyConfig.reference_preview` rows of the task's ``nr``), 0 for the
         protocol's state-only policies. The policies' input ``x`` is then the observation
-        ``(B, nx + n_reference)`` of :func:`octoolbox.observations.reference_observation`.
+        ``(B, nx + n_reference)`` of :func:`octoolbox.protocol.observations.reference_observation`.
     """
 
     nx: int

@@ -128,7 +128,7 @@ def bfloat16_is_native(flags: str | None = None) -> bool | None:
     ``flags``, default this machine's ``/proc/cpuinfo`` flags); ``None`` where the flags are
     unknown (another system)."""
     if flags is None:
-        from octoolbox.compile import cpu_info
+        from octoolbox.lowering.compile import cpu_info
 
         flags = cpu_info().get("flags")
     if not flags:

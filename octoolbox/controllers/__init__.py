@@ -4,8 +4,8 @@ One job per module: ``base`` (the ``Plan`` result and the MPC shell, with its of
 input-disturbance estimate), ``lqr`` (with optional integral action), ``ilqg``
 (its box QP's symbolic linear algebra in ``boxqp``), ``mppi`` (the controller and its batch
 shell; its pure sampling and update maths in ``path_integral``). The protocol's expert
-settings are in :mod:`octoolbox.experts`, the MPPI evaluation driver in
-:mod:`octoolbox.evaluation`.
+settings are in :mod:`octoolbox.protocol.experts`, the MPPI evaluation driver in
+:mod:`octoolbox.protocol.evaluation`.
 
 This package holds the torch-free controllers. MPPI needs torch (the ``learn`` extra) and is
 imported from its module, ``from octoolbox.controllers.mppi import MPPI, MPPIConfig``, so

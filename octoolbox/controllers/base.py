@@ -208,7 +208,7 @@ class MPC(RecedingHorizon):
     offset_free : bool
         Estimate a constant input disturbance ``d (nu,)`` and plan with ``u + d``
         acting on the model (see Notes); needs a planner with a ``model``
-        (a :class:`~octoolbox.plant.DiscreteModel`: ILQG, MPPI).
+        (a :class:`~octoolbox.model.plant.DiscreteModel`: ILQG, MPPI).
     disturbance_gain : float
         Gain ``L`` in ``(0, 1]`` of the disturbance estimator (see Notes): 1 corrects
         the whole least-squares input error each step, smaller values filter noise.

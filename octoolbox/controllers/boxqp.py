@@ -29,7 +29,7 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from octoolbox.errors import check_choice
+from octoolbox.checks import check_choice
 
 _TINY = 1e-300  # floor under Cholesky pivots; a non-positive pivot is flagged, never rooted
 _QP_ARMIJO = 0.1  # sufficient-decrease constant of the box-QP line search

@@ -7,8 +7,8 @@ Over a horizon of ``H`` steps, from the state ``x_0 (nx,)``, ::
     minimize_U   J = sum_{k=0}^{H-1} l(x_k, u_k, r_k) + lf(x_H, r_H)
     subject to   x_{k+1} = F(x_k, u_k, p),   u_min <= u_k <= u_max,
 
-with the discrete model ``F`` of a :class:`~octoolbox.plant.DiscreteModel`,
-the running and terminal costs of a :class:`~octoolbox.costs.Cost` and a
+with the discrete model ``F`` of a :class:`~octoolbox.model.plant.DiscreteModel`,
+the running and terminal costs of a :class:`~octoolbox.model.costs.Cost` and a
 reference sequence ``r (H+1, nr)``.
 
 Algorithm
@@ -55,7 +55,7 @@ rollout is a ``mapaccum`` of ``F``, the backward pass a ``mapaccum`` over the
 reversed horizon of one SX function that computes the stage derivatives, the
 Riccati step and the box QP (straight-line code, no branches), and the
 forward pass a ``mapaccum`` mapped over all line-search steps. The function
-is compiled to native code with :func:`octoolbox.compile.compile_function`
+is compiled to native code with :func:`octoolbox.lowering.compile.compile_function`
 (cached on disk) when a C compiler is present, and called through a CasADi
 buffer that reads and writes preallocated numpy arrays in place (timings:
 docs/benchmarks.md, "MPC expert").
@@ -71,7 +71,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from octoolbox.compile import MODES, compile_function
+from octoolbox.checks import as_matrix, as_vector, check_choice, check_int, check_positive
 from octoolbox.controllers.base import Plan, PlanStatus
 from octoolbox.controllers.boxqp import (
     QP_METHODS,
@@ -81,9 +81,9 @@ from octoolbox.controllers.boxqp import (
     cholesky_solve,
     symmetric,
 )
-from octoolbox.costs import Cost
-from octoolbox.errors import as_matrix, as_vector, check_choice, check_int, check_positive
-from octoolbox.plant import DiscreteModel
+from octoolbox.lowering.compile import MODES, compile_function
+from octoolbox.model.costs import Cost
+from octoolbox.model.plant import DiscreteModel
 
 
 @dataclasses.dataclass(frozen=True)

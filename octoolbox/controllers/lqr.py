@@ -43,10 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from octoolbox.costs import weight_matrix
-from octoolbox.errors import as_vector, check_positive
-from octoolbox.metrics import wrap_angle
-from octoolbox.plant import Plant
+from octoolbox.checks import as_vector, check_positive
+from octoolbox.model.costs import weight_matrix
+from octoolbox.model.plant import Plant, wrap_angle
 
 
 class LQR:

@@ -99,10 +99,11 @@ import numpy as np
 try:
     import torch
 except ImportError as exc:  # the core installs without torch; MPPI is in the `learn` extra
-    from octoolbox.errors import missing_torch
+    from octoolbox.checks import missing_torch
 
     raise missing_torch("MPPI (octoolbox.controllers.mppi)") from exc
 
+from octoolbox.checks import as_matrix, check_choice, check_int, check_positive
 from octoolbox.controllers.base import Plan, PlanStatus, RecedingHorizon, preview_references
 from octoolbox.controllers.path_integral import (
     color_noise,
@@ -111,11 +112,10 @@ from octoolbox.controllers.path_integral import (
     smooth_noise,
     softmin_weights,
 )
-from octoolbox.costs import Cost, input_references
-from octoolbox.errors import as_matrix, check_choice, check_int, check_positive
 from octoolbox.lowering import lower
-from octoolbox.native import NativeFunction
-from octoolbox.plant import DiscreteModel
+from octoolbox.lowering.native import NativeFunction
+from octoolbox.model.costs import Cost, input_references
+from octoolbox.model.plant import DiscreteModel
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 ROLLOUTS = ("auto", "c", "numpy", "torch")

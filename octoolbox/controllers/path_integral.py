@@ -24,7 +24,7 @@ import numpy as np
 try:
     import torch
 except ImportError as exc:  # the core installs without torch; MPPI is in the `learn` extra
-    from octoolbox.errors import missing_torch
+    from octoolbox.checks import missing_torch
 
     raise missing_torch("MPPI (octoolbox.controllers.path_integral)") from exc
 

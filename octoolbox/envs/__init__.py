@@ -24,7 +24,7 @@ relative to the state; the reward is minus the protocol's per-step cost;
 :mod:`octoolbox.envs.episodes` and ``docs/environments.md``). ``render_mode`` is
 ``None`` or ``"rgb_array"`` (``"human"`` is refused).
 
-The MPC expert of the task (:func:`octoolbox.experts.build_expert`) is the baseline a
+The MPC expert of the task (:func:`octoolbox.protocol.experts.build_expert`) is the baseline a
 learned policy is measured against; :func:`expert_return` runs it on one episode,
 :func:`expert_policy` makes it a policy ``obs -> action`` and :func:`episode_return` runs
 any such policy::
@@ -49,7 +49,7 @@ from octoolbox.envs.baselines import ExpertPolicy, episode_return, expert_policy
 from octoolbox.envs.episodes import OPTION_KEYS, EpisodeSpec, cost_spec, task_spec
 from octoolbox.envs.plant_env import PlantEnv
 from octoolbox.envs.vector import PlantVectorEnv
-from octoolbox.tasks import CARTPOLE_STEPS, QUAD_TEST_STEPS
+from octoolbox.protocol.tasks import CARTPOLE_STEPS, QUAD_TEST_STEPS
 
 #: Registered environment ids and the ``"plant/task"`` each one runs.
 ENV_IDS: dict[str, str] = {

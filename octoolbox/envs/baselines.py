@@ -1,6 +1,6 @@
 """Baselines on an environment: any policy's episode return, and the task's MPC expert's.
 
-The expert is :func:`octoolbox.experts.build_expert` of the environment's task (the
+The expert is :func:`octoolbox.protocol.experts.build_expert` of the environment's task (the
 cart-pole's MPPI, the quadcopter's iLQG), planning with the nominal model as in the
 protocol; it reads the simulated state and the reference time from the environment (not the
 observation) and its inputs are turned into the environment's actions (``[-1, 1]`` where
@@ -101,7 +101,8 @@ def expert_policy(
     horizon: int | None = None,
     seed: int = 0,
 ) -> ExpertPolicy:
-    """The task's MPC expert (:func:`octoolbox.experts.build_expert`) as a policy of ``env``.
+    """The task's MPC expert (:func:`octoolbox.protocol.experts.build_expert`) as a policy of
+    ``env``.
 
     It reads the simulated state and the reference time from the environment, not the
     observation, and returns its input as the environment's action (``[-1, 1]`` with
@@ -113,9 +114,9 @@ def expert_policy(
         An environment of a task (``gym.make`` of a registered id, or
         ``PlantEnv(task=...)``), wrapped or not; any ``dtype`` and ``normalize_actions``.
     controller : {"ilqg", "mppi"}, optional
-        Default: the task's expert (:attr:`Task.expert <octoolbox.tasks.Task>`).
+        Default: the task's expert (:attr:`Task.expert <octoolbox.protocol.tasks.Task>`).
     horizon : int, optional
-        Default: the task's (:meth:`Task.settings_of <octoolbox.tasks.Task.settings_of>`).
+        Default: the task's (:meth:`Task.settings_of <octoolbox.protocol.tasks.Task.settings_of>`).
     seed : int
         Seed of the planner's sampling (MPPI), reused at every ``reset()``.
 
@@ -136,7 +137,7 @@ def expert_policy(
     if task is None:
         raise ValueError(f"environment {base.episodes.name!r} was built from a plant and a cost, "
                          f"so it has no task and no expert; build it with PlantEnv(task=...)")
-    from octoolbox.experts import build_expert
+    from octoolbox.protocol.experts import build_expert
 
     return ExpertPolicy(base, build_expert(task, controller, horizon=horizon, seed=seed), seed)
 

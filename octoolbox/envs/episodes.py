@@ -12,7 +12,7 @@ Observation, ``(nx + preview * nr,)``
     The state ``x`` in physical units, then ``preview`` rows of the cost's
     reference ``r (nr,)`` at times ``t, t + dt, ...``. When ``relative`` (the
     default when ``nr >= nx``: the first ``nx`` entries of the reference are a
-    state, as in :func:`~octoolbox.costs.QuadraticCost` and the tracking tasks)
+    state, as in :func:`~octoolbox.model.costs.QuadraticCost` and the tracking tasks)
     those entries are given as ``r[:nx] - x`` (angle differences of the plant's
     ``periodic_states`` wrapped to ``[-pi, pi)``); the rest (e.g. feed-forward
     inputs) as they are.
@@ -41,15 +41,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from octoolbox.costs import Cost
-from octoolbox.errors import as_matrix, as_vector, check_positive
-from octoolbox.evaluation import offset_initial_states
-from octoolbox.observations import reference_observation
-from octoolbox.perturbations import Perturbation, parse_perturbation
-from octoolbox.plant import Plant
+from octoolbox.checks import as_matrix, as_vector, check_positive
+from octoolbox.model.costs import Cost
+from octoolbox.model.plant import Plant
+from octoolbox.protocol.curves import Curve
+from octoolbox.protocol.evaluation import offset_initial_states
+from octoolbox.protocol.observations import reference_observation
+from octoolbox.protocol.perturbations import Perturbation, parse_perturbation
+from octoolbox.protocol.tasks import Task, make_task
 from octoolbox.simulation import _diverged, _noise_std
-from octoolbox.tasks import Task, make_task
-from octoolbox.trajectories import Curve
 
 #: Keys of ``reset(options=...)``.
 OPTION_KEYS = ("params", "noise_std", "perturbation", "x0", "t0")
@@ -147,7 +147,7 @@ def task_spec(
     Parameters
     ----------
     task : Task or str
-        A :class:`~octoolbox.tasks.Task` or ``"plant/task"`` (``"cartpole/swingup"``,
+        A :class:`~octoolbox.protocol.tasks.Task` or ``"plant/task"`` (``"cartpole/swingup"``,
         ``"quadcopter/circle"``, ``"quadcopter/fig8"``).
     steps : int, optional
         Episode length; the task's test-episode length by default.
@@ -192,7 +192,7 @@ def cost_spec(
     relative: bool | None = None,
     divergence_cost: float | None = None,
 ) -> EpisodeSpec:
-    """Episodes of any plant whose reward is minus a :class:`~octoolbox.costs.Cost`.
+    """Episodes of any plant whose reward is minus a :class:`~octoolbox.model.costs.Cost`.
 
     Parameters
     ----------
@@ -300,7 +300,7 @@ def episode_options(
 
     ``defaults`` (the environment's constructor settings) apply where ``options``
     has no entry. ``perturbation`` is a protocol spec (``"m+0.3"``, ``"sigma+0.9"``,
-    ``"x0+0.5"``, see :mod:`octoolbox.perturbations`) or a ``Perturbation``;
+    ``"x0+0.5"``, see :mod:`octoolbox.protocol.perturbations`) or a ``Perturbation``;
     ``params`` (``{name: value}``, absolute values, each a number or one per copy)
     and ``noise_std`` then override what it sets.
 

@@ -8,7 +8,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from octoolbox.costs import Cost
 from octoolbox.envs.episodes import (
     EpisodeBatch,
     EpisodeSpec,
@@ -17,9 +16,10 @@ from octoolbox.envs.episodes import (
     episode_options,
     task_spec,
 )
-from octoolbox.plant import Plant
+from octoolbox.model.costs import Cost
+from octoolbox.model.plant import Plant
+from octoolbox.protocol.tasks import Task
 from octoolbox.simulation import DIVERGENCE_LIMIT, divergence_reason
-from octoolbox.tasks import Task
 
 #: What an environment of a task takes besides the task (the task fixes the rest).
 TASK_ARGUMENTS = ("steps", "preview", "divergence_cost", "params", "noise_std", "dtype",
@@ -202,7 +202,7 @@ class PlantEnv(gym.Env):
     cost : Cost, optional
         The reward is ``-l(x_k, u_k, r_k)`` per step, ``-lf(x_T, r_T)`` added at the end.
     task : Task or str, optional
-        A :class:`~octoolbox.tasks.Task` or ``"plant/task"`` (``"cartpole/swingup"``):
+        A :class:`~octoolbox.protocol.tasks.Task` or ``"plant/task"`` (``"cartpole/swingup"``):
         the reward is minus the protocol's per-step cost.
     dt : float, optional
         Step [s] (without a task; a task has its own).

@@ -19,11 +19,11 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from octoolbox.costs import Cost
 from octoolbox.envs.episodes import EpisodeBatch, episode_options
 from octoolbox.envs.plant_env import Interface, check_render_mode, make_spec
-from octoolbox.plant import Plant
-from octoolbox.tasks import Task
+from octoolbox.model.costs import Cost
+from octoolbox.model.plant import Plant
+from octoolbox.protocol.tasks import Task
 
 
 class PlantVectorEnv(VectorEnv):

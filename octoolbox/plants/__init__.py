@@ -12,8 +12,8 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from octoolbox.errors import check_choice
-from octoolbox.plant import Plant
+from octoolbox.checks import check_choice
+from octoolbox.model.plant import Plant
 from octoolbox.plants.cartpole import CartPole, CartPoleParams
 from octoolbox.plants.quadcopter import Quadcopter, QuadcopterParams
 
@@ -52,9 +52,9 @@ def make_plant(name: str, **params: float) -> Plant:
 def register_plant(name: str, factory: Callable[..., Plant]) -> None:
     """Add a user-defined plant factory under ``name``.
 
-    To run experts on it from :func:`octoolbox.tasks.make_task`
+    To run experts on it from :func:`octoolbox.protocol.tasks.make_task`
     and ``octool expert --plant NAME``, register a task for it with
-    :func:`octoolbox.tasks.register_task`; ``octool --module MODULE`` imports a module that
+    :func:`octoolbox.protocol.tasks.register_task`; ``octool --module MODULE`` imports a module that
     does both.
 
     Parameters

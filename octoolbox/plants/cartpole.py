@@ -27,8 +27,8 @@ import dataclasses
 
 import casadi as ca
 
-from octoolbox.params import PlantParams
-from octoolbox.plant import Plant
+from octoolbox.model.params import PlantParams
+from octoolbox.model.plant import Plant
 
 FORCE_LIMIT = 20.0  # N
 

@@ -32,8 +32,8 @@ import dataclasses
 
 import casadi as ca
 
-from octoolbox.params import PlantParams
-from octoolbox.plant import Plant
+from octoolbox.model.params import PlantParams
+from octoolbox.model.plant import Plant
 
 NOMINAL_ARM = 0.25  # m, the arm length at which `inertia` is given
 THRUST_LIMIT = 4.905  # N per rotor, twice the nominal hover thrust

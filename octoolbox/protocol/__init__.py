@@ -1,0 +1,2 @@
+"""The protocol layer: tasks, their target curves, perturbations, metrics, experts,
+observations and the evaluation of trials."""
