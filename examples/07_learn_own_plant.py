@@ -10,8 +10,10 @@ The ``smoke`` preset used here checks that the pipeline runs (two DAgger iterati
 eight episodes, at most 20 updates per iteration and, here, one epoch: about 30 s for
 both on one core); it does not learn the task, and the policies below fail it. The
 ``quick`` preset is the one that learns (``learn.train(..., preset="quick")``, or
-``octool --module MODULE imitate --plant PLANT --task TASK --policy mpc-fnn``).
-TODO (quick-preset numbers): see docs/reproduction.md, *Learning on a plant of your own*.
+``octool --module MODULE imitate --plant PLANT --task TASK --policy mpc-fnn``): on two test
+plants (a torque-limited pendulum, a two-link arm) its MPC-FNN succeeds in 100 % of 64
+baseline trials after 5 to 6 minutes of training, its PI-Net not yet (docs/own-plant.md,
+*Learning on a plant of your own*).
 
 Run: ``python examples/07_learn_own_plant.py`` (writes run directories and PNGs to
 ``out/examples``).
