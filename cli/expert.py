@@ -185,7 +185,8 @@ def _animate(path: str, traj, plant, task) -> None:
 @click.option("--animate", "animation_path", type=click.Path(dir_okay=False), default=None,
               help="Write an animation (.gif, or .mp4 with ffmpeg).")
 @click.option("--out", type=click.Path(file_okay=False), default=None,
-              help="Directory for config.json, metrics.json and trajectory.npz.")
+              help="Directory for config.json, metrics.json and trajectory.npz (with --trials: "
+                   "evaluation.json, as octool evaluate --expert writes it, and trials.npz).")
 @click.option("--trials", type=click.IntRange(min=1), default=None,
               help="Evaluate N seeded protocol initial states (one batch) instead of one episode.")
 @click.option("--reference", "reference_timing", type=click.Choice(["clock", "path"]),
@@ -265,7 +266,7 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
     """``--trials N``: N seeded protocol trials as one batch; success rate and cost."""
     import time
 
-    from octoolbox.protocol.evaluation import run_trials, score
+    from octoolbox.protocol.evaluation import evaluation_header, run_trials, score
     from octoolbox.protocol.experts import build_trial_controllers, expert_defaults
     from octoolbox.protocol.perturbations import Perturbation
 
@@ -288,18 +289,22 @@ def _evaluate_trials(task, controller, horizon, iterations, seed, compile_mode, 
         "reference": reference_timing,
         "horizon": horizon or expert_defaults(task, controller).horizon, "steps": steps,
         "trials": trials, "seed": seed, "perturbation": label,
-        "success_rate": cell.success_percent,
+        "success_rate": cell.success_rate,
         "success_threshold": float(task.failure_threshold), "cost_mean": cell.cost_mean,
         "cost_std": cell.cost_std, "solve_ms_median": float(np.median(solve_ms)),
         "solve_ms_p95": float(np.percentile(solve_ms, 95)), "seconds": seconds,
     }
     summary = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                for k, v in summary.items()}
-    if out is not None:
+    if out is not None:  # the file octool evaluate --expert writes, with this run's settings
         directory = Path(out)
         directory.mkdir(parents=True, exist_ok=True)
-        record = dict(summary, costs=cell.as_dict()["costs"])
-        (directory / "trials.json").write_text(json.dumps(record, indent=2) + "\n")
+        source = {"kind": "expert", "policy": "expert", "controller": controller,
+                  **summary_keys(summary, ("reference", "horizon", "steps"))}
+        record = {**evaluation_header(task.plant.name, task.name, source, trials, seed),
+                  "cells": [cell.as_dict()], "seconds": seconds,
+                  **summary_keys(summary, ("solve_ms_median", "solve_ms_p95"))}
+        (directory / "evaluation.json").write_text(json.dumps(record, indent=2) + "\n")
         batch.save(directory / "trials.npz")
     if as_json:
         click.echo(json.dumps(summary))

@@ -10,6 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import main
+from octoolbox.protocol.evaluation import read_evaluation
 from octoolbox.protocol.tasks import make_task
 
 KEYS = {
@@ -73,17 +74,21 @@ def test_trials_batch_reports_success_rate_and_is_reproducible(tmp_path):
     summary = json.loads(first.stdout)
     assert summary["controller"] == "mppi" and summary["trials"] == 4
     assert summary["perturbation"] == "cart_mass=1.2"
-    record = json.loads((tmp_path / "trials.json").read_text())
+    # the file octool evaluate --expert writes: one cell, its costs, the fraction of successes
+    record = read_evaluation(json.loads((tmp_path / "evaluation.json").read_text()))
+    assert record["source"]["controller"] == "mppi" and record["trials"] == 4
+    cell = record["cells"][0]
+    assert cell["label"] == "cart_mass=1.2" and cell["success_rate"] == summary["success_rate"]
     # the recorded costs are the task's metric of the saved trajectories, flown on the
     # heavier cart, and the MPPI expert keeps all four below the threshold
     task = make_task("cartpole")
     with np.load(tmp_path / "trials.npz") as data:
         states, inputs = data["states"], data["inputs"]
     costs = [task.metric(x) for x in states]
-    np.testing.assert_allclose(record["costs"], costs, rtol=1e-12)
+    np.testing.assert_allclose(cell["costs"], costs, rtol=1e-12)
     heavy = task.plant.with_params(cart_mass=1.2).discretize(task.dt)
     np.testing.assert_allclose(heavy.step(states[1, 0], inputs[1, 0]), states[1, 1], atol=1e-9)
-    assert summary["success_rate"] == 100.0 and max(costs) <= summary["success_threshold"]
+    assert summary["success_rate"] == 1.0 and max(costs) <= summary["success_threshold"]
     assert summary["cost_mean"] == pytest.approx(np.mean(costs))
     again = json.loads(run(*args).stdout)
     assert again["success_rate"] == summary["success_rate"]
