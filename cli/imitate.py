@@ -50,12 +50,26 @@ def run_options(command):
     return command
 
 
+def overrides_of(settings: tuple[str, ...], iterations: int | None) -> dict:
+    """``{"SECTION.FIELD": value}`` of the ``--set`` entries and ``--iterations``, or a click
+    usage error naming the bad entry."""
+    from learn.config import parse_overrides
+
+    try:
+        overrides = parse_overrides(settings)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="'--set'") from None
+    if iterations is not None:
+        overrides["dagger.iterations"] = iterations
+    return overrides
+
+
 def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, preset: str,
                 iterations: int | None, settings: tuple[str, ...], **head):
     """``(task, config)``: the registered task, built once, and the
     :class:`learn.dagger.RunConfig` of the options (``head``: seed, device), or a click
     usage error naming the option."""
-    from learn.config import parse_overrides, resolve
+    from learn.config import resolve
     from octoolbox.protocol.tasks import make_task, task_names
 
     try:
@@ -65,12 +79,7 @@ def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, pre
     if task is not None and task not in names:
         raise click.BadParameter(f"{task!r} is not a task of {plant!r}; allowed: "
                                  f"{', '.join(names)}", param_hint="'--task'")
-    try:
-        overrides = parse_overrides(settings)
-    except ValueError as exc:
-        raise click.BadParameter(str(exc), param_hint="'--set'") from None
-    if iterations is not None:
-        overrides["dagger.iterations"] = iterations
+    overrides = overrides_of(settings, iterations)
     built = make_task(plant, task)
     try:
         return built, resolve(plant, built, policy, preset, algo=algo, overrides=overrides,

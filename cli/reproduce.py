@@ -55,15 +55,10 @@ def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, se
     from learn.experiments.reproduce import reproduce as run_reproduction
 
     out = check_out(out, ray_address, jobs)
-    from learn.config import parse_overrides
+    from cli.imitate import overrides_of
     from octoolbox.protocol.tasks import find_task
 
-    try:
-        overrides = parse_overrides(settings)
-    except ValueError as exc:
-        raise click.BadParameter(str(exc), param_hint="'--set'") from None
-    if iterations is not None:
-        overrides["dagger.iterations"] = iterations
+    overrides = overrides_of(settings, iterations)
     tasks = tuple(t.strip() for t in tasks.split(",") if t.strip())
     for name in tasks:
         try:

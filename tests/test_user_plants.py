@@ -1,4 +1,4 @@
-"""Learning on plants nobody tuned for: two user plants (``tests/user_plants.py``: a
+"""Learning on plants nobody tuned for: two user plants (``tests/user_module/user_plants.py``: a
 torque-limited pendulum and a two-link arm) registered by a module, through every command
 and the Python route (``learn.train``, ``learn.load``)."""
 
@@ -13,16 +13,27 @@ from click.testing import CliRunner
 
 from cli.main import main
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parent / "user_module"  # no octoolbox/ beside it
 PLANTS = [("pendulum", "upright"), ("arm", "reach")]
 
 
 @pytest.fixture(autouse=True)
 def user_module(monkeypatch):
-    monkeypatch.syspath_prepend(str(HERE))
-    import user_plants  # noqa: F401 - registers the plants and their tasks
+    """The module imported afresh (it registers its plants and tasks), the registries put back
+    afterwards, so no other test sees a pendulum or an arm."""
+    import importlib
+    import sys
 
-    return user_plants
+    from octoolbox import plants
+    from octoolbox.protocol import tasks
+
+    monkeypatch.syspath_prepend(str(HERE))
+    monkeypatch.setattr(plants, "REGISTRY", dict(plants.REGISTRY))
+    monkeypatch.setattr(tasks, "USER_TASKS", dict(tasks.USER_TASKS))
+    monkeypatch.setattr(tasks, "DEFAULT_TASK", dict(tasks.DEFAULT_TASK))
+    monkeypatch.delitem(sys.modules, "user_plants", raising=False)
+    yield importlib.import_module("user_plants")
+    sys.modules.pop("user_plants", None)
 
 
 def octool(*args: str) -> str:
