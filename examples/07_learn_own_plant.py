@@ -12,7 +12,8 @@ both on one core); it does not learn the task, and the policies below fail it. T
 ``quick`` preset is the one that learns (``learn.train(..., preset="quick")``, or
 ``octool --module MODULE imitate --plant PLANT --task TASK --policy mpc-fnn``): on two test
 plants (a torque-limited pendulum, a two-link arm) its MPC-FNN succeeds in 100 % of 64
-baseline trials after 5 to 6 minutes of training, its PI-Net not yet (docs/own-plant.md,
+baseline trials after 5 to 6 minutes of training, its PI-Net 93.8 % on the arm and 37.5 % on
+the pendulum (docs/own-plant.md,
 *Learning on a plant of your own*).
 
 Run: ``python examples/07_learn_own_plant.py`` (writes run directories and PNGs to
