@@ -28,14 +28,12 @@ import typing
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-import numpy as np
-
 from learn.dagger import RunConfig, default_algorithm
 from learn.names import POLICY_NAMES, PRESETS
 from learn.policies import PolicySpec, policy_class
 from learn.policies.base import PlannerConfig, check_noise_knots
 from octoolbox.checks import check_choice
-from octoolbox.protocol.tasks import Task, canonical_plant, make_task
+from octoolbox.protocol.tasks import Task, canonical_plant, make_task, mean_input_range
 
 COLLECT_NOISE_FRACTION = 0.05
 """Default std of the control noise injected while collecting (DART), as a fraction of the
@@ -154,8 +152,8 @@ def task_defaults(task: Task, policy: str) -> dict[str, Any]:
     """``{"SECTION.FIELD": value}`` derived from ``task`` and ``policy`` alone (no name
     looked up): the task's expert and horizon, the policy's algorithm and minibatch size,
     collection noise of :data:`COLLECT_NOISE_FRACTION` of the mean input range."""
-    span = np.asarray(task.plant.u_max, float) - np.asarray(task.plant.u_min, float)
-    noise = float(COLLECT_NOISE_FRACTION * span.mean()) if np.all(np.isfinite(span)) else 0.0
+    span = mean_input_range(task.plant)
+    noise = 0.0 if span is None else COLLECT_NOISE_FRACTION * span
     return {"policy.name": policy, "expert.name": task.expert,
             "expert.horizon": task.settings_of(task.expert).horizon,
             "dagger.algo": default_algorithm(policy),

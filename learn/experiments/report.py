@@ -47,6 +47,7 @@ from learn.experiments.paper import (
 from learn.names import nest_planner
 from learn.runfiles import RunFileError, read_json, read_jsonl
 from octoolbox.protocol.evaluation import TEST_SEED, read_evaluation
+from octoolbox.protocol.perturbations import OFFSET_AXES
 
 # The paper's Figure 6: figure-of-8 paths from offset initial positions, reactive vs MPC-type.
 OFFSET_FIGURE_POLICIES = ("fnn", "mpc-rnn")
@@ -264,7 +265,6 @@ TRAINING_OPTIONS = {
     ("expert", "reference_timing"): "clock",
     ("policy", "control_scaling"): "diagonal",
 }
-OFFSET_AXES_OF = {"xyz": (0, 1, 2), "xy": (0, 1), "z": (2,)}  # octoolbox.protocol.perturbations'
 MPC_TYPE = ("pinet", "mpc-rnn", "mpc-fnn")
 REACTIVE = ("fnn", "rnn")
 
@@ -309,7 +309,7 @@ def coverage_marks(config: dict[str, Any], task: str, label: str) -> str:
     marks = ""
     offset, axes = float(opts["dagger.collect_x0_offset"]), opts["dagger.collect_x0_axes"]
     if pert.x0_offset > 0 and offset > 0:
-        trained = set(OFFSET_AXES_OF.get(axes, (0, 1, 2)))
+        trained = set(OFFSET_AXES.get(axes, (0, 1, 2)))
         if trained >= set(pert.x0_axes) and offset >= pert.x0_offset:
             marks += MARK_INSIDE
         elif trained & set(pert.x0_axes):

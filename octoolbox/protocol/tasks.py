@@ -502,14 +502,22 @@ NOISE_FRACTION = 0.05
 range ``u_max - u_min`` (the paper's ``sigma+0.9`` is 18 % of a rotor's range)."""
 
 
+def mean_input_range(plant: Plant) -> float | None:
+    """The mean of ``u_max - u_min`` over the inputs [input units], or ``None`` when an input
+    is unbounded: the scale of the noises derived from a task (its ``sigma+S``, a learner's
+    collection noise)."""
+    span = np.asarray(plant.u_max, float) - np.asarray(plant.u_min, float)
+    return float(span.mean()) if np.all(np.isfinite(span)) else None
+
+
 def default_perturbations(plant: Plant) -> tuple[str, ...]:
     """A user task's protocol list: ``baseline``, ``sigma+S`` with ``S`` =
     :data:`NOISE_FRACTION` of the mean input range (omitted for unbounded inputs), and
     ``NAME=V`` with every nonzero scalar parameter 20 % above its nominal value."""
-    span = np.asarray(plant.u_max, float) - np.asarray(plant.u_min, float)
+    span = mean_input_range(plant)
     specs = ["baseline"]
-    if np.all(np.isfinite(span)):
-        specs.append(f"sigma+{NOISE_FRACTION * span.mean():.3g}")
+    if span is not None:
+        specs.append(f"sigma+{NOISE_FRACTION * span:.3g}")
     for key, value in plant.params.as_dict().items():
         if np.ndim(value) == 0 and value:
             specs.append(f"{key}={1.2 * float(value):.4g}")
@@ -628,6 +636,7 @@ __all__ = [
     "check_task_plant",
     "default_perturbations",
     "find_task",
+    "mean_input_range",
     "make_task",
     "quad_task",
     "register_task",
