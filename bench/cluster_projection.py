@@ -5,7 +5,7 @@ For every committed run (``docs/reproduction/runs/TASK-POLICY``: ``config.json``
 2 to 4 jobs sharing it) it takes the measured time per minibatch update (training seconds
 over the updates the quick configuration made) and the measured rest of an iteration
 (collection, validation, files), and projects the paper configuration
-(``learn.presets.resolve(..., "paper")``: 23 iterations, more epochs, no update cap): the
+(``octoolbox_learn.presets.resolve(..., "paper")``: 23 iterations, more epochs, no update cap): the
 dataset grows by the first iteration's samples every iteration, each iteration trains
 ``epochs * ceil(examples / batch)`` updates. Evaluations are taken as measured (the paper
 preset evaluates the same trials). Then it schedules the pieces on ``N`` nodes, one piece
@@ -32,9 +32,9 @@ def _examples(row: dict, iteration: int, episodes: int, recurrent: bool) -> int:
 
 def project(run: Path) -> dict:
     """Measured quick and projected paper hours of one run's training, its evaluation's."""
-    from learn.config import resolve
-    from learn.policies import policy_kind
-    from learn.training import TrainConfig
+    from octoolbox_learn.config import resolve
+    from octoolbox_learn.policies import policy_kind
+    from octoolbox_learn.training import TrainConfig
 
     config = json.loads((run / "config.json").read_text())
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()

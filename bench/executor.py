@@ -25,8 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def reproduce(out: Path, args: argparse.Namespace, executor: list[str]) -> float:
     """Wall time [s] of one ``octool reproduce`` command into ``out``."""
-    command = [sys.executable, "-m", "cli.main", "reproduce", "--preset", "smoke", "--trials",
-               str(args.trials), "--tasks", args.tasks, "--policies", args.policies,
+    command = [sys.executable, "-m", "octoolbox_cli.main", "reproduce", "--preset", "smoke",
+               "--trials", str(args.trials), "--tasks", args.tasks, "--policies", args.policies,
                "--quiet", "--out", str(out), *executor]
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
     start = time.perf_counter()

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import torch
 
-from learn.controllers import PolicyController
-from learn.experiments.sources import evaluate_source, run_source
-from learn.policies import load_policy
 from octoolbox.protocol.perturbations import parse_perturbations
+from octoolbox_learn.controllers import PolicyController
+from octoolbox_learn.experiments.sources import evaluate_source, run_source
+from octoolbox_learn.policies import load_policy
 
 
 def main() -> None:

@@ -43,7 +43,7 @@ def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
             naive: bool, device: str, dtype: str = "float32", threads: int = 1) -> dict:
     import torch
 
-    from learn.policies import PlannerConfig, PolicyConfig, PolicySpec, build_policy
+    from octoolbox_learn.policies import PlannerConfig, PolicyConfig, PolicySpec, build_policy
 
     torch.set_num_threads(threads)
     spec = PolicySpec(4, 1, horizon, (-20.0,), (20.0,))

@@ -1,6 +1,7 @@
 """PI-Net test-time planning: one control step for B trials at K samples and U iterations.
 
-The gradient-free rollout in blocks of rows (learn.policies.pinet.rollout_costs, the default)
+The gradient-free rollout in blocks of rows (octoolbox_learn.policies.pinet.rollout_costs, the
+default)
 against the same rollout as one block of all B*K rows (what test-time planning did before),
 in one run, float32 and bfloat16; prints ms per control step and the ratio.
 
@@ -16,8 +17,8 @@ from unittest import mock
 
 import torch
 
-import learn.policies.pinet as pinet
-from learn.policies import PlannerConfig, PolicyConfig, PolicySpec, build_policy
+import octoolbox_learn.policies.pinet as pinet
+from octoolbox_learn.policies import PlannerConfig, PolicyConfig, PolicySpec, build_policy
 
 
 def step_ms(policy, x, U, repeats: int, block: int) -> float:

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import torch
 
-from learn.dagger import RunConfig
-from learn.experiments.reach import collect_records, reach
-from learn.policies import load_policy
+from octoolbox_learn.dagger import RunConfig
+from octoolbox_learn.experiments.reach import collect_records, reach
+from octoolbox_learn.policies import load_policy
 
 
 def main() -> None:

@@ -21,10 +21,10 @@ from pathlib import Path
 
 import torch
 
-from learn.controllers import PolicyController
-from learn.experiments.sources import run_source
 from octoolbox.protocol.evaluation import evaluate
 from octoolbox.protocol.perturbations import parse_perturbations
+from octoolbox_learn.controllers import PolicyController
+from octoolbox_learn.experiments.sources import run_source
 
 
 def main() -> None:

@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from learn.controllers import PolicyController
-from learn.experiments.sources import run_source
 from octoolbox.protocol.evaluation import run_trials, score
 from octoolbox.protocol.perturbations import parse_perturbations
+from octoolbox_learn.controllers import PolicyController
+from octoolbox_learn.experiments.sources import run_source
 
 
 def _median(values: np.ndarray, mask: np.ndarray) -> str:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import click
 
-from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
+from octoolbox_cli.executor import OUT_HELP, check_out, executor_options, run_pieces
 
 
 def setting_dirname(samples: int | None, iterations: int | None,
@@ -71,13 +71,13 @@ def evaluate_command(run_dirs, expert, plant, task_name, controller, perturb, tr
                      samples, iterations, rollout_dtype, device, seed, out, as_json, quiet,
                      jobs, ray_address) -> None:
     """Evaluate RUN_DIR (a trained policy) or --expert over the protocol's perturbations."""
-    from learn.dagger import RunConfig
-    from learn.execution.executor import execute, make_backend
-    from learn.experiments.sources import SourceSpec, evaluation_pieces
-    from learn.policies.pinet import emulated_bfloat16_warning
-    from learn.runfiles import read_json
     from octoolbox.protocol.perturbations import parse_perturbations, parse_sweep
     from octoolbox.protocol.tasks import check_task_plant, task_names
+    from octoolbox_learn.dagger import RunConfig
+    from octoolbox_learn.execution.executor import execute, make_backend
+    from octoolbox_learn.experiments.sources import SourceSpec, evaluation_pieces
+    from octoolbox_learn.policies.pinet import emulated_bfloat16_warning
+    from octoolbox_learn.runfiles import read_json
 
     if expert == bool(run_dirs) or len(run_dirs) > 1:
         raise click.UsageError("give exactly one RUN_DIR, or --expert with --plant")

@@ -1,8 +1,10 @@
 """The ``--jobs`` / ``--ray`` options that ``octool reproduce`` and ``octool evaluate`` share.
 
-They choose the backend of :mod:`learn.execution.executor`; :func:`run_pieces` runs the pieces and
+They choose the backend of :mod:`octoolbox_learn.execution.executor`; :func:`run_pieces` runs the
+pieces and
 turns failed pieces into one error listing each by name (a missing ``cluster`` extra, an
-unusable address or a relative ``--out`` are ``learn.execution.cluster.ClusterError``, which the
+unusable address or a relative ``--out`` are ``octoolbox_learn.execution.cluster.ClusterError``,
+which the
 ``octool`` group prints as one line with exit 2).
 """
 
@@ -34,7 +36,8 @@ def executor_options(command: Callable[..., Any]) -> Callable[..., Any]:
 
 def check_out(out: Path, ray_address: str | None, jobs: int = 1) -> Path:
     """``out``, absolute with ``--ray``, which refuses a relative one but for ``local``
-    (:func:`learn.execution.cluster.check_out_dir`) and ``--jobs`` above 1 (usage errors, exit
+    (:func:`octoolbox_learn.execution.cluster.check_out_dir`) and ``--jobs`` above 1 (usage errors,
+    exit
     2)."""
     if ray_address is None:
         return out
@@ -42,14 +45,14 @@ def check_out(out: Path, ray_address: str | None, jobs: int = 1) -> Path:
         raise click.BadParameter(
             f"{jobs} local workers with --ray {ray_address}: the pieces run as Ray tasks, as "
             "many at once as the cluster has CPUs (or GPUs); drop --jobs", param_hint="'--jobs'")
-    from learn.execution.cluster import check_out_dir
+    from octoolbox_learn.execution.cluster import check_out_dir
 
     return check_out_dir(ray_address, out)
 
 
 def run_pieces(run: Callable[[], Any]) -> Any:
     """Call ``run()`` (which executes pieces); failed pieces become a click error (exit 1)."""
-    from learn.execution.executor import PieceFailures
+    from octoolbox_learn.execution.executor import PieceFailures
 
     try:
         return run()

@@ -2,8 +2,10 @@
 
 Resolves a preset (``quick`` for a CPU, ``paper`` = the protocol) for the plant and task
 (any registered with ``octool --module M``) plus ``--set SECTION.FIELD=VALUE`` overrides into
-a run configuration (:func:`learn.config.resolve`; ``--print-config`` prints it and stops),
-writes it to ``--out/config.json`` and runs :func:`learn.dagger.run`: per-iteration metrics
+a run configuration (:func:`octoolbox_learn.config.resolve`; ``--print-config`` prints it and
+stops),
+writes it to ``--out/config.json`` and runs :func:`octoolbox_learn.dagger.run`: per-iteration
+metrics
 go to ``--out/metrics.jsonl`` and the chosen policy to ``--out/policy.pt``. A run killed at
 any point continues with ``--resume``.
 """
@@ -16,9 +18,9 @@ from pathlib import Path
 
 import click
 
-from learn.names import ALGORITHMS as ALGOS
-from learn.names import POLICY_NAMES as POLICIES
-from learn.names import PRESETS
+from octoolbox_learn.names import ALGORITHMS as ALGOS
+from octoolbox_learn.names import POLICY_NAMES as POLICIES
+from octoolbox_learn.names import PRESETS
 
 # The options that name a run; `octool tune` uses the same ones (with `run_options`).
 RUN_OPTIONS = (
@@ -53,7 +55,7 @@ def run_options(command):
 def overrides_of(settings: tuple[str, ...], iterations: int | None) -> dict:
     """``{"SECTION.FIELD": value}`` of the ``--set`` entries and ``--iterations``, or a click
     usage error naming the bad entry."""
-    from learn.config import parse_overrides
+    from octoolbox_learn.config import parse_overrides
 
     try:
         overrides = parse_overrides(settings)
@@ -67,10 +69,10 @@ def overrides_of(settings: tuple[str, ...], iterations: int | None) -> dict:
 def resolve_run(plant: str, task: str | None, policy: str, algo: str | None, preset: str,
                 iterations: int | None, settings: tuple[str, ...], **head):
     """``(task, config)``: the registered task, built once, and the
-    :class:`learn.dagger.RunConfig` of the options (``head``: seed, device), or a click
+    :class:`octoolbox_learn.dagger.RunConfig` of the options (``head``: seed, device), or a click
     usage error naming the option."""
-    from learn.config import resolve
     from octoolbox.protocol.tasks import make_task, task_names
+    from octoolbox_learn.config import resolve
 
     try:
         names = task_names(plant)
@@ -105,8 +107,8 @@ def imitate(
     out: str | None, resume: bool, quiet: bool, print_config: bool,
 ) -> None:
     """Train POLICY by imitation of the task's MPC expert."""
-    from learn.dagger import RunDirError, run
-    from learn.policies.pinet import emulated_bfloat16_warning
+    from octoolbox_learn.dagger import RunDirError, run
+    from octoolbox_learn.policies.pinet import emulated_bfloat16_warning
 
     if device == "cuda":
         import torch

@@ -26,7 +26,8 @@ def set_threads(threads: int) -> None:
 class _Group(click.Group):
     """Turns a damaged run file, or a command that needs PyTorch where it is missing, into a
     one-line error (exit 1), and a cluster that cannot be used
-    (``learn.execution.cluster.ClusterError``: Ray missing, a bad or unreachable ``--ray`` address,
+    (``octoolbox_learn.execution.cluster.ClusterError``: Ray missing, a bad or unreachable
+    ``--ray`` address,
     a relative ``--out``) into a one-line error with exit 2; no traceback."""
 
     def invoke(self, ctx: click.Context):
@@ -35,12 +36,13 @@ class _Group(click.Group):
         try:
             return super().invoke(ctx)
         except Exception as exc:
-            # a RunFileError comes from learn.runfiles, so it is imported when one is raised
+            # a RunFileError comes from octoolbox_learn.runfiles, so it is imported when one is
+            # raised
             # (importing it here would need torch for every command)
-            runfiles = sys.modules.get("learn.runfiles")
+            runfiles = sys.modules.get("octoolbox_learn.runfiles")
             if runfiles is not None and isinstance(exc, runfiles.RunFileError):
                 raise click.ClickException(str(exc)) from None
-            cluster = sys.modules.get("learn.execution.cluster")
+            cluster = sys.modules.get("octoolbox_learn.execution.cluster")
             if cluster is not None and isinstance(exc, cluster.ClusterError):
                 raise click.UsageError(str(exc)) from None  # no context: one line
             if is_missing_torch(exc):
@@ -81,12 +83,12 @@ def import_modules(modules: tuple[str, ...]) -> None:
 
 
 def _register() -> None:
-    from cli.evaluate import evaluate_command
-    from cli.expert import expert
-    from cli.imitate import imitate
-    from cli.report import report
-    from cli.reproduce import reproduce
-    from cli.tune import tune
+    from octoolbox_cli.evaluate import evaluate_command
+    from octoolbox_cli.expert import expert
+    from octoolbox_cli.imitate import imitate
+    from octoolbox_cli.report import report
+    from octoolbox_cli.reproduce import reproduce
+    from octoolbox_cli.tune import tune
 
     main.add_command(expert)
     main.add_command(imitate)

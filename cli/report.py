@@ -17,7 +17,7 @@ import click
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
 def report(dirs: tuple[Path, ...], out: Path) -> None:
     """Lay out the evaluations in DIRS like the paper's Table 1, with its numbers beside."""
-    from learn.experiments.report import load_evaluation, write_report
+    from octoolbox_learn.experiments.report import load_evaluation, write_report
 
     try:
         evaluations = [load_evaluation(d) for d in dirs]

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import click
 
-from cli.executor import OUT_HELP, check_out, executor_options, run_pieces
-from learn.names import POLICY_NAMES as POLICIES
-from learn.names import PRESETS, TASKS
+from octoolbox_cli.executor import OUT_HELP, check_out, executor_options, run_pieces
+from octoolbox_learn.names import POLICY_NAMES as POLICIES
+from octoolbox_learn.names import PRESETS, TASKS
 
 
 def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
@@ -52,11 +52,11 @@ def _names(value: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]
 def reproduce(preset, out, tasks, policies, trials, seed, device, iterations, settings, quiet,
               jobs, ray_address) -> None:
     """Train, evaluate and report all policies on all tasks (resumable)."""
-    from learn.experiments.reproduce import reproduce as run_reproduction
+    from octoolbox_learn.experiments.reproduce import reproduce as run_reproduction
 
     out = check_out(out, ray_address, jobs)
-    from cli.imitate import overrides_of
     from octoolbox.protocol.tasks import find_task
+    from octoolbox_cli.imitate import overrides_of
 
     overrides = overrides_of(settings, iterations)
     tasks = tuple(t.strip() for t in tasks.split(",") if t.strip())

@@ -1,8 +1,9 @@
 """``octool tune``: hyperparameter search over a run configuration with Ray Tune.
 
 Resolves the run configuration as ``octool imitate`` does (the same options), parses the
-``--space`` entries (:func:`learn.experiments.tune.parse_space`), connects to ``--ray`` and runs
-:func:`learn.experiments.tune.search`: every trial an ordinary run directory under
+``--space`` entries (:func:`octoolbox_learn.experiments.tune.parse_space`), connects to ``--ray``
+and runs
+:func:`octoolbox_learn.experiments.tune.search`: every trial an ordinary run directory under
 ``--out/trials/``, ASHA early stopping on the validation success after each DAgger iteration, the
 summary printed and written to ``--out/tune.json``. Rerunning the same command resumes the search.
 """
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import click
 
-from cli.imitate import resolve_run, run_options
+from octoolbox_cli.imitate import resolve_run, run_options
 
 
 @click.command("tune", context_settings={"help_option_names": ["-h", "--help"]})
@@ -43,7 +44,7 @@ from cli.imitate import resolve_run, run_options
 def tune(plant, task, policy, algo, preset, iterations, settings, space, trials,
          grace_period, address, device, seed, out) -> None:
     """Search hyperparameters of POLICY's imitation run with Ray Tune (resumable)."""
-    from learn.experiments.tune import SpaceError, parse_space, search, summary_table
+    from octoolbox_learn.experiments.tune import SpaceError, parse_space, search, summary_table
 
     _, config = resolve_run(plant, task, policy, algo, preset, iterations, settings, seed=seed,
                             device=device)

@@ -29,10 +29,10 @@ def public_modules() -> list[str]:
     """Every public module of ``octoolbox`` and ``learn`` (no part starting with ``_``)."""
     import pkgutil
 
-    import learn
+    import octoolbox_learn
 
     names = []
-    for package in (octoolbox, learn):
+    for package in (octoolbox, octoolbox_learn):
         names.append(package.__name__)
         names += [m.name for m in pkgutil.walk_packages(package.__path__, package.__name__ + ".")
                   if not any(part.startswith("_") for part in m.name.split("."))]

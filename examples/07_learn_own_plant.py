@@ -3,13 +3,13 @@ Train MPC-FNN and PI-Net on your own plant
 ==========================================
 
 Define a torque-limited pendulum with named symbols, register it with a task, train two
-of the paper's policies by imitation of the task's MPC expert (``learn.train``), load
-them back as controllers (``learn.load``) and fly them from the task's starts.
+of the paper's policies by imitation of the task's MPC expert (``octoolbox_learn.train``), load
+them back as controllers (``octoolbox_learn.load``) and fly them from the task's starts.
 
 The ``smoke`` preset used here checks that the pipeline runs (two DAgger iterations of
 eight episodes, at most 20 updates per iteration and, here, one epoch: about 30 s for
 both on one core); it does not learn the task, and the policies below fail it. The
-``quick`` preset is the one that learns (``learn.train(..., preset="quick")``, or
+``quick`` preset is the one that learns (``octoolbox_learn.train(..., preset="quick")``, or
 ``octool --module MODULE imitate --plant PLANT --task TASK --policy mpc-fnn``): on two test
 plants (a torque-limited pendulum, a two-link arm) its MPC-FNN succeeds in 100 % of 64
 baseline trials after 5 to 6 minutes of training, its PI-Net 93.8 % on the arm and 37.5 % on
@@ -27,7 +27,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-import learn
+import octoolbox_learn
 from octoolbox import Plant
 from octoolbox.model.costs import QuadraticCost
 from octoolbox.plants import register_plant
@@ -85,7 +85,7 @@ runs = {}
 for policy in ("mpc-fnn", "pinet"):
     runs[policy] = out / f"07_learn_own_plant-{policy}"
     shutil.rmtree(runs[policy], ignore_errors=True)  # a fresh run (resume=True continues one)
-    result = learn.train("torque_pendulum/upright", policy, runs[policy], preset="smoke",
+    result = octoolbox_learn.train("torque_pendulum/upright", policy, runs[policy], preset="smoke",
                          overrides={"train.epochs": 1}, progress=False)
     files = sorted(p.name for p in runs[policy].iterdir() if p.suffix in (".json", ".jsonl", ".pt"))
     print(f"{policy}: best DAgger iteration {result.best_iteration}, files {files}")
@@ -96,7 +96,7 @@ for policy in ("mpc-fnn", "pinet"):
 # same object for both (it takes one state or a batch).
 task = None
 for policy, run_dir in runs.items():
-    controller = learn.load(run_dir)
+    controller = octoolbox_learn.load(run_dir)
     task = controller.task
     traj = simulate(task.plant, controller, task.nominal_x0, steps=task.steps, dt=task.dt)
     controller.reset()

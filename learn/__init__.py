@@ -14,7 +14,7 @@ training     minibatch Adam over a dataset
 dagger       the imitation loop: vanilla DAgger, MPC-DAgger and the supervised baseline
 rundir       a run's directory: its checks, resume state and atomic commits
 config       a run's configuration as data: task-derived defaults, the presets' named
-             entries, the ``SECTION.FIELD=VALUE`` parser (:func:`learn.config.resolve`)
+             entries, the ``SECTION.FIELD=VALUE`` parser (:func:`octoolbox_learn.config.resolve`)
 runfiles     atomic writes and reads of run files that name a damaged file
 sources      a trained run or an expert, evaluated over perturbations (resumable by cell)
 reproduce    the whole Table 1 reproduction
@@ -30,9 +30,9 @@ scores: ``octoolbox.protocol.evaluation``).
 
 The short route from Python, for any registered plant and task::
 
-    import learn
-    result = learn.train("pendulum/upright", "mpc-fnn", out="runs/pendulum-mpcfnn")
-    controller = learn.load("runs/pendulum-mpcfnn")   # a controller simulate() takes
+    import octoolbox_learn
+    result = octoolbox_learn.train("pendulum/upright", "mpc-fnn", out="runs/pendulum-mpcfnn")
+    controller = octoolbox_learn.load("runs/pendulum-mpcfnn")   # a controller simulate() takes
 """
 
 from __future__ import annotations
@@ -52,11 +52,11 @@ def train(task: str, policy: str, out: str | os.PathLike, *, preset: str = "quic
         ``"PLANT/TASK"`` of a registered task (:func:`octoolbox.protocol.tasks.register_task`), or a
         task name one plant alone has (the paper's ``"circle"``, ``"fig8"``, ``"swingup"``).
     policy : str
-        One of :data:`learn.names.POLICY_NAMES`.
+        One of :data:`octoolbox_learn.names.POLICY_NAMES`.
     out : path
         The run directory (``config.json``, ``metrics.jsonl``, ``policy.pt``, ...).
     preset, algo, overrides, seed, device
-        As :func:`learn.config.resolve` (``overrides``: ``{"SECTION.FIELD": value}`` or
+        As :func:`octoolbox_learn.config.resolve` (``overrides``: ``{"SECTION.FIELD": value}`` or
         ``"SECTION.FIELD=VALUE"`` strings).
     resume : bool
         Continue the run in ``out`` after its last completed iteration.
@@ -65,12 +65,12 @@ def train(task: str, policy: str, out: str | os.PathLike, *, preset: str = "quic
 
     Returns
     -------
-    learn.dagger.RunResult
+    octoolbox_learn.dagger.RunResult
         The best iteration's policy, its index and every iteration's metrics.
     """
-    from learn.config import resolve
-    from learn.dagger import run
     from octoolbox.protocol.tasks import find_task, make_task
+    from octoolbox_learn.config import resolve
+    from octoolbox_learn.dagger import run
 
     plant, name = find_task(task)
     built = make_task(plant, name)
@@ -84,13 +84,13 @@ def load(run_dir: str | os.PathLike, device: str | None = None) -> Any:
     """The trained policy of ``run_dir`` as a controller for
     :func:`octoolbox.simulation.simulate` and ``simulate_batch``.
 
-    The controller (:class:`learn.controllers.PolicyController`) is called as
+    The controller (:class:`octoolbox_learn.controllers.PolicyController`) is called as
     ``controller(x, t)`` with one state ``(nx,)`` or a batch ``(B, nx)`` and returns the
     clamped control(s) in the plant's input units; ``controller.task`` is the run's task
     (rebuilt by name from ``config.json``, so its module must be imported first), and
     ``reset()`` starts a new episode. ``device`` is where the policy runs (default: the CPU).
     """
-    from learn.experiments.sources import run_source
+    from octoolbox_learn.experiments.sources import run_source
 
     _, make, _ = run_source(run_dir, device=device)
     return make(1)

@@ -1,7 +1,7 @@
 """A run's configuration as data: defaults derived from the task, presets as small named
 overrides, and the one ``SECTION.FIELD=VALUE`` parser.
 
-:func:`resolve` builds the :class:`learn.dagger.RunConfig` of one (plant, task, policy,
+:func:`resolve` builds the :class:`octoolbox_learn.dagger.RunConfig` of one (plant, task, policy,
 preset) from three layers, each a flat mapping ``{"SECTION.FIELD": value}`` applied over the
 one before (``policy.planner.noise_std`` for a nested field):
 
@@ -28,12 +28,12 @@ import typing
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from learn.dagger import RunConfig, default_algorithm
-from learn.names import POLICY_NAMES, PRESETS
-from learn.policies import PolicySpec, policy_class
-from learn.policies.base import PlannerConfig, check_noise_knots
 from octoolbox.checks import check_choice
 from octoolbox.protocol.tasks import Task, canonical_plant, make_task, mean_input_range
+from octoolbox_learn.dagger import RunConfig, default_algorithm
+from octoolbox_learn.names import POLICY_NAMES, PRESETS
+from octoolbox_learn.policies import PolicySpec, policy_class
+from octoolbox_learn.policies.base import PlannerConfig, check_noise_knots
 
 COLLECT_NOISE_FRACTION = 0.05
 """Default std of the control noise injected while collecting (DART), as a fraction of the
@@ -41,7 +41,7 @@ mean input range ``u_max - u_min``: data a little off the expert's own states, f
 the user's (the paper's tasks set theirs in :data:`PRESET_ENTRIES`)."""
 
 SECTIONS = ("policy", "expert", "dagger", "train")
-"""The sections of a :class:`learn.dagger.RunConfig` a ``SECTION.FIELD`` can name."""
+"""The sections of a :class:`octoolbox_learn.dagger.RunConfig` a ``SECTION.FIELD`` can name."""
 
 FIXED_FIELDS = {"policy.name": "--policy", "dagger.algo": "--algo"}
 """Fields chosen by options of their own, not by ``SECTION.FIELD=VALUE``."""

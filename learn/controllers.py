@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from learn.policies import Policy
 from octoolbox.controllers import RecedingHorizon
 from octoolbox.protocol.observations import reference_observation
+from octoolbox_learn.policies import Policy
 
 
 def policy_inputs(policy: Policy, task: Any, X: Any, times: Any) -> np.ndarray:

@@ -29,7 +29,7 @@ recurrent ones, ``supervised`` any policy with ``beta = 1`` throughout
 (expert-visited states only).
 
 The run directory (``config.json``, ``dataset.npz``, ``state.pt``,
-``policies/``, ``policy.pt``, ``metrics.jsonl``) is :class:`learn.rundir.RunDir`:
+``policies/``, ``policy.pt``, ``metrics.jsonl``) is :class:`octoolbox_learn.rundir.RunDir`:
 :func:`run` opens it, resumes from its last commit, and commits each iteration
 atomically, so a run killed at any moment resumes from its last completed
 iteration: data of a half-finished iteration is dropped (by its tag) and
@@ -51,18 +51,18 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from learn.controllers import PolicyController, policy_inputs
-from learn.datasets import Dataset
-from learn.experts import ExpertConfig, SequenceExpert, make_expert
-from learn.names import ALGORITHMS
-from learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
-from learn.rundir import RunDir, RunDirError  # noqa: F401 - run raises RunDirError
-from learn.training import TrainConfig, make_optimizer, train
 from octoolbox.controllers import RecedingHorizon
 from octoolbox.protocol.evaluation import CellResult, evaluate, position_offsets, score
 from octoolbox.protocol.perturbations import OFFSET_AXES
 from octoolbox.protocol.tasks import make_task
 from octoolbox.simulation import simulate_batch
+from octoolbox_learn.controllers import PolicyController, policy_inputs
+from octoolbox_learn.datasets import Dataset
+from octoolbox_learn.experts import ExpertConfig, SequenceExpert, make_expert
+from octoolbox_learn.names import ALGORITHMS
+from octoolbox_learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
+from octoolbox_learn.rundir import RunDir, RunDirError  # noqa: F401 - run raises RunDirError
+from octoolbox_learn.training import TrainConfig, make_optimizer, train
 
 PROTOCOL_BETAS = (
     1.0, 0.8, 0.7, 0.6, 0.5, 0.45, 0.4, 0.35, 0.30, 0.25, 0.2, 0.18, 0.16, 0.14, 0.12, 0.10,
@@ -133,7 +133,7 @@ class DaggerConfig:
         only). The normalizer stays fixed after the first iteration.
     normalizer_relative_floor : float
         Each normalizer scale is at least this fraction of the largest one
-        (:meth:`learn.policies.base.Normalizer.fit`; 0: only the absolute floor).
+        (:meth:`octoolbox_learn.policies.base.Normalizer.fit`; 0: only the absolute floor).
     state_bound : float or None
         Episodes collected after the normalizer is fitted end (the rest of the
         episode is dropped from the data) at the first state with a normalized
@@ -210,7 +210,7 @@ CONFIG_FORMAT = 2
 class RunConfig:
     """Everything that defines an imitation run (``config.json``): the plant and task as
     registered (:func:`octoolbox.protocol.tasks.make_task`), the preset it was resolved from
-    (:func:`learn.config.resolve`), the seed, the device and one record per concern."""
+    (:func:`octoolbox_learn.config.resolve`), the seed, the device and one record per concern."""
 
     plant: str
     task: str
@@ -450,7 +450,7 @@ def run(
     ----------
     config : RunConfig
     out : path
-        Run directory (:mod:`learn.rundir`). A directory holding a run needs
+        Run directory (:mod:`octoolbox_learn.rundir`). A directory holding a run needs
         ``resume=True``, and then the same configuration (``device`` aside);
         :class:`RunDirError` otherwise.
     resume : bool

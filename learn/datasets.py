@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from learn.runfiles import RunFileError, read_npz
 from octoolbox.simulation import save_npz
+from octoolbox_learn.runfiles import RunFileError, read_npz
 
 FIELDS = ("states", "expert", "learner", "valid", "iteration")
 
@@ -109,7 +109,8 @@ class Dataset:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Dataset:
-        """Read a saved dataset; :class:`learn.runfiles.RunFileError` names a damaged file."""
+        """Read a saved dataset; :class:`octoolbox_learn.runfiles.RunFileError` names a damaged
+        file."""
         try:
             return cls(**read_npz(path, FIELDS))
         except ValueError as exc:

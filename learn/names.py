@@ -8,7 +8,7 @@ list them.
 from __future__ import annotations
 
 POLICY_NAMES = ("pinet", "mpc-rnn", "mpc-fnn", "rnn", "fnn")
-"""The learned policies (:mod:`learn.policies`)."""
+"""The learned policies (:mod:`octoolbox_learn.policies`)."""
 
 PLANNING_POLICIES = frozenset({"pinet"})
 """The policies that plan with a learned model (``PolicyConfig.planner``)."""
@@ -33,10 +33,10 @@ def nest_planner(policy: dict) -> dict:
 
 
 ALGORITHMS = ("mpc-dagger", "dagger", "supervised")
-"""The imitation algorithms (:mod:`learn.dagger`)."""
+"""The imitation algorithms (:mod:`octoolbox_learn.dagger`)."""
 
 PRESETS = ("quick", "paper", "smoke")
-"""Run configurations (:mod:`learn.presets`)."""
+"""Run configurations (:mod:`octoolbox_learn.presets`)."""
 
 PLANT_OF_TASK = {"circle": "quad", "fig8": "quad", "swingup": "cartpole"}
 """The paper's tasks and the plant each runs on."""

@@ -14,7 +14,7 @@ requested configuration (empty or new; holding a run only with ``resume``, and t
 same configuration, ``device`` aside) and writes ``config.json``; :meth:`RunDir.load_state`
 reads the last commit back; :meth:`RunDir.save_dataset` and :meth:`RunDir.commit` write an
 iteration's files. Every file is written to a temporary name and renamed
-(:mod:`learn.runfiles`), ``state.pt`` after the dataset and the iteration's checkpoint and
+(:mod:`octoolbox_learn.runfiles`), ``state.pt`` after the dataset and the iteration's checkpoint and
 before ``metrics.jsonl`` and ``policy.pt`` (which are rebuilt from it on resume), so a run
 killed at any moment resumes from its last completed iteration.
 """
@@ -26,8 +26,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from learn.datasets import Dataset
-from learn.runfiles import read_json, read_torch, write_text, write_torch
+from octoolbox_learn.datasets import Dataset
+from octoolbox_learn.runfiles import read_json, read_torch, write_text, write_torch
 
 
 class RunDirError(ValueError):
@@ -57,7 +57,7 @@ class RunDir:
     def open(self, config: Any, resume: bool) -> None:
         """Check the directory for ``config`` and write its ``config.json``.
 
-        ``config`` is a :class:`learn.dagger.RunConfig` (anything with ``to_dict()`` and a
+        ``config`` is a :class:`octoolbox_learn.dagger.RunConfig` (anything with ``to_dict()`` and a
         ``from_dict`` class method). Raises :class:`RunDirError` if ``resume`` is asked of a
         directory without a run, if a directory that is not empty holds no run, if a run is
         there without ``resume``, or if the run's configuration differs from ``config``

@@ -1,7 +1,7 @@
 """Minibatch training of a policy on its examples (Adam, shuffled, whole tensors).
 
 The examples are a dict of tensors with a common leading dimension (from
-:meth:`learn.policies.Policy.examples`); a minibatch is one index tensor
+:meth:`octoolbox_learn.policies.Policy.examples`); a minibatch is one index tensor
 applied to all of them, so there is no Python loop over samples.
 """
 
@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from learn.policies import Policy
+from octoolbox_learn.policies import Policy
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,7 +24,8 @@ REQUIRED = ("Plant", "DiscreteModel", "Cost", "QuadraticCost", "LQR", "ILQG", "M
             "default_perturbations", "register_plant", "build_expert", "train", "load",
             "config.resolve", "config.PRESET_ENTRIES", "config.parse_overrides",
             "dagger.RunConfig", "policies.PolicyConfig", "policies.PlannerConfig")
-REQUIRED_MODULES = ("octoolbox.model.integrators", "octoolbox.plotting", "learn", "learn.config")
+REQUIRED_MODULES = ("octoolbox.model.integrators", "octoolbox.plotting", "octoolbox_learn",
+                    "octoolbox_learn.config")
 
 
 def _autosummary_entries() -> list[tuple[str, str]]:
@@ -59,7 +60,7 @@ def _resolve(dotted: str):
 def public_modules() -> list[str]:
     """Every public module of ``octoolbox`` and ``learn`` (no part starting with ``_``)."""
     names = []
-    for package in ("octoolbox", "learn"):
+    for package in ("octoolbox", "octoolbox_learn"):
         module = importlib.import_module(package)
         names.append(package)
         names += [m.name for m in pkgutil.walk_packages(module.__path__, package + ".")
@@ -117,7 +118,7 @@ def test_built_site_documents_every_public_name_of_every_public_module():
         missing += [f"{module}.{n}" for n in public_names(module) if f"{module}.{n}" not in objects]
     assert not missing, f"not in the built API reference: {missing}"
     # and each entry is a page of the site
-    for name in public_modules() + ["octoolbox.CartPole", "learn.config.PRESET_ENTRIES"]:
+    for name in public_modules() + ["octoolbox.CartPole", "octoolbox_learn.config.PRESET_ENTRIES"]:
         assert (HTML / objects[name]).is_file(), (name, objects[name])
 
 

@@ -30,7 +30,7 @@ def test_toolbox_imports_do_not_load_torch_learn_or_cli():
     code = "\n".join(f"import {m}" for m in LIGHT_MODULES)
     code += "\nimport octoolbox.controllers as c\nc.ILQG, c.ILQGConfig, c.LQR"
     loaded = _loaded_after(code)
-    for banned in ("torch", "learn", "cli"):
+    for banned in ("torch", "octoolbox_learn", "octoolbox_cli"):
         assert banned not in loaded, f"{banned!r} imported by: {', '.join(LIGHT_MODULES)}"
 
 
@@ -43,7 +43,11 @@ def test_torch_modules_of_the_toolbox_do_not_load_learn_or_cli():
         "x.mppi_expert, x.swingup_config()"
     )
     assert "torch" in loaded  # sanity: this probe does see torch
-    assert "learn" not in loaded and "cli" not in loaded
+    assert "octoolbox_learn" not in loaded and "octoolbox_cli" not in loaded
+
+
+# import name -> repository folder (pyproject.toml's [tool.setuptools] package-dir)
+PACKAGE_FOLDERS = {"octoolbox": "octoolbox", "octoolbox_learn": "learn", "octoolbox_cli": "cli"}
 
 
 def _import_graph() -> dict[str, set[str]]:
@@ -53,9 +57,9 @@ def _import_graph() -> dict[str, set[str]]:
 
     root = Path(__file__).resolve().parent.parent
     files = {}
-    for package in ("octoolbox", "learn", "cli"):
-        for path in (root / package).rglob("*.py"):
-            parts = path.relative_to(root).with_suffix("").parts
+    for package, folder in PACKAGE_FOLDERS.items():
+        for path in (root / folder).rglob("*.py"):
+            parts = (package, *path.relative_to(root / folder).with_suffix("").parts)
             name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
             files[name] = path
     graph: dict[str, set[str]] = {name: set() for name in files}
@@ -105,8 +109,9 @@ def test_no_import_circles_in_a_static_read_of_all_imports():
     # submodule that imports its package (``from octoolbox import compile``) closes a circle
     assert _cycle(graph) is None, " -> ".join(_cycle(graph))
     for name, targets in graph.items():
-        if name.startswith("octoolbox"):
-            assert not any(t.split(".")[0] in ("learn", "cli") for t in targets), name
+        if name.split(".")[0] == "octoolbox":
+            assert not any(t.split(".")[0] in ("octoolbox_learn", "octoolbox_cli")
+                           for t in targets), name
 
 
 def test_the_cycle_finder_finds_a_planted_cycle():
@@ -116,7 +121,8 @@ def test_the_cycle_finder_finds_a_planted_cycle():
 
 # The layers, lowest first (docs/design.md), as the code imports them, lazy imports included:
 # a module imports only from its own layer or the layers below it. The package front doors
-# (``octoolbox``, ``learn``: re-exports and the lazy ``learn.train``/``learn.load``) are not
+# (``octoolbox``, ``octoolbox_learn``: re-exports and the lazy
+# ``octoolbox_learn.train``/``octoolbox_learn.load``) are not
 # placed. Lowering sits below model (``Plant.batch`` lowers its step; the lowering imports no
 # model module) and simulation below protocol (``protocol.evaluation`` simulates trials).
 LAYERS = (
@@ -128,10 +134,10 @@ LAYERS = (
     ("protocol", ("octoolbox.protocol",)),
     ("plotting", ("octoolbox.plotting",)),
     ("envs", ("octoolbox.envs",)),
-    ("learn", ("learn",)),
-    ("execution", ("learn.execution",)),
-    ("experiments", ("learn.experiments",)),
-    ("cli", ("cli",)),
+    ("learn", ("octoolbox_learn",)),
+    ("execution", ("octoolbox_learn.execution",)),
+    ("experiments", ("octoolbox_learn.experiments",)),
+    ("cli", ("octoolbox_cli",)),
 )
 # Imports against the layers, each one known: (importer, imported).
 UPWARD_IMPORTS: set[tuple[str, str]] = set()
@@ -139,7 +145,7 @@ UPWARD_IMPORTS: set[tuple[str, str]] = set()
 
 def _layer(module: str) -> int | None:
     """Index in ``LAYERS`` of ``module`` (its longest matching prefix), None if unplaced."""
-    if module in ("octoolbox", "learn"):
+    if module in ("octoolbox", "octoolbox_learn"):
         return None
     best = None
     for rank, (_, prefixes) in enumerate(LAYERS):
@@ -152,7 +158,8 @@ def _layer(module: str) -> int | None:
 
 def test_layers_import_only_downwards():
     graph = _import_graph()
-    unplaced = sorted(n for n in graph if _layer(n) is None and n not in ("octoolbox", "learn"))
+    unplaced = sorted(n for n in graph
+                      if _layer(n) is None and n not in ("octoolbox", "octoolbox_learn"))
     assert not unplaced, f"modules in no layer of LAYERS: {unplaced}"
     upward = []
     for name, targets in sorted(graph.items()):

@@ -1,5 +1,5 @@
 """The README's library example runs as written; the presets table of docs/reproduction.md is
-learn.config.PRESET_ENTRIES, each line with a reason the history has."""
+octoolbox_learn.config.PRESET_ENTRIES, each line with a reason the history has."""
 
 import re
 from pathlib import Path
@@ -23,7 +23,7 @@ def _slug(title: str) -> str:
 
 
 def test_every_preset_entry_is_a_line_of_the_presets_table_with_its_reason():
-    from learn.config import PRESET_ENTRIES
+    from octoolbox_learn.config import PRESET_ENTRIES
 
     docs = Path(__file__).parent.parent / "docs"
     text = (docs / "reproduction.md").read_text()

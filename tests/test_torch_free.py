@@ -72,11 +72,11 @@ out["mppi_module"] = message("import octoolbox.controllers.mppi")
 out["lowering"] = message(
     "from octoolbox.lowering import lower\nfrom octoolbox import CartPole\n"
     "lower(CartPole().discretize(0.05).F, 'torch')")
-out["learn"] = message("import learn.policies.pinet")
-import learn.names  # torch-free: the CLI's choices
+out["learn"] = message("import octoolbox_learn.policies.pinet")
+import octoolbox_learn.names  # torch-free: the CLI's choices
 
 from click.testing import CliRunner
-from cli.main import main
+from octoolbox_cli.main import main
 for args in (["expert", "--plant", "cartpole", "--duration", "0.1"],
              ["imitate", "--plant", "cartpole", "--policy", "pinet", "--out", "/nonexistent/run"]):
     result = CliRunner().invoke(main, args)

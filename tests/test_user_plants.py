@@ -1,6 +1,6 @@
 """Learning on plants nobody tuned for: two user plants (``tests/user_module/user_plants.py``: a
 torque-limited pendulum and a two-link arm) registered by a module, through every command
-and the Python route (``learn.train``, ``learn.load``)."""
+and the Python route (``octoolbox_learn.train``, ``octoolbox_learn.load``)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
+from octoolbox_cli.main import main
 
 HERE = Path(__file__).resolve().parent / "user_module"  # no octoolbox/ beside it
 PLANTS = [("pendulum", "upright"), ("arm", "reach")]
@@ -87,13 +87,13 @@ def test_an_unknown_plant_lists_the_registered_ones_and_how_to_register(tmp_path
 
 
 def test_the_python_route_trains_and_loads_a_controller_simulate_takes(tmp_path):
-    import learn
+    import octoolbox_learn
     from octoolbox.simulation import simulate
 
-    result = learn.train("pendulum/upright", "fnn", tmp_path / "run", preset="smoke",
+    result = octoolbox_learn.train("pendulum/upright", "fnn", tmp_path / "run", preset="smoke",
                          progress=False)
     assert result.metrics and (tmp_path / "run" / "policy.pt").exists()
-    controller = learn.load(tmp_path / "run")
+    controller = octoolbox_learn.load(tmp_path / "run")
     task = controller.task
     traj = simulate(task.plant, controller, task.nominal_x0 + [0.3, 0.0], task.steps, task.dt)
     assert traj.inputs.shape == (task.steps, 1)

@@ -31,7 +31,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from learn.runfiles import first_line
+from octoolbox_learn.runfiles import first_line
 
 CLUSTER_INSTALL = "pip install 'octoolbox[cluster]'"
 ADDRESS_FORMS = "'local', 'auto' or 'ray://HOST:PORT'"

@@ -279,9 +279,10 @@ class RayBackend:
     """One Ray task per piece on the cluster this process is connected to.
 
     Every task asks for one CPU (a piece with ``gpu``: and one GPU,
-    :func:`learn.execution.cluster.task_resources`) and is resubmitted by Ray up to ``max_retries``
+    :func:`octoolbox_learn.execution.cluster.task_resources`) and is resubmitted by Ray up to
+    ``max_retries``
     times when its worker dies; an exception it raises is not retried. ``cluster`` (a
-    :class:`learn.execution.cluster.Cluster`) is closed with the backend.
+    :class:`octoolbox_learn.execution.cluster.Cluster`) is closed with the backend.
     """
 
     capacity = 1 << 30  # Ray queues what does not fit the cluster
@@ -295,7 +296,7 @@ class RayBackend:
         self._refs: dict[Any, str] = {}
 
     def submit(self, piece: Piece) -> None:
-        from learn.execution.cluster import task_resources
+        from octoolbox_learn.execution.cluster import task_resources
 
         resources = task_resources("cuda" if piece.gpu else "cpu")
         ref = self._remote.options(max_retries=self.max_retries, name=piece.name,
@@ -427,7 +428,8 @@ def make_backend(jobs: int = 1, ray: str | None = None, log: Callable[[str], Non
                  progress: bool = True) -> Any:
     """The backend for ``--jobs`` / ``--ray``: inline for 1 job, a pool for more, Ray.
 
-    ``ray`` is an address for :func:`learn.execution.cluster.connect` (``local``, ``auto``,
+    ``ray`` is an address for :func:`octoolbox_learn.execution.cluster.connect` (``local``,
+    ``auto``,
     ``ray://HOST:10001``) and takes precedence over ``jobs``; a process already connected
     to Ray uses that connection (and keeps it open), else the backend connects and closes
     the connection when it is closed. ``log`` and ``progress`` serve the inline backend.
@@ -436,13 +438,13 @@ def make_backend(jobs: int = 1, ray: str | None = None, log: Callable[[str], Non
     ------
     ValueError
         ``jobs`` is not an integer >= 1.
-    learn.execution.cluster.ClusterError
+    octoolbox_learn.execution.cluster.ClusterError
         Ray is not installed or the cluster cannot be reached.
     """
     if ray is not None:
         import sys
 
-        from learn.execution.cluster import connect
+        from octoolbox_learn.execution.cluster import connect
 
         module = sys.modules.get("ray")
         if module is not None and module.is_initialized():

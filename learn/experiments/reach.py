@@ -3,7 +3,8 @@
 An MPC-type policy maps the learner's own warm start ``U_in (H, nu)`` and the state to a new
 sequence; MPC-DAgger trains it to output the expert's plan ``E``. PI-Net's output is a
 reweighting of perturbations of ``U_in`` (an MPPI update), so it can move only as far as its
-sampling noise reaches. On recorded DAgger data (:class:`learn.datasets.Dataset`) this module
+sampling noise reaches. On recorded DAgger data (:class:`octoolbox_learn.datasets.Dataset`) this
+module
 measures, per record set:
 
 ``do_nothing``
@@ -33,8 +34,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from learn.datasets import Dataset
-from learn.policies import Policy
+from octoolbox_learn.datasets import Dataset
+from octoolbox_learn.policies import Policy
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,10 +135,10 @@ def collect_records(run_config: Any, policy: Policy, beta: float, episodes: int,
     The run's task, expert and collection noise; ``policy`` is the learner (iteration 1's
     seeding, so beta = 1 gives the expert's own episodes).
     """
-    from learn.controllers import PolicyController
-    from learn.dagger import collect
-    from learn.experts import make_expert
     from octoolbox.protocol.tasks import make_task
+    from octoolbox_learn.controllers import PolicyController
+    from octoolbox_learn.dagger import collect
+    from octoolbox_learn.experts import make_expert
 
     task = make_task(run_config.plant, run_config.task)
     expert = make_expert(task, run_config.expert, episodes)

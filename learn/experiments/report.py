@@ -36,7 +36,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from learn.experiments.paper import (
+from octoolbox.protocol.evaluation import TEST_SEED, read_evaluation
+from octoolbox.protocol.perturbations import OFFSET_AXES
+from octoolbox_learn.experiments.paper import (
     PERTURBATIONS,
     POLICIES,
     POLICY_TITLES,
@@ -44,10 +46,8 @@ from learn.experiments.paper import (
     TABLE1,
     TASK_TITLES,
 )
-from learn.names import nest_planner
-from learn.runfiles import RunFileError, read_json, read_jsonl
-from octoolbox.protocol.evaluation import TEST_SEED, read_evaluation
-from octoolbox.protocol.perturbations import OFFSET_AXES
+from octoolbox_learn.names import nest_planner
+from octoolbox_learn.runfiles import RunFileError, read_json, read_jsonl
 
 # The paper's Figure 6: figure-of-8 paths from offset initial positions, reactive vs MPC-type.
 OFFSET_FIGURE_POLICIES = ("fnn", "mpc-rnn")
@@ -290,9 +290,9 @@ def training_options(config: dict[str, Any]) -> dict[str, Any]:
 
 @functools.lru_cache(maxsize=64)
 def _perturbation(task: str, label: str) -> Any:
-    from learn.names import PLANT_OF_TASK
     from octoolbox.protocol.perturbations import parse_perturbations
     from octoolbox.protocol.tasks import make_task
+    from octoolbox_learn.names import PLANT_OF_TASK
 
     if task not in PLANT_OF_TASK:
         return None
@@ -353,11 +353,12 @@ RUN_CONFIG_KEYS = {"plant", "task", "preset", "seed", "device", "policy", "exper
 
 def current_config(config: dict[str, Any]) -> dict[str, Any]:
     """A ``config.json`` of any format in today's, every field filled in
-    (:meth:`learn.dagger.RunConfig.from_dict`: a field an older file lacks gets the default
+    (:meth:`octoolbox_learn.dagger.RunConfig.from_dict`: a field an older file lacks gets the
+    default
     that file ran with); a partial one (not a run's) gets the planner's fields nested only
-    (:func:`learn.names.nest_planner`)."""
+    (:func:`octoolbox_learn.names.nest_planner`)."""
     if RUN_CONFIG_KEYS <= config.keys():
-        from learn.dagger import RunConfig
+        from octoolbox_learn.dagger import RunConfig
 
         return RunConfig.from_dict(config).to_dict()
     return {**config, "policy": nest_planner(config.get("policy", {}))}
@@ -667,9 +668,9 @@ def plot_offset_paths(
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from learn.experiments.sources import run_source
     from octoolbox.protocol.evaluation import run_trials, score
     from octoolbox.protocol.perturbations import parse_perturbations
+    from octoolbox_learn.experiments.sources import run_source
 
     fig, axes = plt.subplots(1, len(run_dirs), figsize=(4.4 * len(run_dirs), 4), squeeze=False)
     task_titles = set()

@@ -1,11 +1,13 @@
-"""Drive the whole Table 1 reproduction, resumably, as pieces for :mod:`learn.execution.executor`.
+"""Drive the whole Table 1 reproduction, resumably, as pieces for
+:mod:`octoolbox_learn.execution.executor`.
 
 :func:`reproduction_pieces` lists the pieces: every (task, policy) pair's training
-(``learn.dagger.run``, resuming an unfinished run), each evaluation cell of it and of the
-experts (:func:`learn.experiments.sources.evaluation_pieces`), the write of every
+(``octoolbox_learn.dagger.run``, resuming an unfinished run), each evaluation cell of it and of the
+experts (:func:`octoolbox_learn.experiments.sources.evaluation_pieces`), the write of every
 ``evaluation.json``.
 :func:`reproduce` runs them on a backend (this process, ``jobs`` local workers or Ray) and
-writes the report (:mod:`learn.experiments.report`). Every finished piece is skipped when it is
+writes the report (:mod:`octoolbox_learn.experiments.report`). Every finished piece is skipped when
+it is
 called again, so the fifteen trainings can span several sittings.
 """
 
@@ -16,13 +18,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from learn.names import PLANNING_POLICIES, PLANT_OF_TASK, POLICY_NAMES
+from octoolbox_learn.names import PLANNING_POLICIES, PLANT_OF_TASK, POLICY_NAMES
 
 
 def train_piece(config: Any, run_dir: str, *, log: Callable[[str], None],
                 progress: bool) -> dict[str, Any]:
     """Train (or resume) one run as a piece; its best iteration and validation success."""
-    from learn.dagger import run
+    from octoolbox_learn.dagger import run
 
     resume = (Path(run_dir) / "config.json").exists()
     result = run(config, run_dir, resume=resume, progress=progress, log=log)
@@ -60,11 +62,15 @@ def reproduction_pieces(
     longest, first: docs/reproduction.md's wall times), then the experts' cells, then the
     runs' cells, which need their training. Arguments as :func:`reproduce`.
     """
-    from learn.config import resolve
-    from learn.execution.executor import Piece
-    from learn.experiments.sources import SourceSpec, evaluation_pieces, protocol_perturbations
-    from learn.rundir import RunDir
     from octoolbox.protocol.tasks import find_task, make_task
+    from octoolbox_learn.config import resolve
+    from octoolbox_learn.execution.executor import Piece
+    from octoolbox_learn.experiments.sources import (
+        SourceSpec,
+        evaluation_pieces,
+        protocol_perturbations,
+    )
+    from octoolbox_learn.rundir import RunDir
 
     out = Path(out)
     trainings, experts, evaluations, files = [], [], [], []
@@ -118,20 +124,21 @@ def reproduce(
     (:func:`octoolbox.protocol.tasks.find_task`; the paper's ``circle``, ``fig8``, ``swingup``);
     ``overrides`` ``{"SECTION.FIELD": value}`` for every run (:func:`overrides_for`). ``jobs``
     local worker processes (1: in this process) or, with ``ray`` (an address,
-    :func:`learn.execution.cluster.connect`), Ray tasks run the pieces; the results are the same.
+    :func:`octoolbox_learn.execution.cluster.connect`), Ray tasks run the pieces; the results are
+    the same.
 
     Layout: ``OUT/runs/TASK-POLICY/`` (an ``octool imitate`` run directory with its
     ``evaluation.json``), ``OUT/experts/TASK/evaluation.json``, ``OUT/report/report.md``.
-    A finished run (:meth:`learn.rundir.RunDir.is_complete`), a finished
+    A finished run (:meth:`octoolbox_learn.rundir.RunDir.is_complete`), a finished
     cell and an existing evaluation file are not redone. Returns the report path.
 
     Raises
     ------
-    learn.execution.executor.PieceFailures
+    octoolbox_learn.execution.executor.PieceFailures
         After every other piece ran, if a piece failed (no report is written then).
     """
-    from learn.execution.executor import execute, make_backend
-    from learn.experiments.report import load_evaluation, write_report
+    from octoolbox_learn.execution.executor import execute, make_backend
+    from octoolbox_learn.experiments.report import load_evaluation, write_report
 
     pieces, files = reproduction_pieces(out, preset, tasks, policies, trials, seed, device,
                                         overrides)

@@ -4,7 +4,8 @@
 ``(task, make_controller, description)``; :func:`evaluate_source` produces the content of an
 ``evaluation.json`` (one cell per perturbation, an optional sweep) in this process, keeping
 finished cells in a partial file so that an interrupted evaluation resumes;
-:func:`evaluation_pieces` does the same as pieces for :mod:`learn.execution.executor` (one per cell,
+:func:`evaluation_pieces` does the same as pieces for :mod:`octoolbox_learn.execution.executor`
+(one per cell,
 run anywhere, merged by the driver). :func:`protocol_perturbations` gives the protocol's
 perturbations and sweep of a task (``docs/protocol.md``).
 """
@@ -22,10 +23,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from learn.runfiles import RunFileError, read_json, write_json
 from octoolbox.protocol.evaluation import CellResult, evaluate, evaluation_header
 from octoolbox.protocol.perturbations import Perturbation, parse_perturbations
 from octoolbox.protocol.tasks import Task, make_task
+from octoolbox_learn.runfiles import RunFileError, read_json, write_json
 
 # The paper's sweeps: which parameter is swept on which task.
 SWEEP_SPECS = {"fig8": "mass=1.0:1.5:0.05", "swingup": "pole_length=0.3:0.8:0.05"}
@@ -67,9 +68,9 @@ def run_source(
     """
     import torch
 
-    from learn.controllers import PolicyController
-    from learn.policies import load_policy
-    from learn.policies.base import ROLLOUT_DTYPES, check_antithetic_samples
+    from octoolbox_learn.controllers import PolicyController
+    from octoolbox_learn.policies import load_policy
+    from octoolbox_learn.policies.base import ROLLOUT_DTYPES, check_antithetic_samples
 
     run_dir = Path(run_dir)
     config_path, policy_path = run_dir / "config.json", run_dir / "policy.pt"
@@ -256,7 +257,8 @@ def evaluate_source(
     With ``partial`` (a file path), every finished cell is written there atomically, and
     cells already in it from an interrupted call with the same source, task, trials and
     seed are not evaluated again; the caller removes it once the result is saved.
-    (:func:`evaluation_pieces` does the same as pieces for :mod:`learn.execution.executor`.)
+    (:func:`evaluation_pieces` does the same as pieces for
+    :mod:`octoolbox_learn.execution.executor`.)
     """
     header = evaluation_header(task.plant.name, task.name, source, trials, seed)
     record = EvaluationRecord(lambda: header, partial)
@@ -349,7 +351,8 @@ def evaluation_pieces(
     needs: tuple[str, ...] = (),
     keep_existing: bool = True,
 ) -> list[Any]:
-    """The pieces (:class:`learn.execution.executor.Piece`) of one evaluation into ``path``.
+    """The pieces (:class:`octoolbox_learn.execution.executor.Piece`) of one evaluation into
+    ``path``.
 
     One piece per cell and per sweep point (``evaluate NAME LABEL``, ``evaluate NAME sweep
     LABEL``), each needing ``needs``, whose results the driver keeps in
@@ -357,7 +360,7 @@ def evaluation_pieces(
     writes ``evaluation.json`` and removes the partial file. Pieces already finished (the
     cell is in the partial file, or, with ``keep_existing``, the file exists) are skipped.
     """
-    from learn.execution.executor import Piece
+    from octoolbox_learn.execution.executor import Piece
 
     partial = path.parent / "evaluation.partial.json"
     record = EvaluationRecord(lambda: source_header(spec, trials, seed), partial)

@@ -1,11 +1,13 @@
 """Hyperparameter search over a run configuration with Ray Tune (``octool tune``).
 
-A search space names fields of :class:`learn.dagger.RunConfig` by section and field,
+A search space names fields of :class:`octoolbox_learn.dagger.RunConfig` by section and field,
 ``SECTION.FIELD=DISTRIBUTION:ARGS`` (:func:`parse_space`):
 
-- sections: ``policy`` (:class:`learn.policies.PolicyConfig`), ``expert``
-  (:class:`learn.experts.ExpertConfig`), ``dagger`` (:class:`learn.dagger.DaggerConfig`),
-  ``train`` (:class:`learn.training.TrainConfig`); ``pinet`` is another name of ``policy`` for
+- sections: ``policy`` (:class:`octoolbox_learn.policies.PolicyConfig`), ``expert``
+  (:class:`octoolbox_learn.experts.ExpertConfig`), ``dagger``
+  (:class:`octoolbox_learn.dagger.DaggerConfig`),
+  ``train`` (:class:`octoolbox_learn.training.TrainConfig`); ``pinet`` is another name of
+  ``policy`` for
   ``--policy pinet``. The fields are those of ``config.json``; ``policy.name`` and
   ``dagger.algo`` are chosen by ``--policy`` and ``--algo``, not searched.
 - distributions: ``uniform:LOW:HIGH`` and ``loguniform:LOW:HIGH`` (real fields; loguniform
@@ -13,7 +15,7 @@ A search space names fields of :class:`learn.dagger.RunConfig` by section and fi
   ``choice:A,B,...`` (any field; ``none`` for an optional one).
 
 Every trial is an ordinary ``octool imitate`` run directory, ``OUT/trials/<number>/``
-(``octool evaluate OUT/trials/<number>`` works on it), trained by :func:`learn.dagger.run`
+(``octool evaluate OUT/trials/<number>`` works on it), trained by :func:`octoolbox_learn.dagger.run`
 with the base configuration and the trial's sampled values. After each DAgger iteration the
 trial reports the iteration's validation success rate (a fraction, ``metrics.jsonl``'s
 ``val_success``) to Tune, whose ASHA scheduler stops the trials that trail at its milestones
@@ -38,7 +40,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from learn.config import (
+from octoolbox_learn.config import (
     ConfigError,
     apply,
     base_type,
@@ -47,8 +49,8 @@ from learn.config import (
     split_entry,
     type_name,
 )
-from learn.dagger import RunConfig
-from learn.runfiles import first_line, read_json, read_jsonl, write_json
+from octoolbox_learn.dagger import RunConfig
+from octoolbox_learn.runfiles import first_line, read_json, read_jsonl, write_json
 
 DISTRIBUTIONS = ("uniform", "loguniform", "randint", "choice")
 METRIC = "val_success"  # validation success rate of the iteration, a fraction
@@ -164,9 +166,10 @@ def search(
         From :func:`parse_space`.
     out : path
         The search's directory; with ``address`` other than ``local`` an absolute path every
-        node reaches (:func:`learn.execution.cluster.check_out_dir`).
+        node reaches (:func:`octoolbox_learn.execution.cluster.check_out_dir`).
     address : str
-        The Ray cluster (:func:`learn.execution.cluster.connect`); connected for the search and
+        The Ray cluster (:func:`octoolbox_learn.execution.cluster.connect`); connected for the
+        search and
         closed.
     samples : int
         Trials (Tune's ``num_samples``).
@@ -190,12 +193,13 @@ def search(
     SpaceError
         ``out`` holds a search with another request or other files, or ``grace_period`` < 1
         (checked before Ray starts).
-    learn.execution.cluster.ClusterError
-        From :func:`learn.execution.cluster.connect` and
-        :func:`learn.execution.cluster.check_out_dir`, or ``base.device`` is ``cuda`` and the
+    octoolbox_learn.execution.cluster.ClusterError
+        From :func:`octoolbox_learn.execution.cluster.connect` and
+        :func:`octoolbox_learn.execution.cluster.check_out_dir`, or ``base.device`` is ``cuda`` and
+        the
         cluster has no GPU.
     """
-    from learn.execution.cluster import (
+    from octoolbox_learn.execution.cluster import (
         ClusterError,
         check_out_dir,
         connect,
@@ -324,8 +328,8 @@ def _trial(params: dict[str, Any], *, base: dict[str, Any], root: str,
     """One trial (runs in a Ray worker): an imitation run reporting every iteration to Tune."""
     from ray import tune
 
-    from learn.dagger import run
     from octoolbox.plants import import_user_modules
+    from octoolbox_learn.dagger import run
 
     import_user_modules(modules, module_path)
     run_dir = Path(root) / "trials" / trial_name(tune.get_context().get_trial_id())

@@ -20,10 +20,10 @@ try:
 except ImportError as exc:  # the learned policies are the `learn` extra
     from octoolbox.checks import missing_torch
 
-    raise missing_torch("learn.policies (PI-Net, MPC-RNN, MPC-FNN, RNN, FNN)") from exc
+    raise missing_torch("octoolbox_learn.policies (PI-Net, MPC-RNN, MPC-FNN, RNN, FNN)") from exc
 
-from learn.names import PLANNING_POLICIES, POLICY_NAMES
-from learn.policies.base import (
+from octoolbox_learn.names import PLANNING_POLICIES, POLICY_NAMES
+from octoolbox_learn.policies.base import (
     CHECKPOINT_FORMAT,
     POLICY_KINDS,
     Normalizer,
@@ -36,9 +36,9 @@ from learn.policies.base import (
 
 def policy_class(name: str) -> type[Policy]:
     """The class implementing policy ``name``."""
-    from learn.policies.fnn import FNNPolicy, MPCFNNPolicy
-    from learn.policies.pinet import PINet
-    from learn.policies.rnn import MPCRNNPolicy, RNNPolicy
+    from octoolbox_learn.policies.fnn import FNNPolicy, MPCFNNPolicy
+    from octoolbox_learn.policies.pinet import PINet
+    from octoolbox_learn.policies.rnn import MPCRNNPolicy, RNNPolicy
 
     classes = {"pinet": PINet, "mpc-rnn": MPCRNNPolicy, "mpc-fnn": MPCFNNPolicy,
                "rnn": RNNPolicy, "fnn": FNNPolicy}
@@ -65,10 +65,10 @@ def load_policy(source: Any, map_location: str | torch.device = "cpu") -> Policy
     """Rebuild a policy from :meth:`Policy.checkpoint` output or a file holding it.
 
     Files are read with ``torch.load(..., weights_only=True)``. Checkpoints of the
-    first format (before :data:`learn.policies.base.CHECKPOINT_FORMAT` 2) held
+    first format (before :data:`octoolbox_learn.policies.base.CHECKPOINT_FORMAT` 2) held
     PI-Net's ``noise_std`` in control scales; it is converted to input units.
     """
-    from learn.runfiles import RunFileError, first_line, read_torch
+    from octoolbox_learn.runfiles import RunFileError, first_line, read_torch
 
     ckpt, where = source, "not a policy checkpoint"
     if not isinstance(source, dict):

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from learn.names import PLANNING_POLICIES, POLICY_NAMES, nest_planner
+from octoolbox_learn.names import PLANNING_POLICIES, POLICY_NAMES, nest_planner
 
 POLICY_KINDS = ("sequence", "reactive", "recurrent")
 
@@ -146,12 +146,12 @@ class PlannerConfig:
         Standard deviation of the planner's control perturbations, in the plant's input
         units, the same for every input; None takes 5 % of each input's range
         ``u_max - u_min``. (Checkpoints of format 1 held it in multiples of the fitted
-        control scale; :func:`learn.policies.load_policy` converts them.)
+        control scale; :func:`octoolbox_learn.policies.load_policy` converts them.)
     dtype : str
         ``"float32"`` or ``"bfloat16"``, the dtype of the planner rollout's matrix products
         and stored activations (bfloat16 is mixed precision: parameters, cost sums and
         weight gradients stay float32; fast only on CPUs with AMX or AVX512-BF16, see
-        :mod:`learn.policies.pinet`).
+        :mod:`octoolbox_learn.policies.pinet`).
     antithetic : bool
         Draw the perturbations in antithetic pairs ``(eps, -eps)`` (``samples`` must then
         be even). The MPPI estimate stays unbiased; a cost that does not tell a perturbation
@@ -426,7 +426,7 @@ class Policy(nn.Module):
 
     # -- training interface ---------------------------------------------------------
     def examples(self, data: Any) -> dict[str, torch.Tensor]:
-        """Training tensors from a :class:`learn.datasets.Dataset`, equal leading dims."""
+        """Training tensors from a :class:`octoolbox_learn.datasets.Dataset`, equal leading dims."""
         raise NotImplementedError
 
     def loss(

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from learn.policies.base import Policy, PolicyConfig, PolicySpec
-from learn.policies.layers import mlp
+from octoolbox_learn.policies.base import Policy, PolicyConfig, PolicySpec
+from octoolbox_learn.policies.layers import mlp
 
 
 class FNNPolicy(Policy):

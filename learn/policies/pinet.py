@@ -62,14 +62,14 @@ import math
 import torch
 from torch import nn
 
-from learn.policies.base import (
+from octoolbox_learn.policies.base import (
     Policy,
     PolicyConfig,
     PolicySpec,
     check_antithetic_samples,
     check_noise_knots,
 )
-from learn.policies.fnn import sequence_examples, sequence_loss
+from octoolbox_learn.policies.fnn import sequence_examples, sequence_loss
 
 _sigmoid_backward = torch.ops.aten.sigmoid_backward
 DEFAULT_NOISE_FRACTION = 0.05  # noise_std=None: this fraction of each input's range

@@ -5,8 +5,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from learn.policies.base import Policy, PolicyConfig, PolicySpec
-from learn.policies.fnn import sequence_examples, sequence_loss
+from octoolbox_learn.policies.base import Policy, PolicyConfig, PolicySpec
+from octoolbox_learn.policies.fnn import sequence_examples, sequence_loss
 
 
 class MPCRNNPolicy(Policy):

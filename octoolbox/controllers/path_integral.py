@@ -8,7 +8,7 @@ mapping to the paper): draw control perturbations ``du`` with covariance ``nu Si
 the perturbations (:func:`softmin_weights`, :func:`mppi_update`; the paper's eq.
 ``finalcontrol``). :func:`mppi_iteration` chains them into one pass.
 
-Every function is free of state and differentiable: PI-Net (``learn.policies.pinet``)
+Every function is free of state and differentiable: PI-Net (``octoolbox_learn.policies.pinet``)
 runs them with learned networks, the controller :class:`~octoolbox.controllers.mppi.MPPI`
 with its fused, compiled rollout, so the rule the expert uses is the rule the policy
 differentiates. Arrays are batch-first and time-major, ``(..., K, H, nu)`` for samples.

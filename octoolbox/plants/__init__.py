@@ -118,7 +118,8 @@ def _search_last(directory: str) -> None:
     """Let ``import`` find the modules of ``directory`` when nothing else has their name."""
     directory = os.path.abspath(directory)
     if directory in map(os.path.abspath, sys.path):
-        return  # python -m cli.main from there, or PYTHONPATH: already searched, as before
+        # python -m octoolbox_cli.main from there, or PYTHONPATH: already searched, as before
+        return
     if not any(isinstance(f, _LastFinder) and f.directory == directory for f in sys.meta_path):
         sys.meta_path.append(_LastFinder(directory))
 

@@ -9,7 +9,8 @@ expert's trials as one batch of experts (it imports torch; the rest of the modul
 
 The splits (``docs/protocol.md``): Table 1's test trials are those of evaluation seed
 :data:`TEST_SEED`; the evaluation seeds :data:`VALIDATION_SEEDS` (and DAgger's validation
-episodes, ``learn.dagger.validation_seed``) are the validation split, whose trials share no
+episodes, ``octoolbox_learn.dagger.validation_seed``) are the validation split, whose trials share
+no
 trial seed and no initial-state stream with the test trials (``tests/octoolbox/test_evaluation.py``
 enumerates them). ``evaluation.json`` files (:data:`EVALUATION_FORMAT`) hold success rates
 as fractions; :func:`read_evaluation` also reads the older files, which held them in percent.

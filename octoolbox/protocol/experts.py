@@ -6,7 +6,7 @@ around an iLQG or MPPI planner built on the task's *nominal* model (RK4 at
 (:attr:`Task.expert <octoolbox.protocol.tasks.Task>`) and how it is run
 (:class:`~octoolbox.protocol.tasks.ExpertSettings`, :meth:`Task.settings_of
 <octoolbox.protocol.tasks.Task.settings_of>`) are the task's; this module and the imitation
-learner's experts (``learn.experts``) both read them there, so there is one source:
+learner's experts (``octoolbox_learn.experts``) both read them there, so there is one source:
 
 - quadcopter, iLQG: ``H = 20`` (the learners' horizon), one iteration per
   MPC step, warm-started by shifting (protocol);
@@ -19,7 +19,7 @@ learner's experts (``learn.experts``) both read them there, so there is one sour
   :func:`mppi_expert` with the tuned :func:`swingup_config` (how it was chosen:
   docs/reproduction.md, "The experts' tuning").
 
-- imitation labels (``learn.experts``): the same planners, iLQG solved to convergence (up
+- imitation labels (``octoolbox_learn.experts``): the same planners, iLQG solved to convergence (up
   to 10 iterations) per labelled state, see ``ExpertSettings.label_iterations``.
 
 This module imports neither torch nor the MPPI module until an MPPI expert is built.

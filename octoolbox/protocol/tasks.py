@@ -44,7 +44,7 @@ class ExpertSettings:
 
     One source for both users of an expert: the receding-horizon controller of
     :func:`octoolbox.protocol.experts.build_expert` (``iterations`` per MPC step) and the labelling
-    expert of imitation learning (``learn.experts.make_expert``: ``label_iterations`` per
+    expert of imitation learning (``octoolbox_learn.experts.make_expert``: ``label_iterations`` per
     labelled state).
     """
 

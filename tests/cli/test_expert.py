@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
 from octoolbox.protocol.evaluation import read_evaluation
 from octoolbox.protocol.tasks import make_task
+from octoolbox_cli.main import main
 
 KEYS = {
     "plant", "task", "controller", "horizon", "steps", "cost", "success", "success_threshold",

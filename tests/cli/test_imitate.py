@@ -8,7 +8,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from cli.imitate import imitate
+from octoolbox_cli.imitate import imitate
 
 S = "--set"
 
@@ -53,7 +53,7 @@ def test_usage_errors(tmp_path, args, message):
 def test_resume_with_a_different_config_is_refused(tmp_path):
     out = tmp_path / "r"
     out.mkdir()
-    from learn.config import resolve
+    from octoolbox_learn.config import resolve
 
     saved = resolve("cartpole", "swingup", "fnn", "quick", algo="dagger").to_dict()
     (out / "config.json").write_text(json.dumps(saved))
@@ -75,7 +75,7 @@ def resolved(*args: str) -> dict:
 
 
 def test_print_config_shows_the_run_config_and_writes_nothing(tmp_path):
-    from learn.config import resolve
+    from octoolbox_learn.config import resolve
 
     out = tmp_path / "r"
     printed = resolved("--policy", "fnn", "--set", "train.epochs=7", "--seed", "3", "--out",
@@ -100,9 +100,9 @@ def test_collect_noise_option_reaches_the_run_config():
 
 
 def test_rollout_dtype_option_reaches_the_policy(tmp_path):
-    from learn.dagger import RunConfig, spec_for
-    from learn.policies import build_policy, load_policy
     from octoolbox.protocol.tasks import make_task
+    from octoolbox_learn.dagger import RunConfig, spec_for
+    from octoolbox_learn.policies import build_policy, load_policy
 
     printed = resolved("--policy", "pinet", "--set", "policy.planner.dtype=bfloat16")
     assert printed["policy"]["planner"]["dtype"] == "bfloat16"
@@ -115,7 +115,7 @@ def test_rollout_dtype_option_reaches_the_policy(tmp_path):
 
 
 def test_threads_option_sets_torch_threads():
-    from cli.main import main
+    from octoolbox_cli.main import main
 
     old = torch.get_num_threads()
     try:

@@ -1,7 +1,8 @@
 """``octool --module``: a working directory's files never shadow the toolbox's packages.
 
 ``octool`` runs as the installed console script in a subprocess whose working directory holds
-a ``learn.py``, a ``cli/`` package and a ``control.py`` of the user's (each leaves a marker
+a ``learn.py``, a ``cli/`` package (the folder names of the toolbox's ``octoolbox_learn`` and
+``octoolbox_cli``) and a ``control.py`` of the user's (each leaves a marker
 file when imported; python-control is a dependency that ``octool`` imports only when needed)
 and the user's own ``mymod.py``.
 """
@@ -31,18 +32,19 @@ MYMOD = '''
 import json
 import sys
 
-import cli
-import cli.main
+import octoolbox_cli
+import octoolbox_cli.main
 import control
-import learn
-import learn.config
+import octoolbox_learn
+import octoolbox_learn.config
 import octoolbox
 import octoolbox.plants
 import helper
 
 print(json.dumps({name: sys.modules[name].__file__
-                  for name in ("cli", "cli.main", "control", "learn", "learn.config", "octoolbox",
-                               "octoolbox.plants", "helper")}))
+                  for name in ("octoolbox_cli", "octoolbox_cli.main", "control", "octoolbox_learn",
+                               "octoolbox_learn.config", "octoolbox", "octoolbox.plants",
+                               "helper")}))
 '''
 
 
@@ -74,8 +76,8 @@ def test_module_of_the_working_directory_imports_without_shadowing_the_toolbox(w
     files = json.loads(result.stdout.splitlines()[0])
     import control
 
-    expected = {name: ROOT for name in ("cli", "cli.main", "learn", "learn.config", "octoolbox",
-                                        "octoolbox.plants")}
+    expected = {name: ROOT for name in ("octoolbox_cli", "octoolbox_cli.main", "octoolbox_learn",
+                                        "octoolbox_learn.config", "octoolbox", "octoolbox.plants")}
     expected["control"] = Path(control.__file__).resolve().parent
     for name, where in expected.items():
         path = Path(files[name]).resolve()

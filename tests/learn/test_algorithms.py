@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 import torch
 
-from learn.config import resolve
-from learn.controllers import PolicyController
-from learn.dagger import MixingController, RunDirError, collect, run, spec_for
-from learn.experts import FeedbackExpert
-from learn.policies import build_policy
 from octoolbox import Plant
 from octoolbox.protocol.tasks import Task, make_task
+from octoolbox_learn.config import resolve
+from octoolbox_learn.controllers import PolicyController
+from octoolbox_learn.dagger import MixingController, RunDirError, collect, run, spec_for
+from octoolbox_learn.experts import FeedbackExpert
+from octoolbox_learn.policies import build_policy
 
 CARTPOLE = make_task("cartpole")
 LINEAR_DT = 0.05
@@ -154,7 +154,7 @@ def test_first_iteration_records_the_learner_with_its_fitted_normalizer(tmp_path
     expert = FeedbackExpert(CARTPOLE, 20)
     result = run(cfg, tmp_path / "r", task=CARTPOLE, expert=expert, progress=False,
                  log=lambda s: None)
-    from learn.datasets import Dataset
+    from octoolbox_learn.datasets import Dataset
 
     data = Dataset.load(tmp_path / "r" / "dataset.npz")
     # the initial network (same seed) with the normalizer the run fitted (buffers, not trained)

@@ -1,4 +1,5 @@
-"""``learn.execution.cluster``: the ``--ray`` addresses, their errors, and a local cluster on
+"""``octoolbox_learn.execution.cluster``: the ``--ray`` addresses, their errors, and a local
+cluster on
 127.0.0.1.
 
 Only loopback addresses are used; the one local cluster asks for 1 CPU and no dashboard.
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from learn.execution.cluster import (
+from octoolbox_learn.execution.cluster import (
     CLUSTER_INSTALL,
     ClusterError,
     check_address,
@@ -95,7 +96,7 @@ def test_local_cluster_runs_tasks_on_loopback_and_stops():
 
         @ray.remote(num_cpus=1)
         def where() -> tuple[int, str]:
-            from learn.execution.cluster import node_name
+            from octoolbox_learn.execution.cluster import node_name
 
             return os.getpid(), node_name()
 
@@ -110,14 +111,14 @@ def test_local_cluster_runs_tasks_on_loopback_and_stops():
 # run with ray hidden (the without_module fixture)
 NO_RAY = r'''
 import json, sys
-from learn.execution.cluster import ClusterError, connect
+from octoolbox_learn.execution.cluster import ClusterError, connect
 out = {}
 try:
     connect("local")
 except ClusterError as exc:
     out["connect"] = str(exc)
 from click.testing import CliRunner
-from cli.main import main
+from octoolbox_cli.main import main
 args = sys.argv[1:]
 result = CliRunner().invoke(main, args)
 out["cli"] = [result.exit_code, result.output]

@@ -1,4 +1,5 @@
-"""``learn.config``: presets as data resolve as the code they replaced did, defaults derive
+"""``octoolbox_learn.config``: presets as data resolve as the code they replaced did, defaults
+derive
 from the task, and one ``SECTION.FIELD=VALUE`` parser with errors that name the entry."""
 
 from __future__ import annotations
@@ -8,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from learn.config import (
+from octoolbox.protocol.tasks import ExpertSettings, make_task
+from octoolbox_learn.config import (
     COLLECT_NOISE_FRACTION,
     ConfigError,
     apply,
@@ -17,8 +19,7 @@ from learn.config import (
     resolve,
     task_defaults,
 )
-from learn.dagger import RunConfig
-from octoolbox.protocol.tasks import ExpertSettings, make_task
+from octoolbox_learn.dagger import RunConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 RUNS = ROOT / "docs" / "reproduction" / "runs"
@@ -43,7 +44,8 @@ EXPLAINED = {
     "circle-pinet": {"policy.planner.dtype": "bfloat16"},
     "fig8-pinet": {"policy.planner.dtype": "bfloat16"},
     # config.json written before the planner's noise was in input units: 0.5 fitted control
-    # scales (u_scale 2.5 N) is the preset's 1.25 N (learn.policies.load_policy converts it)
+    # scales (u_scale 2.5 N) is the preset's 1.25 N (octoolbox_learn.policies.load_policy converts
+    # it)
     "swingup-pinet": {"policy.planner.noise_std": 0.5},
 }
 
@@ -52,7 +54,7 @@ EXPLAINED = {
 def test_print_config_reproduces_every_committed_runs_config(run):
     from click.testing import CliRunner
 
-    from cli.imitate import imitate
+    from octoolbox_cli.imitate import imitate
 
     saved = RunConfig.from_dict(json.loads((RUNS / run / "config.json").read_text()))
     args = ["--plant", saved.plant, "--task", saved.task, "--policy", saved.policy.name,

@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from learn.config import resolve
-from learn.controllers import PolicyController
-from learn.dagger import (
+from octoolbox.protocol.evaluation import evaluate
+from octoolbox.protocol.tasks import make_task
+from octoolbox_learn.config import resolve
+from octoolbox_learn.controllers import PolicyController
+from octoolbox_learn.dagger import (
     PROTOCOL_BETAS,
     MixingController,
     RunDirError,
@@ -20,11 +22,9 @@ from learn.dagger import (
     run,
     validation_seed,
 )
-from learn.datasets import Dataset
-from learn.experts import FeedbackExpert
-from learn.policies import load_policy
-from octoolbox.protocol.evaluation import evaluate
-from octoolbox.protocol.tasks import make_task
+from octoolbox_learn.datasets import Dataset
+from octoolbox_learn.experts import FeedbackExpert
+from octoolbox_learn.policies import load_policy
 
 TASK = make_task("cartpole")
 
@@ -183,18 +183,18 @@ def test_kill_and_resume_equals_uninterrupted_run(tmp_path, stage):
 
 def test_a_kill_inside_the_commit_resumes_from_the_previous_iteration(tmp_path, monkeypatch):
     """Killed after iteration 1's checkpoint, before its state.pt: iteration 1 is redone."""
-    import learn.rundir
+    import octoolbox_learn.rundir
 
     cfg = tiny()
     ref = go(cfg, tmp_path / "ref")
-    write_torch = learn.rundir.write_torch
+    write_torch = octoolbox_learn.rundir.write_torch
 
     def dying(path, obj):
         if path.name == "state.pt" and obj["iteration"] == 1:
             raise Killed
         write_torch(path, obj)
 
-    monkeypatch.setattr(learn.rundir, "write_torch", dying)
+    monkeypatch.setattr(octoolbox_learn.rundir, "write_torch", dying)
     with pytest.raises(Killed):
         go(cfg, tmp_path / "run")
     monkeypatch.undo()
@@ -245,9 +245,9 @@ def test_seeded_runs_are_identical(tmp_path, policy, extra):
 
 @pytest.mark.parametrize("policy", ["mpc-fnn", "fnn", "rnn"])
 def test_tiny_dagger_run_improves_the_loss(tmp_path, policy):
-    from learn.dagger import spec_for
-    from learn.policies import build_policy
-    from learn.training import evaluate_loss
+    from octoolbox_learn.dagger import spec_for
+    from octoolbox_learn.policies import build_policy
+    from octoolbox_learn.training import evaluate_loss
 
     cfg = tiny(policy, iterations=1, epochs=40)
     res = go(cfg, tmp_path / "r")
@@ -337,8 +337,8 @@ def _implied_noise(data: Dataset) -> np.ndarray:
 
 
 def test_collect_noise_is_added_to_the_applied_controls():
-    from learn.dagger import collect, spec_for
-    from learn.policies import build_policy
+    from octoolbox_learn.dagger import collect, spec_for
+    from octoolbox_learn.policies import build_policy
 
     cfg = tiny(iterations=1, epochs=1)
     learner = PolicyController(build_policy(spec_for(cfg, TASK), cfg.policy, seed=0))
@@ -369,11 +369,11 @@ def test_resume_accepts_a_run_started_before_an_option_existed(tmp_path):
 
 
 def test_collect_x0_offset_moves_initial_positions_inside_the_ball():
-    from learn.dagger import collect, spec_for
-    from learn.policies import build_policy
+    from octoolbox_learn.dagger import collect, spec_for
+    from octoolbox_learn.policies import build_policy
 
     task = make_task("quad", "circle")
-    from learn.experts import make_expert
+    from octoolbox_learn.experts import make_expert
 
     cfg = resolve("quad", "fig8", "mpc-rnn", overrides={"dagger.iterations": 1, "train.epochs": 1,
                                                         "dagger.episodes": 4})
@@ -431,8 +431,8 @@ def test_collect_pads_a_batch_whose_every_episode_diverged():
     """Every episode stopped at its first step (non-finite expert input): the records still span
     the episode length, all invalid (a NaN label is no label), and aggregate with other
     iterations' data."""
-    from learn.dagger import collect, spec_for
-    from learn.policies import build_policy
+    from octoolbox_learn.dagger import collect, spec_for
+    from octoolbox_learn.policies import build_policy
 
     class Broken(FeedbackExpert):
         def plan_batch(self, X, U_init, t):
@@ -450,7 +450,7 @@ def test_collect_pads_a_batch_whose_every_episode_diverged():
 def test_pinet_trained_with_two_planning_iterations_keeps_them_as_its_default(tmp_path):
     """``policy.planner.iterations`` is PI-Net's U in training, stored in
     the checkpoint, and so the U a loaded policy plans with unless told otherwise."""
-    from learn.policies import load_policy
+    from octoolbox_learn.policies import load_policy
 
     cfg = tiny("pinet", iterations=1, epochs=1, policy__planner__samples=8,
                policy__planner__iterations=2)

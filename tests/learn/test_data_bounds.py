@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from learn.dagger import DaggerConfig, in_bounds
-from learn.datasets import Dataset
-from learn.policies.base import Normalizer
+from octoolbox_learn.dagger import DaggerConfig, in_bounds
+from octoolbox_learn.datasets import Dataset
+from octoolbox_learn.policies.base import Normalizer
 
 
 def _data(rng):
@@ -61,7 +61,7 @@ def test_bad_bound_options_name_the_value(field, value):
 
 
 def test_quick_preset_collects_quadcopter_data_with_noise_and_leaves_the_paper_preset_alone():
-    from learn.config import resolve
+    from octoolbox_learn.config import resolve
 
     quad = resolve("quad", "fig8", "mpc-rnn", "quick").dagger
     assert (quad.collect_noise_std, quad.normalizer_relative_floor, quad.state_bound) == (

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
-from learn.experiments.sources import run_source
-from learn.policies.pinet import bfloat16_is_native, emulated_bfloat16_warning
+from octoolbox_cli.main import main
+from octoolbox_learn.experiments.sources import run_source
+from octoolbox_learn.policies.pinet import bfloat16_is_native, emulated_bfloat16_warning
 
 RUNS = Path(__file__).parent.parent.parent / "docs" / "reproduction" / "runs"
 PINET = RUNS / "swingup-pinet"  # trained in float32 (its config.json has the default)
@@ -75,7 +75,7 @@ def test_rollout_dtype_is_refused_for_a_policy_without_a_planner():
 def test_an_evaluation_at_its_own_test_setting_keeps_the_runs_own_file(tmp_path):
     import shutil
 
-    from cli.evaluate import setting_dirname
+    from octoolbox_cli.evaluate import setting_dirname
 
     assert setting_dirname(None, None, None) == ""
     assert setting_dirname(2000, 2, None) == "test-K2000-U2"
@@ -95,7 +95,7 @@ def test_an_evaluation_at_its_own_test_setting_keeps_the_runs_own_file(tmp_path)
 def test_evaluate_device_is_checked_before_anything_runs():
     import torch
 
-    from cli.evaluate import setting_dirname
+    from octoolbox_cli.evaluate import setting_dirname
 
     assert setting_dirname(2000, 2, None, "cuda") == "test-K2000-U2-cuda"
     assert "device" not in run_source(PINET, device="cpu")[2]  # the default, recorded as such

@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
-from learn.execution.executor import (
+from octoolbox_cli.main import main
+from octoolbox_learn.execution.executor import (
     InlineBackend,
     Piece,
     PieceFailures,
@@ -121,7 +121,7 @@ def ray_pieces():
 
 @pytest.mark.slow
 def test_one_process_two_workers_and_ray_give_the_same_evaluations(tmp_path, ray_pieces):
-    from learn.experiments.reproduce import reproduce
+    from octoolbox_learn.experiments.reproduce import reproduce
 
     for name, backend in (("jobs1", {"jobs": 1}), ("jobs2", {"jobs": 2}),
                           ("ray", {"ray": "local"})):
@@ -154,7 +154,7 @@ def test_local_ray_runs_pieces_and_retries_a_killed_worker(tmp_path, ray_pieces)
 @pytest.mark.slow
 def test_a_killed_driver_reruns_only_unfinished_pieces(tmp_path):
     out = tmp_path / "repro"
-    args = [sys.executable, "-m", "cli.main", "reproduce", "--preset", "smoke", "--tasks",
+    args = [sys.executable, "-m", "octoolbox_cli.main", "reproduce", "--preset", "smoke", "--tasks",
             "swingup", "--policies", "fnn", "--trials", "2", "--iterations", "1",
             "--set", "dagger.episodes=4", "--quiet", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
@@ -224,7 +224,7 @@ def test_bad_executor_options_exit_2_with_a_clear_message(tmp_path):
 NO_RAY = r'''
 import sys
 from click.testing import CliRunner
-from cli.main import main
+from octoolbox_cli.main import main
 
 result = CliRunner().invoke(main, ["reproduce", "--ray", "local", "--out", sys.argv[1]])
 print(result.exit_code)

@@ -14,16 +14,16 @@ import numpy as np
 import pytest
 import torch
 
-from learn.datasets import Dataset
-from learn.experiments.reach import reach
-from learn.policies import (
+from octoolbox_learn.datasets import Dataset
+from octoolbox_learn.experiments.reach import reach
+from octoolbox_learn.policies import (
     PlannerConfig,
     PolicyConfig,
     PolicySpec,
     build_policy,
     load_policy,
 )
-from learn.policies.pinet import PINet
+from octoolbox_learn.policies.pinet import PINet
 
 SPEC = PolicySpec(nx=3, nu=2, horizon=5, u_min=(0.0, 0.0), u_max=(4.0, 4.0))
 U_SCALE = torch.tensor([0.1, 0.2])  # fitted control scales [input units]
@@ -267,9 +267,9 @@ def test_the_circle_presets_untrained_pinet_returns_its_warm_start():
     cost output, the paper's cost inputs) builds on the task's spec and, before training,
     leaves a hover sequence exactly where it is, for any state."""
     task_name = "circle"
-    from learn.config import resolve
-    from learn.dagger import spec_for
     from octoolbox.protocol.tasks import make_task
+    from octoolbox_learn.config import resolve
+    from octoolbox_learn.dagger import spec_for
 
     config = resolve("quad", task_name, "pinet", "quick")
     task = make_task("quad", task_name)

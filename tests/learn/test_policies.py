@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from learn.controllers import PolicyController
-from learn.policies import (
+from octoolbox.controllers.path_integral import mppi_iteration, mppi_update
+from octoolbox_learn.controllers import PolicyController
+from octoolbox_learn.policies import (
     PLANNING_POLICIES,
     POLICY_NAMES,
     PlannerConfig,
@@ -16,9 +17,8 @@ from learn.policies import (
     build_policy,
     load_policy,
 )
-from learn.policies.base import Normalizer
-from learn.policies.pinet import PINet, _Rollout
-from octoolbox.controllers.path_integral import mppi_iteration, mppi_update
+from octoolbox_learn.policies.base import Normalizer
+from octoolbox_learn.policies.pinet import PINet, _Rollout
 
 SPEC = PolicySpec(nx=4, nu=1, horizon=20, u_min=(-20.0,), u_max=(20.0,))
 QUAD_SPEC = PolicySpec(nx=12, nu=4, horizon=20, u_min=(0.0,) * 4, u_max=(4.905,) * 4)
@@ -250,7 +250,7 @@ def test_gradient_free_rollout_in_blocks_equals_the_saving_rollout(dtype):
     """Test-time planning (no gradient) runs the rollout in blocks of rows with reused buffers;
     each row sees the same operations, so the costs equal the training path's, block sizes
     that do not divide the rows included."""
-    from learn.policies.pinet import rollout_costs
+    from octoolbox_learn.policies.pinet import rollout_costs
 
     torch.manual_seed(0)
     n, m, c, H, N = 16, 16, 5, 7, 1000

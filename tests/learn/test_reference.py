@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 import torch
 
-from learn.config import resolve
-from learn.controllers import PolicyController, policy_inputs
-from learn.dagger import collect, spec_for
-from learn.experts import make_expert
-from learn.policies import build_policy, load_policy
 from octoolbox.protocol.observations import reference_observation
 from octoolbox.protocol.tasks import make_task
+from octoolbox_learn.config import resolve
+from octoolbox_learn.controllers import PolicyController, policy_inputs
+from octoolbox_learn.dagger import collect, spec_for
+from octoolbox_learn.experts import make_expert
+from octoolbox_learn.policies import build_policy, load_policy
 
 CIRCLE = make_task("quad", "circle")
 

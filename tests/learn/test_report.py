@@ -5,9 +5,9 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
-from learn.experiments.paper import SWEEPS, TABLE1
-from learn.experiments.report import collect, format_ours, load_evaluation, table_markdown
+from octoolbox_cli.main import main
+from octoolbox_learn.experiments.paper import SWEEPS, TABLE1
+from octoolbox_learn.experiments.report import collect, format_ours, load_evaluation, table_markdown
 
 
 def test_paper_table_transcription_spot_checks():
@@ -19,11 +19,12 @@ def test_paper_table_transcription_spot_checks():
 
 
 def test_paper_rows_are_the_tasks_protocol_perturbations():
-    # the paper's Table 1 rows (learn.experiments.paper, transcribed) and what the tasks evaluate
+    # the paper's Table 1 rows (octoolbox_learn.experiments.paper, transcribed) and what the tasks
+    # evaluate
     # (Task.protocol_perturbations, which octool evaluate and reproduce use) must agree
-    from learn.experiments.paper import PERTURBATIONS
-    from learn.names import PLANT_OF_TASK
     from octoolbox.protocol.tasks import make_task
+    from octoolbox_learn.experiments.paper import PERTURBATIONS
+    from octoolbox_learn.names import PLANT_OF_TASK
 
     for task_name, rows in PERTURBATIONS.items():
         task = make_task(PLANT_OF_TASK[task_name], task_name)
@@ -76,7 +77,7 @@ def test_evaluate_usage_errors(tmp_path):
 
 @pytest.mark.slow
 def test_reproduce_driver_resumes_and_skips_finished_pieces(tmp_path):
-    from learn.experiments.reproduce import reproduce
+    from octoolbox_learn.experiments.reproduce import reproduce
 
     lines: list[str] = []
     kwargs = dict(tasks=("swingup",), policies=("fnn",), trials=2,
@@ -96,7 +97,7 @@ def test_report_names_pinet_test_setting_from_the_evaluation_or_the_run(tmp_path
     """Table 1's PI-Net runs at its trained run's K and U (config.json); an evaluation that set
     its own (octool evaluate --K/--U) is a column of its own, named by its K and U with the
     run's filling what it left unset; a later evaluation of a task replaces an earlier one."""
-    from learn.experiments.report import pinet_settings_line, policy_key
+    from octoolbox_learn.experiments.report import pinet_settings_line, policy_key
 
     run = tmp_path / "run"
     run.mkdir()
@@ -122,7 +123,7 @@ def test_report_names_pinet_test_setting_from_the_evaluation_or_the_run(tmp_path
 
 def test_runs_that_read_the_reference_get_their_own_table(tmp_path):
     """An extension run (reference_preview > 0) never replaces the same policy's Table 1 cell."""
-    from learn.experiments.report import extension_markdown
+    from octoolbox_learn.experiments.report import extension_markdown
 
     def evaluation(name, rate, preview):
         run = tmp_path / name
@@ -144,7 +145,7 @@ def test_runs_that_read_the_reference_get_their_own_table(tmp_path):
 
 
 def test_pinet_at_a_test_setting_gets_its_own_table_and_keeps_table_1(tmp_path):
-    from learn.experiments.report import test_time_markdown, write_report
+    from octoolbox_learn.experiments.report import test_time_markdown, write_report
 
     def cell(label, rate, cost, trials):
         return {"label": label, "trials": trials, "success_rate": rate, "cost_mean": cost,
@@ -205,7 +206,7 @@ BALL = {"collect_x0_offset": 0.5, "collect_x0_axes": "xyz", "collect_noise_std":
 def test_marks_follow_the_runs_training_data(tmp_path):
     """Ball of 0.5 m along xyz: the x0+0.5 sphere inside (†); 0.25 m along z: part (‡);
     collection noise under sigma+0.9 (§); the protocol's collection: no mark."""
-    from learn.experiments.report import coverage_marks
+    from octoolbox_learn.experiments.report import coverage_marks
 
     rows = {"x0+0.5": 128, "sigma+0.9": 128, "baseline": 128, "x0z+0.5": 128}
     runs = [_run(tmp_path / "runs", "a", "circle", "mpc-fnn", rates=rows, **BALL),
@@ -234,7 +235,7 @@ def test_training_seeds_give_mean_and_range_and_counts(tmp_path):
     """Seed 0 (Table 1) 128/128, seed 1 124/128, seed 2 120/128 at circle baseline: mean
     (100 + 96.875 + 93.75) / 3 = 96.875, range 93.75-100; the paper's FNN is 100 there, so
     the row counts at or above the paper for seed 0 only."""
-    from learn.experiments.report import (
+    from octoolbox_learn.experiments.report import (
         at_or_above_markdown,
         related_runs,
         seed_groups,
@@ -263,7 +264,7 @@ def test_training_seeds_give_mean_and_range_and_counts(tmp_path):
 
 
 def test_seed_runs_that_cannot_be_a_seed_are_refused_by_name(tmp_path):
-    from learn.experiments.report import related_runs, seed_groups
+    from octoolbox_learn.experiments.report import related_runs, seed_groups
 
     evaluations = [load_evaluation(_run(tmp_path / "runs", "circle-fnn", "circle", "fnn",
                                         rates={"baseline": 128}))]
@@ -277,7 +278,11 @@ def test_seed_runs_that_cannot_be_a_seed_are_refused_by_name(tmp_path):
 
 
 def test_same_options_and_uncovered_runs_are_laid_out_from_their_files(tmp_path):
-    from learn.experiments.report import counterparts_markdown, related_runs, same_options_markdown
+    from octoolbox_learn.experiments.report import (
+        counterparts_markdown,
+        related_runs,
+        same_options_markdown,
+    )
 
     path_ball = {**BALL, "timing": "path"}
     runs = [_run(tmp_path / "runs", "circle-mpc-fnn", "circle", "mpc-fnn",

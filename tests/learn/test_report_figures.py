@@ -6,12 +6,12 @@ import shutil
 import numpy as np
 import pytest
 
-from learn.config import resolve
-from learn.dagger import run
-from learn.experiments.report import load_evaluation, run_directory, write_report
-from learn.experiments.sources import evaluate_source, run_source
-from learn.runfiles import write_json
 from octoolbox.protocol.perturbations import parse_perturbations
+from octoolbox_learn.config import resolve
+from octoolbox_learn.dagger import run
+from octoolbox_learn.experiments.report import load_evaluation, run_directory, write_report
+from octoolbox_learn.experiments.sources import evaluate_source, run_source
+from octoolbox_learn.runfiles import write_json
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from learn.experiments.sources import evaluate_source, machine_description, run_source
 from octoolbox.protocol.evaluation import read_evaluation
 from octoolbox.protocol.perturbations import parse_perturbations
+from octoolbox_learn.experiments.sources import evaluate_source, machine_description, run_source
 
 DOCS = Path(__file__).parent.parent.parent / "docs"
 RUNS = DOCS / "reproduction" / "runs"
@@ -122,8 +122,8 @@ PRESET_RUNS = ("circle-pinet", "fig8-pinet", "fig8-mpc-rnn", "fig8-mpc-fnn", "ci
 
 @pytest.mark.parametrize("name", PRESET_RUNS)
 def test_the_quick_preset_resolves_to_the_committed_quadcopter_runs(name):
-    from learn.config import resolve
-    from learn.dagger import RunConfig
+    from octoolbox_learn.config import resolve
+    from octoolbox_learn.dagger import RunConfig
 
     saved = RunConfig.from_dict(json.loads((RUNS / name / "config.json").read_text()))
     planner = saved.policy.planner

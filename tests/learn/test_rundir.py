@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from learn.config import resolve
-from learn.rundir import RunDir, RunDirError, config_diff
+from octoolbox_learn.config import resolve
+from octoolbox_learn.rundir import RunDir, RunDirError, config_diff
 
 CONFIG = resolve("cartpole", "swingup", "fnn", overrides={"dagger.iterations": 2,
                                                           "train.epochs": 1, "dagger.episodes": 2,

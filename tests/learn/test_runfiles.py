@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
+from octoolbox_cli.main import main
 
 COMMITTED = Path(__file__).parent.parent.parent / "docs" / "reproduction" / "runs" / "swingup-fnn"
 MARKER = "octoolbox-test-code-ran"

@@ -7,12 +7,12 @@ import dataclasses
 import pytest
 import torch
 
-from learn.config import resolve
-from learn.dagger import run, spec_for
-from learn.experts import FeedbackExpert
-from learn.policies import PolicyConfig, PolicySpec, build_policy, load_policy
-from learn.training import TrainConfig, make_optimizer, train
 from octoolbox.protocol.tasks import make_task
+from octoolbox_learn.config import resolve
+from octoolbox_learn.dagger import run, spec_for
+from octoolbox_learn.experts import FeedbackExpert
+from octoolbox_learn.policies import PolicyConfig, PolicySpec, build_policy, load_policy
+from octoolbox_learn.training import TrainConfig, make_optimizer, train
 
 TASK = make_task("cartpole")
 
@@ -102,7 +102,7 @@ def test_sequence_noise_teaches_the_policy_to_return_to_the_plan_from_a_drifted_
 
 
 def test_perturbed_sequences_split_the_variance_between_a_constant_and_white_noise():
-    from learn.training import perturbed_sequences
+    from octoolbox_learn.training import perturbed_sequences
 
     U = torch.zeros(20_000, 10, 2)
     d = perturbed_sequences(U, 0.6, torch.Generator().manual_seed(0))

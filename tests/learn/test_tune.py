@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
-from learn.config import resolve
-from learn.experiments.tune import Dimension, SpaceError, parse_space
+from octoolbox_cli.main import main
+from octoolbox_learn.config import resolve
+from octoolbox_learn.experiments.tune import Dimension, SpaceError, parse_space
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -114,7 +114,7 @@ def start_and_kill_after_one_iteration(args: list[str], out: Path) -> dict[Path,
     """Run ``octool ARGS`` in its own process group; kill the group (the driver and the Ray
     processes it started) once a trial has committed an iteration; the rows committed then."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
-    proc = subprocess.Popen([sys.executable, "-m", "cli.main", *args], cwd=ROOT, env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "octoolbox_cli.main", *args], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     try:

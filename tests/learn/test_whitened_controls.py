@@ -6,14 +6,14 @@ import pytest
 import scipy.linalg
 import torch
 
-from learn.policies import (
+from octoolbox_learn.policies import (
     PlannerConfig,
     PolicyConfig,
     PolicySpec,
     build_policy,
     load_policy,
 )
-from learn.policies.base import Normalizer
+from octoolbox_learn.policies.base import Normalizer
 
 # four "rotors" moving mostly together: a large collective mode, small differential ones
 _MODES = 0.5 * np.array([[1, 1, 1, 1], [1, -1, -1, 1], [1, 1, -1, -1], [1, -1, 1, -1]])

@@ -5,7 +5,6 @@ import json
 import numpy as np
 import pytest
 
-from learn.dagger import validation_seed
 from octoolbox.protocol.evaluation import (
     EVALUATION_FORMAT,
     TEST_SEED,
@@ -19,6 +18,7 @@ from octoolbox.protocol.evaluation import (
 )
 from octoolbox.protocol.metrics import FAILURE_THRESHOLD, is_success
 from octoolbox.protocol.tasks import make_task
+from octoolbox_learn.dagger import validation_seed
 
 TRIALS = 128  # a Table 1 cell's, and the most a validation evaluation uses per seed
 

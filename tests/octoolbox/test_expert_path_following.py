@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
 from octoolbox.controllers.base import reference_times
 from octoolbox.protocol.experts import build_expert, build_trial_controllers
 from octoolbox.protocol.tasks import make_task
 from octoolbox.simulation import simulate
+from octoolbox_cli.main import main
 
 
 def test_path_timed_expert_plans_as_the_clock_at_the_states_phase():

@@ -5,12 +5,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from learn.config import resolve
-from learn.experts import ExpertConfig, make_expert
 from octoolbox import QuadraticCost
 from octoolbox.plants import CartPole
 from octoolbox.protocol.experts import build_expert, expert_defaults
 from octoolbox.protocol.tasks import ExpertSettings, Task, make_task, regulation_task
+from octoolbox_learn.config import resolve
+from octoolbox_learn.experts import ExpertConfig, make_expert
 
 
 def test_the_committed_runs_iteration_counts_are_kept():
