@@ -1,6 +1,6 @@
 """Project the paper preset's per-piece times from the committed quick-preset runs.
 
-For every committed run (``docs/reproduction/runs/TASK-POLICY``: ``config.json``,
+For every committed run (``results/reproduction/runs/TASK-POLICY``: ``config.json``,
 ``metrics.jsonl`` and ``evaluation.json``, measured on the 2-core development machine with
 2 to 4 jobs sharing it) it takes the measured time per minibatch update (training seconds
 over the updates the quick configuration made) and the measured rest of an iteration

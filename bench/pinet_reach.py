@@ -5,7 +5,7 @@ collection noise) and prints, per beta, the do-nothing loss, the policy's loss, 
 against the expert's RMS gap [input units], both also over the first control alone
 (move_1, gap_1), and PI-Net's effective sample size.
 
-    python bench/pinet_reach.py docs/reproduction/runs/circle-pinet --betas 1 0.35 0
+    python bench/pinet_reach.py results/reproduction/runs/circle-pinet --betas 1 0.35 0
     python bench/pinet_reach.py RUN --noise-std 0.05 0.5   # the same policy at other noises
 """
 

@@ -5,7 +5,7 @@ noise [input units], ``K`` and ``U`` are set for the test. ``octool evaluate RUN
 --iterations U`` covers K and U; this script also varies lambda and the noise, which a user
 would not change after training (docs/reproduction.md, "PI-Net's test-time settings").
 
-    python bench/pinet_test_time.py docs/reproduction/runs/circle-pinet --iterations 1 2 3 \\
+    python bench/pinet_test_time.py results/reproduction/runs/circle-pinet --iterations 1 2 3 \\
         --perturb m+0.3,x0+0.5 --trials 32 --seed 1
     python bench/pinet_test_time.py RUN --temperature 0.3 1 3 --perturb baseline --trials 16
 """

@@ -6,8 +6,8 @@ failed trials, the median over trials of the largest ``|yaw|`` and the largest
 ``|roll|, |pitch|`` in the first second [rad]. A failure without an attitude excursion is a
 slow recovery (the tracking cost passes the threshold); one with a large excursion is a flip.
 
-    python bench/x0_recovery.py docs/reproduction/runs/circle-mpc-fnn \\
-        docs/reproduction/runs/circle-fnn --trials 32 --seed 1
+    python bench/x0_recovery.py results/reproduction/runs/circle-mpc-fnn \\
+        results/reproduction/runs/circle-fnn --trials 32 --seed 1
     python bench/x0_recovery.py RUN --settle 10   # warm start settled at the first state
 
 ``--settle N`` replaces a sequence policy's first warm start (the fitted mean control) by ``N``

@@ -90,8 +90,7 @@ extensions = [
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 templates_path = ["_templates"]
-exclude_patterns = ["_build", "reproduction/*/**", "reproduction/report.md",
-                    "sg_execution_times.rst"]
+exclude_patterns = ["_build", "sg_execution_times.rst"]
 
 autosummary_generate = True
 # module pages list __all__ where a module has one (re-exports included), else its own members

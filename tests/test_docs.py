@@ -171,3 +171,17 @@ def test_no_file_cites_the_protocol_outside_the_repository():
     cited = [c for c in cited if c != "tests/test_docs.py"]
     assert not cited, f"cite docs/protocol.md instead of shared/spec in: {cited}"
     assert (ROOT / "docs" / "protocol.md").is_file()
+
+
+# what docs/ may hold: prose and the site's sources (the build's outputs are ignored folders)
+DOCS_SOURCE_SUFFIXES = {".md", ".rst", ".py", ".txt", ".css", ".html", ".js"}
+DOCS_BUILD_FOLDERS = ("_build", "auto_examples", "api/generated")
+
+
+def test_no_results_live_under_docs():
+    docs = ROOT / "docs"
+    built = [docs / folder for folder in DOCS_BUILD_FOLDERS]
+    results = sorted(str(p.relative_to(ROOT)) for p in docs.rglob("*")
+                     if p.is_file() and p.suffix not in DOCS_SOURCE_SUFFIXES
+                     and not any(p.is_relative_to(b) for b in built))
+    assert not results, f"results belong under results/, not docs/: {results[:5]}"

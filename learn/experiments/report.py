@@ -385,8 +385,8 @@ EXPECTED_SEEDS = (0, 1, 2)  # the training seeds Table 1's mean and range are ov
 
 def related_runs(evaluations: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The trained runs (a folder with ``config.json`` and ``evaluation.json``) in
-    :data:`RELATED_FOLDERS` of the folder above each given run's folder (``docs/reproduction``
-    for ``docs/reproduction/runs/circle-fnn``), less the given runs; each loaded
+    :data:`RELATED_FOLDERS` of the folder above each given run's folder (``results/reproduction``
+    for ``results/reproduction/runs/circle-fnn``), less the given runs; each loaded
     (:func:`load_evaluation`) with ``"config"`` (its ``config.json``) and ``"folder"`` (the
     related folder's name), sorted by path."""
     given, roots = set(), {}

@@ -15,7 +15,7 @@ from octoolbox_learn.experts import ExpertConfig, make_expert
 
 def test_the_committed_runs_iteration_counts_are_kept():
     """The committed runs labelled with iLQG's 10-iteration default and flew the quadcopter
-    expert with one iteration per MPC step (docs/reproduction/runs/*/config.json)."""
+    expert with one iteration per MPC step (results/reproduction/runs/*/config.json)."""
     quad = make_task("quad", "circle")
     label = make_expert(quad, ExpertConfig("ilqg"), 1)
     assert label.planner.config.max_iterations == 10
