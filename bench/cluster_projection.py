@@ -23,7 +23,7 @@ import math
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNS = ROOT / "docs" / "reproduction" / "runs"
+RUNS = ROOT / "results" / "reproduction" / "runs"
 
 
 def _examples(row: dict, iteration: int, episodes: int, recurrent: bool) -> int:
@@ -75,7 +75,7 @@ def main() -> None:
     args = parser.parse_args()
     rows = [project(run) for run in sorted(RUNS.iterdir()) if (run / "metrics.jsonl").exists()]
     experts = [json.loads(p.read_text()).get("seconds", 0.0) / 3600
-               for p in sorted((ROOT / "docs" / "reproduction").glob("experts/*/evaluation.json"))]
+               for p in sorted(RUNS.parent.glob("experts/*/evaluation.json"))]
     print(f"{'run':<16} {'quick [h]':>9} {'ms/update':>9} {'paper [h]':>9} {'eval [h]':>8}")
     for r in rows:
         print(f"{r['name']:<16} {r['quick_h']:9.2f} {r['per_update_ms']:9.1f} "

@@ -9,7 +9,7 @@ Cases (``--cases``):
 
 - ``single``: one controller, per-command time for each ``--samples`` K;
 - ``batch``: ``--experts`` E controllers x K = ``--batch-samples`` stepped at
-  once (one ``MPPIBatchController`` call) against pytorch-mppi looped E times;
+  once (one ``BatchMPC`` call, ``MPPI.controller()``) against pytorch-mppi looped E times;
 - ``compile``: our ``compile=True`` path and pytorch-mppi's ``MPPI.compile()``
   (torch.compile; each first call compiles for about a minute).
 

@@ -1,6 +1,7 @@
 """Trained policies as controllers for ``octoolbox.simulation``.
 
-:class:`PolicyController` is a batch controller (``batched = True``):
+:class:`PolicyController` is a batch controller
+(:class:`~octoolbox.controllers.base.BatchController`):
 ``U (B, nu) = controller(X (B, nx), t (B,))``, like the toolbox's experts.
 It keeps each trial's warm start (sequence policies: the last output,
 shifted by one and padded with its last control, Alg. 2) or hidden state
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from octoolbox.controllers import RecedingHorizon
+from octoolbox.controllers import BatchController, RecedingHorizon
 from octoolbox.protocol.observations import reference_observation
 from octoolbox_learn.policies import Policy
 
@@ -45,7 +46,7 @@ def _missing(policy: Policy, what: str) -> ValueError:
                       f"(reference_preview); pass {what}")
 
 
-class PolicyController(RecedingHorizon):
+class PolicyController(RecedingHorizon, BatchController):
     """Closed-loop controller of a trained policy (see module docstring).
 
     Parameters
@@ -68,8 +69,6 @@ class PolicyController(RecedingHorizon):
     last_output : ndarray (B, H, nu) or (B, 1, nu)
         The policy's last output, clamped to the bounds.
     """
-
-    batched = True
 
     def __init__(
         self,

@@ -51,7 +51,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from octoolbox.controllers import RecedingHorizon
+from octoolbox.controllers import BatchController, RecedingHorizon
 from octoolbox.protocol.evaluation import CellResult, evaluate, position_offsets, score
 from octoolbox.protocol.perturbations import OFFSET_AXES
 from octoolbox.protocol.tasks import make_task
@@ -250,7 +250,7 @@ class RunConfig:
 
 
 # ============================================================================ collection
-class MixingController(RecedingHorizon):
+class MixingController(RecedingHorizon, BatchController):
     """Batch controller that mixes expert and learner and records the labels (Alg. 1/2).
 
     The expert runs receding-horizon (:class:`~octoolbox.controllers.base.RecedingHorizon`,
@@ -267,8 +267,6 @@ class MixingController(RecedingHorizon):
     progress : callable, optional
         Called with 1 after every step.
     """
-
-    batched = True
 
     def __init__(
         self,

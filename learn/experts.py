@@ -5,11 +5,10 @@ A :class:`SequenceExpert` plans for a batch of states at once::
     U (B, H, nu) = expert.plan_batch(X (B, nx), U_init (B, H, nu), t (B,))
 
 ``t`` is each trial's absolute time [s] (the reference of a tracking cost is
-``task.reference(t, H)``). Adapters wrap the toolbox's planners:
-:class:`PlannerExpert` loops a single-trajectory planner
-(``plan(x, U_init, reference) -> Plan``, e.g. iLQG) over the batch and
-:class:`BatchPlannerExpert` calls a batched one (``plan_batch(X, U_init,
-reference)``, e.g. ``E`` MPPI experts stepped at once). :class:`FeedbackExpert`
+``task.reference(t, H)``). :class:`PlannerExpert` wraps any of the toolbox's batch
+planners (:class:`~octoolbox.controllers.base.BatchPlanner`: ``E`` MPPI experts stepped at
+once, or iLQG looped over the batch by
+:class:`~octoolbox.controllers.base.PlannerLoop`). :class:`FeedbackExpert`
 is a cheap stand-in for tests: the nominal model rolled out under a linear
 state feedback.
 
@@ -30,7 +29,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from octoolbox.controllers.base import preview_references
+from octoolbox.controllers.base import BatchPlanner, PlannerLoop, preview_references
 from octoolbox.protocol.experts import REFERENCE_TIMINGS, path_time_for
 
 EXPERT_NAMES = ("mppi", "ilqg", "lqr")
@@ -56,12 +55,13 @@ class SequenceExpert(Protocol):
         ...
 
 
-class _PlannerAdapter:
-    """What both planner adapters share: the planner, its horizon, first warm start and
-    references (``reference_timing``: :attr:`ExpertConfig.reference_timing`). The planner
-    (ILQG, MPPI) has ``horizon``, ``default_inputs()`` and ``reset``."""
+class PlannerExpert:
+    """A :class:`~octoolbox.controllers.base.BatchPlanner` (MPPI's ``E`` experts, or
+    :class:`~octoolbox.controllers.base.PlannerLoop` around iLQG) as a
+    :class:`SequenceExpert`: the task's references at each trial's time
+    (``reference_timing``: :attr:`ExpertConfig.reference_timing`), then ``plan_batch``."""
 
-    def __init__(self, planner: Any, task: Any, reference_timing: str = "clock") -> None:
+    def __init__(self, planner: BatchPlanner, task: Any, reference_timing: str = "clock") -> None:
         self.planner = planner
         self.task = task
         self.horizon = int(planner.horizon)
@@ -80,32 +80,12 @@ class _PlannerAdapter:
         """The planner's default inputs, one ``(H, nu)`` copy per episode."""
         return np.tile(np.asarray(self.planner.default_inputs(), float), (batch, 1, 1))
 
-
-class PlannerExpert(_PlannerAdapter):
-    """A single-trajectory planner (``plan(x, U_init, reference) -> Plan``) over a batch."""
-
     def reset(self, seed: int) -> None:
-        self.planner.reset(int(seed))
+        """Reseed row ``b`` of the planner with ``1009 seed + b``."""
+        self.planner.reset([int(seed) * 1009 + b for b in range(self.planner.batch or 1)])
 
     def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
-        R = self.references(X, t)
-        out = np.empty((X.shape[0], self.horizon, self.nu))
-        for b in range(X.shape[0]):
-            plan = self.planner.plan(X[b], U_init[b], None if R is None else R[b])
-            out[b] = plan.inputs
-        return out
-
-
-class BatchPlannerExpert(_PlannerAdapter):
-    """A batched planner (``plan_batch(X (E, nx), U_init (E, H, nu), reference)``; its
-    ``batch`` is ``E``, ``reset`` takes ``E`` seeds)."""
-
-    def reset(self, seed: int) -> None:
-        self.planner.reset([int(seed) * 1009 + e for e in range(self.planner.batch)])
-
-    def plan_batch(self, X: np.ndarray, U_init: np.ndarray, t: np.ndarray) -> np.ndarray:
-        R = self.references(X, t)
-        return np.asarray(self.planner.plan_batch(X, U_init, R), float)
+        return np.asarray(self.planner.plan_batch(X, U_init, self.references(X, t)), float)
 
 
 class FeedbackExpert:
@@ -223,9 +203,9 @@ def make_expert(task: Any, config: ExpertConfig, batch: int, device: str = "cpu"
         extra = {} if label_iterations is None else {"iterations": label_iterations}
         planner = mppi_expert(task, horizon=config.horizon, samples=config.samples,
                               batch=batch, device=device, **extra)
-        return BatchPlannerExpert(planner, task, config.reference_timing)
+        return PlannerExpert(planner, task, config.reference_timing)
     from octoolbox.controllers.ilqg import ILQG, ILQGConfig
 
     ilqg = ILQGConfig() if label_iterations is None else ILQGConfig(max_iterations=label_iterations)
-    return PlannerExpert(ILQG(task.model(), task.cost, config.horizon, ilqg), task,
-                         config.reference_timing)
+    return PlannerExpert(PlannerLoop(ILQG(task.model(), task.cost, config.horizon, ilqg)),
+                         task, config.reference_timing)

@@ -11,7 +11,8 @@ of the batch goes on.
 
 Controllers follow the protocol ``reset(seed=None)`` and ``__call__(x, t) -> u``
 with ``x (nx,)``, absolute time ``t`` [s] and ``u (nu,)``. A batch controller
-has ``batched = True`` and maps ``X (B, nx), t (B,) -> U (B, nu)``. A
+(a :class:`~octoolbox.controllers.base.BatchController`) maps
+``X (B, nx), t (B,) -> U (B, nu)``. A
 controller built on a sampled model has a ``dt`` attribute [s] (``MPC``,
 ``ILQG``, ``MPPI``, a discrete ``LQR``); simulating it at another ``dt``
 raises ``ValueError`` naming both.
@@ -30,6 +31,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from octoolbox.checks import as_matrix, check_positive
+from octoolbox.controllers.base import BatchController
 from octoolbox.files import atomic_write
 from octoolbox.model.plant import Plant
 
@@ -403,7 +405,7 @@ def simulate_batch(
         ``params`` is given. Several parameter sets of one model are rows of
         ``params`` (``np.stack([q.p for q in plants])``), not a list of plants.
     controller : batch controller or sequence of B controllers
-        A batch controller (``batched = True``) maps ``X (B, nx), t (B,)`` to
+        A :class:`~octoolbox.controllers.base.BatchController` maps ``X (B, nx), t (B,)`` to
         ``U (B, nu)`` in one call; otherwise one controller per trial, each
         called as ``controller[i](x (nx,), t)``. Controls are noised and
         clamped to the plant's bounds as in :func:`simulate`.
@@ -497,14 +499,15 @@ def _batch_inputs(
 def _batch_controllers(controller: Any, B: int, dt: float) -> list[Any] | None:
     """The ``B`` per-trial controllers (``None`` for a batch controller), each checked:
     callable as ``(x, t)`` (a batch controller as ``(X, t)``), built for ``dt``."""
-    if getattr(controller, "batched", False):
+    if isinstance(controller, BatchController):
         _check_controller_call(controller, call="controller(X, t) with X (B, nx), t (B,)")
         check_controller_dt(controller, dt)
         return None
     if callable(controller) or not hasattr(controller, "__iter__"):
         raise TypeError(
-            f"controller must be a batch controller (batched = True, called as controller(X, t)"
-            f" with X (B, nx), t (B,)) or a sequence of {B} controllers, one per trial; got one "
+            f"controller must be a batch controller (a BatchController, called as "
+            f"controller(X, t) with X (B, nx), t (B,)) or a sequence of {B} controllers, one "
+            f"per trial; got one "
             f"{type(controller).__name__}: pass [make() for _ in range({B})] (or [controller] * "
             f"{B} if it keeps no state between calls)"
         )

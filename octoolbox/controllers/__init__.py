@@ -1,9 +1,11 @@
 """Controllers: LQR, iLQG, MPPI and the receding-horizon MPC shell.
 
-One job per module: ``base`` (the ``Plan`` result and the MPC shell, with its offset-free
-input-disturbance estimate), ``lqr`` (with optional integral action), ``ilqg``
-(its box QP's symbolic linear algebra in ``boxqp``), ``mppi`` (the controller and its batch
-shell; its pure sampling and update maths in ``path_integral``). The protocol's expert
+One job per module: ``base`` (the planner protocol -- ``Planner``, ``BatchPlanner``,
+``PlannerLoop`` -- the ``Plan`` result, ``BatchController`` and the receding-horizon shells
+``MPC``, with its offset-free input-disturbance estimate, and ``BatchMPC``), ``lqr`` (with
+optional integral action), ``ilqg`` (its box QP's symbolic linear algebra in ``boxqp``),
+``mppi`` (a planner and a batch planner; its pure sampling and update maths in
+``path_integral``). The protocol's expert
 settings are in :mod:`octoolbox.protocol.experts`, the MPPI evaluation driver in
 :mod:`octoolbox.protocol.evaluation`.
 
@@ -16,10 +18,14 @@ from __future__ import annotations
 
 from octoolbox.controllers.base import (
     MPC,
+    BatchController,
+    BatchMPC,
+    BatchPlanner,
     Plan,
+    Planner,
+    PlannerLoop,
     PlanStatus,
     RecedingHorizon,
-    SequenceController,
     shift_and_pad,
 )
 from octoolbox.controllers.ilqg import ILQG, ILQGConfig
@@ -29,10 +35,14 @@ __all__ = [
     "ILQG",
     "LQR",
     "MPC",
+    "BatchController",
+    "BatchMPC",
+    "BatchPlanner",
     "ILQGConfig",
     "Plan",
+    "Planner",
+    "PlannerLoop",
     "PlanStatus",
     "RecedingHorizon",
-    "SequenceController",
     "shift_and_pad",
 ]

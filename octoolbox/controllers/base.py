@@ -1,14 +1,24 @@
-"""What every sequence controller shares: the ``Plan`` result and the MPC shell.
+"""The planner protocol, the ``Plan`` result and the receding-horizon shells.
 
-A sequence controller (iLQG, MPPI, an MPC-type learned policy) maps the
-current state and an initial control sequence to a new sequence::
+A :class:`Planner` (iLQG, MPPI, a user's own) maps the current state and an initial
+control sequence to a new sequence::
 
-    plan = planner.plan(x (nx,), U_init (H, nu), reference (H+1, nr) or None)
+    plan = planner.plan(x (nx,), U_init (H, nu), reference (H+1, nr) or None)   # a Plan
 
-:class:`RecedingHorizon` is that receding-horizon step, written once: it applies the
+A :class:`BatchPlanner` plans for ``B`` states at once::
+
+    U = planner.plan_batch(X (B, nx), U_init (B, H, nu), reference (B, H+1, nr) or None)
+
+MPPI is both (its ``batch`` independent experts); :class:`PlannerLoop` makes a batch
+planner of any planner (iLQG's adapter). Both kinds state ``horizon``, ``nu``, ``dt``,
+``default_inputs()`` and ``reset``, so the shells need no probing.
+
+A :class:`BatchController` maps states ``X (B, nx)`` at times ``t (B,)`` to controls
+``(B, nu)`` (what :func:`~octoolbox.simulation.simulate_batch` and the protocol's trials
+take). :class:`RecedingHorizon` is the receding-horizon step, written once: it applies the
 first control, then warm-starts the next solve with the plan shifted by one step and
 padded with its last control (Alg. 2 of the paper). :class:`MPC` is it around one
-sequence controller; the MPPI batch controller, the imitation learner's policy
+planner, :class:`BatchMPC` around a batch planner; the imitation learner's policy
 controller and its expert/learner mixer are it too.
 
 ``MPC(planner, offset_free=True)`` adds offset-free MPC with a constant input
@@ -19,12 +29,13 @@ error, and the planner plans the model's input ``v = u + d``; see :class:`MPC`.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import enum
 import math
 import time
-from collections.abc import Callable
-from typing import Any, Protocol, runtime_checkable
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -102,22 +113,110 @@ class Plan:
         return int(self.inputs.shape[0])
 
 
-@runtime_checkable
-class SequenceController(Protocol):
-    """``plan(x, U_init, reference) -> Plan`` over a fixed horizon ``H``."""
+class _Sequences(abc.ABC):
+    """What both planner kinds state: ``model`` (a
+    :class:`~octoolbox.model.plant.DiscreteModel`, or ``None`` for a planner without
+    one), ``horizon`` ``H`` and ``nu``; ``dt`` and ``default_inputs`` follow from them
+    unless a subclass says otherwise."""
 
+    model: Any = None
     horizon: int
+    nu: int
 
-    def plan(self, x: np.ndarray, U_init: np.ndarray, reference: np.ndarray | None = None) -> Plan:
-        ...
+    @property
+    def dt(self) -> float | None:
+        """Sampling interval [s] the plans are for (the model's; ``None``: not stated)."""
+        return None if self.model is None else float(self.model.dt)
+
+    def default_inputs(self) -> np.ndarray:
+        """The first warm start ``(H, nu)`` of an episode (zeros unless overridden)."""
+        return np.zeros((self.horizon, self.nu))
 
 
-def planner_dt(planner: Any) -> float | None:
-    """``planner.dt``, else ``planner.model.dt``, else ``None`` [s]."""
-    dt = getattr(planner, "dt", None)
-    if dt is None:
-        dt = getattr(getattr(planner, "model", None), "dt", None)
-    return None if dt is None else float(dt)
+class Planner(_Sequences):
+    """A planner of one control sequence (module docstring): subclasses set ``horizon``,
+    ``nu`` (and ``model`` where they have one) and implement :meth:`plan`."""
+
+    def reset(self, seed: int | None = None) -> None:
+        """Reseed (a stochastic planner) and forget solver state; nothing by default."""
+
+    @abc.abstractmethod
+    def plan(self, x: Any, U_init: Any = None, reference: Any = None) -> Plan:
+        """The plan from state ``x (nx,)``, warm start ``U_init (H, nu)`` (``None``:
+        :meth:`default_inputs`) and cost reference ``(H+1, nr)`` (``None``: none)."""
+
+
+class BatchPlanner(_Sequences):
+    """A planner of ``B`` control sequences at once (module docstring).
+
+    Attributes
+    ----------
+    batch : int or None
+        The ``B`` it plans for (MPPI's ``E`` experts), ``None`` for any.
+    """
+
+    batch: int | None = None
+
+    def reset(self, seeds: Sequence[int] | None = None) -> None:
+        """Reseed row ``b`` with ``seeds[b]`` and forget solver state (``None``: keep the
+        generators); nothing by default."""
+
+    @abc.abstractmethod
+    def plan_batch(self, X: Any, U_init: Any = None, reference: Any = None) -> np.ndarray:
+        """Plans ``(B, H, nu)`` from states ``X (B, nx)``, warm starts ``(B, H, nu)``
+        (``None``: :meth:`default_inputs` each) and references ``(B, H+1, nr)``."""
+
+
+class PlannerLoop(BatchPlanner):
+    """A batch planner of one :class:`Planner`: its :meth:`Planner.plan` row by row (how
+    iLQG plans for a batch). ``reset(seeds)`` resets the planner with the first seed."""
+
+    def __init__(self, planner: Planner) -> None:
+        if not isinstance(planner, Planner):
+            raise TypeError(f"PlannerLoop needs a Planner (e.g. ILQG); got "
+                            f"{type(planner).__name__}")
+        self.planner = planner
+        self.model = planner.model
+        self.horizon, self.nu = int(planner.horizon), int(planner.nu)
+
+    @property
+    def dt(self) -> float | None:
+        return self.planner.dt
+
+    def default_inputs(self) -> np.ndarray:
+        return self.planner.default_inputs()
+
+    def reset(self, seeds: Sequence[int] | None = None) -> None:
+        self.planner.reset(None if seeds is None else int(seeds[0]))
+
+    def plan_batch(self, X: Any, U_init: Any = None, reference: Any = None) -> np.ndarray:
+        X = np.asarray(X, float)
+        out = np.empty((X.shape[0], self.horizon, self.nu))
+        for b in range(X.shape[0]):
+            plan = self.planner.plan(X[b], None if U_init is None else U_init[b],
+                                     None if reference is None else reference[b])
+            out[b] = plan.inputs
+        return out
+
+
+class BatchController(abc.ABC):
+    """Controls for a batch of trials at once: ``controller(X (B, nx), t (B,)) -> (B, nu)``
+    (what :func:`~octoolbox.simulation.simulate_batch` takes as one controller).
+
+    Attributes
+    ----------
+    dt : float or None
+        The sampling interval [s] it was built for (``None``: any).
+    """
+
+    dt: float | None = None
+
+    @abc.abstractmethod
+    def __call__(self, X: np.ndarray, t: Any) -> np.ndarray:
+        """Controls ``(B, nu)`` for states ``X (B, nx)`` at times ``t (B,)`` [s]."""
+
+    def reset(self, seeds: Sequence[int] | None = None) -> None:  # noqa: B027 (optional hook)
+        """Start an episode: trial ``b`` is seeded with ``seeds[b]``; nothing by default."""
 
 
 def shift_and_pad(U: np.ndarray, steps: int = 1) -> np.ndarray:
@@ -187,19 +286,17 @@ class RecedingHorizon:
 
 
 class MPC(RecedingHorizon):
-    """Receding-horizon shell around a sequence controller (Controller protocol).
+    """Receding-horizon shell around a :class:`Planner`: ``controller(x, t) -> u``.
 
     Parameters
     ----------
-    planner : SequenceController
-        Must have ``horizon`` and ``plan``; ``nu`` is taken from ``U_init``
-        or from ``planner.nu``.
+    planner : Planner
+        ILQG, MPPI or a user's own subclass of :class:`Planner`.
     reference : callable, optional
         ``(t, H) -> (H+1, nr)`` cost references from absolute time ``t`` [s]
         (e.g. ``task.reference``); ``None`` for a constant-target cost.
     U_init : array_like, shape (H, nu), optional
-        First warm start; defaults to ``planner.default_inputs()`` if it has
-        one, else zeros.
+        First warm start; defaults to ``planner.default_inputs()``.
     path_time : callable, optional
         ``(B, nx) -> (B,)`` times [s] (e.g. ``task.path_time``): the reference is then
         previewed from the time this returns for the state, not from the trial's
@@ -207,8 +304,8 @@ class MPC(RecedingHorizon):
         default): the clock.
     offset_free : bool
         Estimate a constant input disturbance ``d (nu,)`` and plan with ``u + d``
-        acting on the model (see Notes); needs a planner with a ``model``
-        (a :class:`~octoolbox.model.plant.DiscreteModel`: ILQG, MPPI).
+        acting on the model (see Notes); needs a planner whose ``model`` is a
+        :class:`~octoolbox.model.plant.DiscreteModel` (ILQG, MPPI).
     disturbance_gain : float
         Gain ``L`` in ``(0, 1]`` of the disturbance estimator (see Notes): 1 corrects
         the whole least-squares input error each step, smaller values filter noise.
@@ -216,8 +313,8 @@ class MPC(RecedingHorizon):
     Raises
     ------
     TypeError
-        ``planner`` is not a sequence controller (no ``horizon`` or no ``plan``), or
-        ``offset_free`` with a planner that has no ``model``.
+        ``planner`` is not a :class:`Planner`, or ``offset_free`` with a planner that
+        has no model.
     ValueError
         ``disturbance_gain`` outside ``(0, 1]``.
 
@@ -245,8 +342,8 @@ class MPC(RecedingHorizon):
     Attributes
     ----------
     dt : float or None
-        The planner's sampling interval [s] (``planner.dt``, or its model's
-        ``dt``); :func:`~octoolbox.simulation.simulate` refuses another one.
+        The planner's sampling interval [s] (``planner.dt``);
+        :func:`~octoolbox.simulation.simulate` refuses another one.
     last_plan : Plan or None
     plans : list of Plan
         Every plan of this episode (cleared by ``reset``) when ``keep_plans``.
@@ -261,7 +358,7 @@ class MPC(RecedingHorizon):
 
     def __init__(
         self,
-        planner: SequenceController,
+        planner: Planner,
         reference: Callable[[float, int], np.ndarray] | None = None,
         U_init: Any = None,
         keep_plans: bool = False,
@@ -269,20 +366,22 @@ class MPC(RecedingHorizon):
         offset_free: bool = False,
         disturbance_gain: float = 0.5,
     ) -> None:
-        if not hasattr(planner, "horizon") or not callable(getattr(planner, "plan", None)):
+        from octoolbox.model.plant import DiscreteModel, Plant
+
+        if not isinstance(planner, Planner):
             hint = (
                 "; build a planner on it, e.g. MPC(ILQG(plant.discretize(dt), cost, horizon))"
-                if hasattr(planner, "discretize") else ""
+                if isinstance(planner, (Plant, DiscreteModel)) else
+                " (a planner of your own subclasses octoolbox.controllers.Planner)"
             )
             raise TypeError(
-                "planner must be a sequence controller with a horizon and "
-                "plan(x, U_init, reference) (e.g. ILQG or MPPI); got "
-                f"{type(planner).__name__}{hint}"
+                "planner must be a Planner with a horizon and plan(x, U_init, reference) "
+                f"(e.g. ILQG or MPPI); got {type(planner).__name__}{hint}"
             )
         if not isinstance(offset_free, bool):
             raise TypeError(f"offset_free must be True or False; got {offset_free!r}")
-        self._model = getattr(planner, "model", None)
-        if offset_free and not callable(getattr(self._model, "jacobians", None)):
+        self._model = planner.model
+        if offset_free and not isinstance(self._model, DiscreteModel):
             raise TypeError(
                 "offset_free=True needs a planner with a model (a DiscreteModel, as ILQG and "
                 f"MPPI have) to predict the next state; got {type(planner).__name__} "
@@ -307,15 +406,12 @@ class MPC(RecedingHorizon):
     @property
     def dt(self) -> float | None:
         """Sampling interval [s] the planner was built for (``None``: not stated)."""
-        return planner_dt(self.planner)
+        return self.planner.dt
 
     def _initial_sequence(self) -> np.ndarray:
         if self._U_first is not None:
             return self._U_first.copy()
-        default = getattr(self.planner, "default_inputs", None)
-        if callable(default):
-            return np.asarray(default(), float)
-        return np.zeros((self.horizon, int(self.planner.nu)))
+        return np.asarray(self.planner.default_inputs(), float)
 
     def reset(self, seed: int | None = None) -> None:
         """Forget the warm start and the episode's plans; reseed the planner if it can."""
@@ -326,9 +422,7 @@ class MPC(RecedingHorizon):
         self.disturbance = np.zeros(self._model.nu if self.offset_free else 0)
         self.disturbances: list[np.ndarray] = []
         self._applied: tuple[np.ndarray, np.ndarray] | None = None
-        reset = getattr(self.planner, "reset", None)
-        if callable(reset):
-            reset(seed)
+        self.planner.reset(seed)
 
     def first_warm_start(self, X: np.ndarray) -> np.ndarray:
         return self._initial_sequence()
@@ -365,9 +459,73 @@ class MPC(RecedingHorizon):
         """``d_k = d_{k-1} + L B^+ e_k`` from the one-step prediction error ``e_k (nx,)``."""
         v_prev = u_prev + self.disturbance
         error = x - np.asarray(self._model.step(x_prev, v_prev), float).reshape(-1)
-        periodic = list(getattr(getattr(self._model, "plant", None), "periodic_states", ()))
+        periodic = list(self._model.plant.periodic_states)
         if periodic:
             error[periodic] = (error[periodic] + np.pi) % (2 * np.pi) - np.pi
         _, B = self._model.jacobians(x_prev, v_prev)
         correction = np.linalg.lstsq(np.asarray(B, float), error, rcond=None)[0]
         return self.disturbance + self.disturbance_gain * correction
+
+
+class BatchMPC(RecedingHorizon, BatchController):
+    """Receding-horizon batch controller around a :class:`BatchPlanner` (MPPI's ``E``
+    experts, :class:`PlannerLoop`): ``controller(X (B, nx), t (B,)) -> U (B, nu)`` applies
+    each row's first planned control and warm-starts it with its plan shifted by one step
+    and padded with its last control (Alg. 2 of the paper).
+
+    Parameters
+    ----------
+    planner : BatchPlanner
+    reference : callable, optional
+        ``(t, H) -> (H+1, nr)`` cost references from time ``t`` [s] (``task.reference``).
+    path_time : callable, optional
+        ``(B, nx) -> (B,)`` times [s] to preview the reference from instead of the
+        clock (``task.path_time``: a path follower; see :class:`MPC`).
+
+    Attributes
+    ----------
+    U : ndarray, shape (B, H, nu) or None
+        Current warm starts (``None`` before an episode's first step: each row starts
+        from ``planner.default_inputs()``).
+    last_plan : ndarray, shape (B, H, nu) or None
+        The plans of the last call (before shifting).
+    """
+
+    def __init__(
+        self, planner: BatchPlanner, reference: Callable[[float, int], np.ndarray] | None = None,
+        path_time: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
+        if not isinstance(planner, BatchPlanner):
+            raise TypeError(f"planner must be a BatchPlanner (MPPI, or PlannerLoop(planner) "
+                            f"for a Planner such as ILQG); got {type(planner).__name__}")
+        self.planner = planner
+        self.reference = reference
+        self.path_time = path_time
+        self.horizon = int(planner.horizon)
+        self.reset()
+
+    @property
+    def dt(self) -> float | None:
+        return self.planner.dt
+
+    def reset(self, seeds: Sequence[int] | None = None) -> None:
+        """Forget the warm starts and reseed the planner (:meth:`BatchPlanner.reset`)."""
+        self.U = None
+        self.last_plan: np.ndarray | None = None
+        self.planner.reset(seeds)
+
+    def first_warm_start(self, X: np.ndarray) -> np.ndarray:
+        return np.tile(self.planner.default_inputs(), (np.shape(X)[0], 1, 1))
+
+    def solve(self, X: np.ndarray, U: np.ndarray, t: Any) -> np.ndarray:
+        """The plans ``(B, H, nu)`` from ``X (B, nx)`` at times ``t (B,)`` [s]."""
+        ref = None
+        if self.reference is not None:
+            ref = preview_references(self.reference, self.horizon, np.asarray(X, float), t,
+                                     self.path_time)
+        self.last_plan = np.asarray(self.planner.plan_batch(X, U, ref), float)
+        return self.last_plan
+
+    def __call__(self, X: np.ndarray, t: Any) -> np.ndarray:
+        """First controls ``(B, nu)`` for states ``X (B, nx)`` at times ``t (B,)`` [s]."""
+        return self.step(X, t)

@@ -72,7 +72,7 @@ import casadi as ca
 import numpy as np
 
 from octoolbox.checks import as_matrix, as_vector, check_choice, check_int, check_positive
-from octoolbox.controllers.base import Plan, PlanStatus
+from octoolbox.controllers.base import Plan, Planner, PlanStatus
 from octoolbox.controllers.boxqp import (
     QP_METHODS,
     Box,
@@ -340,7 +340,7 @@ def _built_iteration(model: DiscreteModel, cost: Cost, horizon: int, config: ILQ
     return function, result
 
 
-class ILQG:
+class ILQG(Planner):
     """Control-limited iLQG / DDP planner (the problem: :mod:`octoolbox.controllers.ilqg`).
 
     Parameters

@@ -104,7 +104,7 @@ except ImportError as exc:  # the core installs without torch; MPPI is in the `l
     raise missing_torch("MPPI (octoolbox.controllers.mppi)") from exc
 
 from octoolbox.checks import as_matrix, check_choice, check_int, check_positive
-from octoolbox.controllers.base import Plan, PlanStatus, RecedingHorizon, preview_references
+from octoolbox.controllers.base import BatchMPC, BatchPlanner, Plan, Planner, PlanStatus
 from octoolbox.controllers.path_integral import (
     color_noise,
     mppi_update,
@@ -303,7 +303,7 @@ def horizon_cost_function(
 
 
 # ============================================================================ the controller
-class MPPI:
+class MPPI(Planner, BatchPlanner):
     """``E`` independent MPPI controllers stepped as one tensor computation.
 
     Parameters
@@ -543,10 +543,11 @@ class MPPI:
     def controller(
         self, reference: Callable[[float, int], np.ndarray] | None = None,
         path_time: Callable[[np.ndarray], np.ndarray] | None = None,
-    ) -> MPPIBatchController:
-        """A batch controller over the ``E`` experts for ``simulate_batch`` (``path_time``:
-        see :class:`MPPIBatchController`)."""
-        return MPPIBatchController(self, reference, path_time)
+    ) -> BatchMPC:
+        """A batch controller over the ``E`` experts for ``simulate_batch``
+        (:class:`~octoolbox.controllers.base.BatchMPC`; a reference only where the cost
+        reads one)."""
+        return BatchMPC(self, reference if self.nr > 0 else None, path_time)
 
     # ------------------------------------------------------------------ internals
     def _references(self, reference: Any) -> Any:
@@ -657,70 +658,10 @@ def _shared(x: Any) -> Any:
     return x.reshape(()) if x.shape == (1,) else x
 
 
-class MPPIBatchController(RecedingHorizon):
-    """Receding-horizon batch controller over an :class:`MPPI`'s ``E`` experts.
-
-    ``batched = True``; ``controller(X (E, nx), t (E,)) -> U (E, nu)`` applies each
-    expert's first planned control and warm-starts it with its plan shifted by
-    one step and padded with its last control (Alg. 2 of the paper,
-    :class:`~octoolbox.controllers.base.RecedingHorizon`).
-
-    Parameters
-    ----------
-    mppi : MPPI
-    reference : callable, optional
-        ``(t, H) -> (H+1, nr)`` cost references from time ``t`` [s] (``task.reference``).
-    path_time : callable, optional
-        ``(E, nx) -> (E,)`` times [s] to preview the reference from instead of the
-        clock (``task.path_time``: a path follower; see :class:`MPC`).
-
-    Attributes
-    ----------
-    U : ndarray, shape (E, H, nu)
-        Current warm starts.
-    last_plan : ndarray, shape (E, H, nu) or None
-        The plans of the last call (before shifting).
-    """
-
-    batched = True
-
-    def __init__(
-        self, mppi: MPPI, reference: Callable[[float, int], np.ndarray] | None = None,
-        path_time: Callable[[np.ndarray], np.ndarray] | None = None,
-    ) -> None:
-        self.mppi = mppi
-        self.reference = reference
-        self.path_time = path_time
-        self.dt = mppi.dt
-        self.reset()
-
-    def reset(self, seeds: int | Sequence[int] | None = None) -> None:
-        """Restart the warm starts and reseed the experts (see :meth:`MPPI.reset`)."""
-        self.U = self.first_warm_start(None)
-        self.last_plan: np.ndarray | None = None
-        self.mppi.reset(seeds)
-
-    def first_warm_start(self, X: np.ndarray) -> np.ndarray:
-        return np.tile(self.mppi.default_inputs(), (self.mppi.batch, 1, 1))
-
-    def solve(self, X: np.ndarray, U: np.ndarray, t: Any) -> np.ndarray:
-        """The experts' plans ``(E, H, nu)`` from ``X (E, nx)`` at times ``t (E,)`` [s]."""
-        m = self.mppi
-        ref = None
-        if self.reference is not None and m.nr > 0:
-            ref = preview_references(self.reference, m.horizon,
-                                     np.asarray(X, float).reshape(m.batch, -1), t, self.path_time)
-        self.last_plan = m.plan_batch(X, U, ref)
-        return self.last_plan
-
-    def __call__(self, X: np.ndarray, t: Any) -> np.ndarray:
-        """First controls ``(E, nu)`` for states ``X (E, nx)`` at times ``t (E,)`` [s]."""
-        return self.step(X, t)
 
 
 __all__ = [
     "MPPI",
-    "MPPIBatchController",
     "MPPIConfig",
     "horizon_cost_function",
     "torch_threads",

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from octoolbox.checks import check_int
+from octoolbox.controllers.base import BatchController
 from octoolbox.protocol.metrics import is_success
 from octoolbox.protocol.perturbations import Perturbation
 from octoolbox.protocol.tasks import Task, canonical_plant
@@ -173,8 +174,8 @@ def run_trials(
     Parameters
     ----------
     controller : batch controller or callable
-        A batch controller (``batched = True``; ``reset(seeds)`` is called with
-        the per-trial seeds), or a factory ``make(i) -> Controller`` called once
+        A :class:`~octoolbox.controllers.base.BatchController` (``reset(seeds)`` is
+        called with the per-trial seeds), or a factory ``make(i) -> Controller`` called once
         per trial (each reset with its seed).
     steps : int, optional
         Episode length; defaults to ``task.steps``.
@@ -184,7 +185,7 @@ def run_trials(
     perturbation = perturbation or Perturbation("baseline")
     seeds = trial_seeds(seed, trials)
     X0, t0 = trial_initial_states(task, trials, seed, perturbation)
-    if getattr(controller, "batched", False):
+    if isinstance(controller, BatchController):
         controller.reset([int(s) for s in seeds])
         policy = controller
     elif callable(controller):

@@ -22,7 +22,7 @@ from octoolbox_learn.config import (
 from octoolbox_learn.dagger import RunConfig
 
 ROOT = Path(__file__).resolve().parents[2]
-RUNS = ROOT / "docs" / "reproduction" / "runs"
+RUNS = ROOT / "results" / "reproduction" / "runs"
 # What learn.presets.resolve (the tables this module replaced) gave for every (preset, task,
 # policy), written by that code at commit 8ea1288 before it was removed (the file says so).
 GOLDEN = json.loads((ROOT / "tests" / "data" / "resolved_configs.json").read_text())

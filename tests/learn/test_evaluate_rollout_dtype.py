@@ -16,7 +16,7 @@ from octoolbox_cli.main import main
 from octoolbox_learn.experiments.sources import run_source
 from octoolbox_learn.policies.pinet import bfloat16_is_native, emulated_bfloat16_warning
 
-RUNS = Path(__file__).parent.parent.parent / "docs" / "reproduction" / "runs"
+RUNS = Path(__file__).parent.parent.parent / "results" / "reproduction" / "runs"
 PINET = RUNS / "swingup-pinet"  # trained in float32 (its config.json has the default)
 
 # /proc/cpuinfo flags, abridged, of this project's machines

@@ -187,7 +187,7 @@ def test_a_killed_driver_reruns_only_unfinished_pieces(tmp_path):
 
 # ---------------------------------------------------------------- the CLI
 def test_evaluate_with_two_workers_gives_the_numbers_of_one(tmp_path):
-    run = ROOT / "docs" / "reproduction" / "runs" / "swingup-fnn"  # a committed run
+    run = ROOT / "results" / "reproduction" / "runs" / "swingup-fnn"  # a committed run
     base = ["evaluate", str(run), "--perturb", "baseline,M+0.2", "--sweep",
             "pole_length=0.5:0.6:0.1", "--trials", "4", "--json", "--quiet"]
     runner = CliRunner()

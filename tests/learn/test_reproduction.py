@@ -13,12 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from octoolbox.controllers.base import BatchController
 from octoolbox.protocol.evaluation import read_evaluation
 from octoolbox.protocol.perturbations import parse_perturbations
 from octoolbox_learn.experiments.sources import evaluate_source, machine_description, run_source
 
 DOCS = Path(__file__).parent.parent.parent / "docs"
-RUNS = DOCS / "reproduction" / "runs"
+RESULTS = Path(__file__).parent.parent.parent / "results" / "reproduction"
+RUNS = RESULTS / "runs"
 COMMITTED = sorted(p for p in RUNS.glob("swingup-*") if (p / "evaluation.json").exists())
 CHECKED = [p for p in COMMITTED if p.name in ("swingup-fnn", "swingup-mpc-fnn")]
 
@@ -57,7 +59,7 @@ def test_committed_reproduction_fills_the_table_or_says_not_run():
     text = report.read_text()
     assert "| Cart-pole | baseline |" in text
     for name in ("sweep_fig8_mass.png", "sweep_swingup_pole_length.png"):
-        assert f"reproduction/{name}" in text and (DOCS / "reproduction" / name).exists()
+        assert f"../results/reproduction/{name}" in text and (RESULTS / name).exists()
     # a cell is either a number of ours or marked: never empty
     table = text[text.index("| task | params |"):]
     rows = table[:table.index("\n\n")].splitlines()[2:]
@@ -67,10 +69,8 @@ def test_committed_reproduction_fills_the_table_or_says_not_run():
         assert len(cells) == 6 and all(c for c in cells)
 
 
-class _Zero:
+class _Zero(BatchController):
     """A batch controller applying zero input (counts its constructions)."""
-
-    batched = True
     built = 0
 
     def __init__(self, nu):

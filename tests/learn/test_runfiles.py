@@ -17,7 +17,8 @@ from click.testing import CliRunner
 
 from octoolbox_cli.main import main
 
-COMMITTED = Path(__file__).parent.parent.parent / "docs" / "reproduction" / "runs" / "swingup-fnn"
+COMMITTED = (Path(__file__).parent.parent.parent / "results" / "reproduction" / "runs"
+             / "swingup-fnn")
 MARKER = "octoolbox-test-code-ran"
 
 

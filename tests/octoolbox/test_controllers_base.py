@@ -8,7 +8,15 @@ import pytest
 from test_lqr import pushed_cartpole
 
 from octoolbox import Plant
-from octoolbox.controllers.base import MPC, Plan, shift_and_pad
+from octoolbox.controllers.base import (
+    MPC,
+    BatchMPC,
+    BatchPlanner,
+    Plan,
+    Planner,
+    PlannerLoop,
+    shift_and_pad,
+)
 from octoolbox.controllers.ilqg import ILQG, ILQGConfig
 from octoolbox.model.costs import QuadraticCost
 from octoolbox.plants import CartPole, Quadcopter
@@ -18,8 +26,8 @@ from octoolbox.simulation import simulate
 FAST = ILQGConfig(max_iterations=1, compile="none")
 
 
-class RecordingPlanner:
-    """A sequence controller that returns the given plans in turn and keeps every
+class RecordingPlanner(Planner):
+    """A planner that returns the given plans in turn and keeps every
     ``U_init`` it was handed."""
 
     def __init__(self, plans, model=None):
@@ -28,7 +36,7 @@ class RecordingPlanner:
         self.model = model
         self.received = []
 
-    def plan(self, x, U_init, reference=None):
+    def plan(self, x, U_init=None, reference=None):
         self.received.append(np.array(U_init, float))
         inputs = self.plans[min(len(self.received), len(self.plans)) - 1]
         return Plan(inputs, np.zeros((self.horizon + 1, np.size(x))), 0.0, "max_iterations", 1,
@@ -58,8 +66,8 @@ def test_mpc_warm_starts_with_the_plan_shifted_by_one_step():
     np.testing.assert_array_equal(planner.received[3], [[0.5], [0.6], [0.7]])
 
 
-def test_mpc_refuses_what_is_not_a_sequence_controller():
-    with pytest.raises(TypeError, match="planner must be a sequence controller.*got Plant"
+def test_mpc_refuses_what_is_not_a_planner():
+    with pytest.raises(TypeError, match="planner must be a Planner.*got Plant"
                                         ".*MPC\\(ILQG\\(plant.discretize\\(dt\\)"):
         MPC(CartPole())
     with pytest.raises(TypeError, match="offset_free=True needs a planner with a model"):
@@ -127,3 +135,68 @@ def test_offset_free_mpc_holds_the_pushed_cart_at_its_set_point():
     assert offsets[False] > 0.05, offsets  # measured 0.157 m
     assert offsets[True] < 1e-3, offsets  # measured 2e-6 m
     np.testing.assert_allclose(mpc.disturbance, [1.0], rtol=1e-3)  # the push, as an input
+
+
+class RecordingBatchPlanner(BatchPlanner):
+    """A batch planner whose plan for row ``b`` at call ``k`` is ``10 k + b`` everywhere;
+    keeps every warm start and every reset's seeds."""
+
+    def __init__(self, horizon=3, nu=1):
+        self.horizon, self.nu = horizon, nu
+        self.received, self.seeds = [], []
+
+    def reset(self, seeds=None):
+        self.seeds.append(seeds)
+
+    def plan_batch(self, X, U_init=None, reference=None):
+        self.received.append(np.array(U_init, float))
+        k, B = len(self.received), np.shape(X)[0]
+        return np.tile((10.0 * k + np.arange(B))[:, None, None], (1, self.horizon, self.nu))
+
+
+def test_batch_mpc_warm_starts_each_row_with_its_own_plan_shifted():
+    planner = RecordingBatchPlanner()
+    mpc = BatchMPC(planner)
+    X = np.zeros((2, 2))
+    first = mpc(X, np.zeros(2))
+    np.testing.assert_array_equal(first, [[10.0], [11.0]])
+    np.testing.assert_array_equal(planner.received[0], np.zeros((2, 3, 1)))  # default inputs
+    mpc(X, np.zeros(2))
+    np.testing.assert_array_equal(planner.received[1][:, :, 0], [[10, 10, 10], [11, 11, 11]])
+    mpc.reset([7, 8])
+    assert planner.seeds[-1] == [7, 8] and mpc.U is None
+    mpc(np.zeros((3, 2)), np.zeros(3))  # a new batch size starts from the default again
+    np.testing.assert_array_equal(planner.received[2], np.zeros((3, 3, 1)))
+
+
+def test_planner_loop_plans_each_row_as_the_planner_alone_does():
+    cart = CartPole()
+    cost = QuadraticCost([1.0, 10.0, 0.1, 0.1], [0.01])
+    X = np.array([[0.3, 0.1, 0.0, 0.0], [-0.2, -0.15, 0.1, 0.0], [0.0, 0.2, 0.0, 0.3]])
+    alone = ILQG(cart.discretize(0.05), cost, 10, FAST)
+    expected = [alone.plan(x).inputs for x in X]
+    loop = PlannerLoop(ILQG(cart.discretize(0.05), cost, 10, FAST))
+    assert (loop.horizon, loop.nu, loop.dt) == (10, 1, 0.05)
+    np.testing.assert_array_equal(loop.plan_batch(X), np.stack(expected))
+
+
+def test_batch_mpc_of_a_planner_loop_simulates_as_one_mpc_per_trial():
+    from octoolbox.simulation import simulate_batch
+
+    cart = CartPole()
+    cost = QuadraticCost([1.0, 10.0, 0.1, 0.1], [0.01])
+    X0 = np.array([[0.3, 0.1, 0.0, 0.0], [-0.2, -0.15, 0.1, 0.0]])
+    batch = simulate_batch(cart, BatchMPC(PlannerLoop(ILQG(cart.discretize(0.05), cost, 10,
+                                                                FAST))), X0, 8, 0.05)
+    for b, x0 in enumerate(X0):
+        single = simulate(cart, MPC(ILQG(cart.discretize(0.05), cost, 10, FAST)), x0, 8, 0.05)
+        np.testing.assert_allclose(batch.states[b], single.states, rtol=0, atol=1e-12)
+
+
+def test_shells_refuse_what_is_not_a_planner_by_name():
+    with pytest.raises(TypeError, match="planner must be a Planner.*got function"):
+        MPC(lambda x, U, r=None: U)
+    with pytest.raises(TypeError, match="build a planner on it"):
+        MPC(CartPole())
+    with pytest.raises(TypeError, match="BatchPlanner.*PlannerLoop.*got ILQG"):
+        BatchMPC(ILQG(CartPole().discretize(0.05), QuadraticCost([1.0] * 4, [0.1]), 5, FAST))

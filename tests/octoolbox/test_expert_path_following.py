@@ -55,7 +55,7 @@ def test_batch_mppi_controller_previews_the_reference_of_each_states_phase():
         seen["ref"] = reference
         return U
 
-    ctrl.mppi.plan_batch = capture
+    ctrl.planner.plan_batch = capture
     ctrl.solve(X0, ctrl.first_warm_start(X0), tau + np.array([1.0, -2.0, 3.0]))
     want = np.stack([task.reference(float(t), 5) for t in tau])
     np.testing.assert_allclose(seen["ref"], want, atol=2e-2)

@@ -18,7 +18,7 @@ def test_the_committed_runs_iteration_counts_are_kept():
     expert with one iteration per MPC step (results/reproduction/runs/*/config.json)."""
     quad = make_task("quad", "circle")
     label = make_expert(quad, ExpertConfig("ilqg"), 1)
-    assert label.planner.config.max_iterations == 10
+    assert label.planner.planner.config.max_iterations == 10
     mpc = build_expert(quad, compile="none")
     assert mpc.planner.config.max_iterations == 1 and mpc.horizon == 20
 

@@ -13,6 +13,7 @@ import torch
 
 from octoolbox import Plant
 from octoolbox.controllers import MPC, PlanStatus
+from octoolbox.controllers.base import BatchController
 from octoolbox.controllers.mppi import (
     MPPI,
     MPPIConfig,
@@ -341,11 +342,8 @@ def test_paper_units_and_covariance():
         MPPIConfig(noise_std=[1.0, 2.0]).covariance(3)
 
 
-class _NoForce:
+class _NoForce(BatchController):
     """A batch controller that never pushes the cart."""
-
-    batched = True
-
     def reset(self, seeds=None):
         pass
 

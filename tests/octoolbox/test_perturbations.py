@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from octoolbox import CartPole, Quadcopter
+from octoolbox.controllers.base import BatchController
 from octoolbox.protocol.evaluation import evaluate, summarize, trial_initial_states
 from octoolbox.protocol.perturbations import (
     parse_perturbation,
@@ -86,11 +87,8 @@ def test_summarize_counts_only_successes_in_cost():
     assert none.as_dict()["cost_mean"] is None
 
 
-class Damping:
+class Damping(BatchController):
     """A batch controller that pushes the cart-pole's cart towards 0 (not a swing-up)."""
-
-    batched = True
-
     def reset(self, seeds=None):
         self.seeds = seeds
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from octoolbox import CartPole, Plant, Quadcopter
+from octoolbox.controllers.base import BatchController
 from octoolbox.simulation import Trajectory, TrajectoryBatch, simulate, simulate_batch
 
 
@@ -59,9 +60,7 @@ def test_batch_equals_single_runs_with_params_seeds_and_noise():
 def test_batch_controller_interface():
     plant = CartPole()
 
-    class Damp:
-        batched = True
-
+    class Damp(BatchController):
         def reset(self, seeds=None):
             pass
 
@@ -252,9 +251,7 @@ def test_simulate_batch_clamps_per_trial_and_batch_controls():
     batch = simulate_batch(plant, wild, X0, steps, dt)
     wild_again = [_Wild(a) for a in (4.0, 2.5, 6.0)]
 
-    class WildBatch:
-        batched = True
-
+    class WildBatch(BatchController):
         def reset(self, seed=None):
             pass
 
