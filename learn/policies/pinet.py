@@ -46,11 +46,23 @@ are returned to the system when freed and page-faulted in again on every
 training step (docs/benchmarks.md, *PI-Net training step*). The function is mathematically
 the tanh network above, exactly.
 
+Planning without a gradient (test time, and DAgger's rollouts) takes the fast path where it
+runs: the compiled kernel of :mod:`octoolbox_learn.policies.pinet_kernel`, which carries a
+few rows at a time through all ``H`` steps with the sigmoids fused into the products
+(:func:`rollout_path` says where: float32 CPU tensors, and for bfloat16 a CPU without native
+bfloat16 products; a C compiler that builds it). Its costs equal :func:`rollout_costs`'s
+within float32 rounding, in bfloat16 within bfloat16 precision; the noise is drawn as on the
+torch path, so the same seeds draw the same noise. Elsewhere, and with the environment
+variable ``OCTOOLBOX_PINET_ROLLOUT=torch``, the torch rollout runs, unchanged. The paths taken
+are recorded in each evaluation cell's machine description (``pinet_rollout``,
+:func:`pop_rollout_paths`). Training (a gradient) always runs :class:`_Rollout`.
+
 ``PlannerConfig.dtype = "bfloat16"`` runs the rollout's matrix products
 and stored activations in bfloat16 (mixed precision: parameters, the summed
 costs, the weight gradient's sum over steps and everything outside the
-rollout stay float32). It is faster only on CPUs with AMX or AVX512-BF16;
-elsewhere bfloat16 is emulated and slower than float32 (docs/benchmarks.md). The tests
+rollout stay float32). Its torch path (and so training) is faster only on CPUs with AMX or
+AVX512-BF16; elsewhere torch emulates bfloat16, slower than float32, and the planner's fast
+path emulates it at about float32's speed (docs/benchmarks.md). The tests
 bound the difference where it matters: the softmin weights stay within 5 % of
 float32's and the parameter gradients keep a cosine similarity above 0.99.
 """
@@ -58,6 +70,7 @@ float32's and the parameter gradients keep a cosine similarity above 0.99.
 from __future__ import annotations
 
 import math
+import os
 
 import torch
 from torch import nn
@@ -118,6 +131,52 @@ def rollout_costs(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor, dtype:
                 torch.mm(X, W[:, n:], out=q).sigmoid_()
             acc[start:start + r].add_(q)
     return acc
+
+
+ROLLOUT_ENV = "OCTOOLBOX_PINET_ROLLOUT"  # "torch" forces the torch rollout; "auto" (default)
+_PATHS_TAKEN: set[str] = set()
+
+
+def rollout_path(dtype: torch.dtype, *tensors: torch.Tensor) -> str:
+    """The path a gradient-free rollout of ``tensors`` (``a1, Vc, Waug``) in ``dtype`` takes:
+    ``"c"`` (:mod:`octoolbox_learn.policies.pinet_kernel`) where ``$OCTOOLBOX_PINET_ROLLOUT``
+    is ``"auto"`` (or unset), the tensors are float32 on the CPU, ``dtype`` is float32 or
+    bfloat16 on a CPU without native bfloat16 products (:func:`bfloat16_is_native` not
+    ``True``), and the kernel builds; ``"torch"`` (:func:`rollout_costs`) otherwise.
+
+    Raises ``ValueError`` for another value of ``$OCTOOLBOX_PINET_ROLLOUT``."""
+    choice = os.environ.get(ROLLOUT_ENV, "auto")
+    if choice not in ("auto", "torch"):
+        raise ValueError(f"${ROLLOUT_ENV} must be 'auto' or 'torch'; got {choice!r}")
+    if (choice == "torch" or dtype not in (torch.float32, torch.bfloat16)
+            or any(t.dtype != torch.float32 or t.device.type != "cpu" for t in tensors)
+            or (dtype == torch.bfloat16 and bfloat16_is_native())):
+        return "torch"
+    import octoolbox_learn.policies.pinet_kernel as pinet_kernel
+
+    return "c" if pinet_kernel.kernel() is not None else "torch"
+
+
+def pop_rollout_paths() -> list[str]:
+    """The paths (:func:`rollout_path`) the planner's rollouts took in this process since the
+    last call, sorted (an evaluation cell records them in its machine description)."""
+    paths = sorted(_PATHS_TAKEN)
+    _PATHS_TAKEN.clear()
+    return paths
+
+
+def planner_rollout(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor,
+                    dtype: torch.dtype) -> torch.Tensor:
+    """:func:`rollout_costs` (no gradient) on the path :func:`rollout_path` selects, the
+    kernel's where it runs (equal within float precision), recorded for
+    :func:`pop_rollout_paths`."""
+    path = rollout_path(dtype, a1, Vc, Waug)
+    _PATHS_TAKEN.add(path)
+    if path == "c":
+        import octoolbox_learn.policies.pinet_kernel as pinet_kernel
+
+        return pinet_kernel.rollout_costs(a1, Vc, Waug, dtype == torch.bfloat16)
+    return rollout_costs(a1, Vc, Waug, dtype)
 
 
 BFLOAT16_FLAGS = ("amx_bf16", "avx512_bf16")  # /proc/cpuinfo flags of native bfloat16 products
@@ -355,8 +414,11 @@ class PINet(Policy):
             torch.cat([2 * (self.dyn_b - Wd.sum(0)), 2 * (self.cost_b - Wc.sum(0))])[None],
         ])
         a1 = (2 * (h0 @ Wd + self.dyn_b)).unsqueeze(1) + (2 * V[:, :, 0]) @ self.dyn_U
-        bf16 = self.config.planner.dtype == "bfloat16"
-        acc = _Rollout.apply(a1.reshape(N, n), Vc, Waug, torch.bfloat16 if bf16 else a1.dtype)
+        dtype = torch.bfloat16 if self.config.planner.dtype == "bfloat16" else a1.dtype
+        if torch.is_grad_enabled() and any(t.requires_grad for t in (a1, Vc, Waug)):
+            acc = _Rollout.apply(a1.reshape(N, n), Vc, Waug, dtype)
+        else:  # planning without a gradient: the fast path where it runs
+            acc = planner_rollout(a1.reshape(N, n), Vc, Waug, dtype)
         S = 2 * (acc @ self.cost_w) + H * (self.cost_c - self.cost_w.sum())
         return S.view(B, K)
 
