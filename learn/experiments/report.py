@@ -749,6 +749,40 @@ def wall_times_markdown(evaluations: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _markdown_tables(lines: list[str]) -> list[tuple[int, int]]:
+    """``(start, stop)`` line ranges of the markdown tables of ``lines`` (a ``|`` header row
+    followed by a ``|---`` rule and its ``|`` rows)."""
+    out, i = [], 0
+    while i < len(lines):
+        if lines[i].startswith("|") and i + 1 < len(lines) and lines[i + 1].startswith("|---"):
+            j = i
+            while j < len(lines) and lines[j].startswith("|"):
+                j += 1
+            out.append((i, j))
+            i = j
+        else:
+            i += 1
+    return out
+
+
+def quote_tables(page: str, report: str) -> tuple[str, int]:
+    """``page`` with each table whose header row is a header row of a table of ``report``
+    replaced by the report's table (the first with that header); and how many changed.
+    Tables of ``page`` with a header the report does not have are left alone, so a prose
+    page quotes the generated tables and keeps its own."""
+    page_lines, report_lines = page.split("\n"), report.split("\n")
+    by_header: dict[str, list[str]] = {}
+    for a, b in _markdown_tables(report_lines):
+        by_header.setdefault(report_lines[a], report_lines[a:b])
+    changed = 0
+    for a, b in reversed(_markdown_tables(page_lines)):
+        new = by_header.get(page_lines[a])
+        if new is not None and page_lines[a:b] != new:
+            page_lines[a:b] = new
+            changed += 1
+    return "\n".join(page_lines), changed
+
+
 def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> Path:
     """Write ``OUT/report.md`` and the sweep figures; returns the report path."""
     out = Path(out)

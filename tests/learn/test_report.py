@@ -306,3 +306,35 @@ def test_same_options_and_uncovered_runs_are_laid_out_from_their_files(tmp_path)
             f"`{tmp_path / 'variants' / 'circle-mpc-fnn-no-offsets'}` | "
             "dagger.collect_x0_offset=0.0 |") in pure
     assert pure.count("\n") == 2  # one row: the same-options FNN is no counterpart
+
+
+def test_quoted_tables_follow_the_report_and_the_rest_of_the_page_stays():
+    from octoolbox_learn.experiments.report import quote_tables
+
+    report = ("# Report\n\n| a | b |\n|---|---|\n| 1 | 2 |\n| 3 | 4 |\n\n"
+              "| c | d |\n|---|---|\n| 5 | 6 |\n")
+    page = ("Prose.\n\n| a | b |\n|---|---|\n| 1 | 0 |\n\nMore prose.\n\n"
+            "| own | table |\n|---|---|\n| x | y |\n\n| c | d |\n|---|---|\n| 5 | 6 |\n")
+    text, changed = quote_tables(page, report)
+    assert changed == 1  # the stale a|b table; c|d was current
+    assert text == page.replace("| 1 | 0 |", "| 1 | 2 |\n| 3 | 4 |")
+    assert quote_tables(text, report) == (text, 0)
+
+
+def test_report_command_updates_the_page_it_is_given(tmp_path):
+    from pathlib import Path
+
+    run = Path(__file__).parent.parent.parent / "results" / "reproduction" / "experts" / "swingup"
+    first = CliRunner().invoke(main, ["report", str(run), "--out", str(tmp_path / "a")])
+    assert first.exit_code == 0, first.output
+    lines = (tmp_path / "a" / "report.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| task | params |"))
+    stop = next(i for i in range(start, len(lines)) if not lines[i].startswith("|"))
+    page = tmp_path / "page.md"
+    page.write_text(f"Intro.\n\n{lines[start]}\n{lines[start + 1]}\n| stale | row |\n\nEnd.\n")
+    result = CliRunner().invoke(main, ["report", str(run), "--out", str(tmp_path / "b"),
+                                       "--page", str(page)])
+    assert result.exit_code == 0, result.output
+    assert "1 quoted table(s) updated" in result.output
+    expected = "\n".join(["Intro.", "", *lines[start:stop], "", "End.", ""])
+    assert page.read_text() == expected
