@@ -171,3 +171,21 @@ def test_layers_import_only_downwards():
     assert not upward, "imports against the layers:\n" + "\n".join(upward)
     stale = [edge for edge in UPWARD_IMPORTS if edge[1] not in graph.get(edge[0], ())]
     assert not stale, f"UPWARD_IMPORTS lists imports that are gone: {stale}"
+
+
+def test_pyproject_installs_every_package_folder_under_its_import_name():
+    from pathlib import Path
+
+    import pytest
+
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+
+    root = Path(__file__).resolve().parent.parent
+    setuptools = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert setuptools["package-dir"] == {k: v for k, v in PACKAGE_FOLDERS.items() if k != v}
+    folders = set()
+    for package, folder in PACKAGE_FOLDERS.items():
+        for init in (root / folder).rglob("__init__.py"):
+            parts = init.parent.relative_to(root / folder).parts
+            folders.add(".".join((package, *parts)))
+    assert set(setuptools["packages"]) == folders
