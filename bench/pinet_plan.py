@@ -13,6 +13,9 @@ and ``new_path``.
 
     python bench/pinet_plan.py --trials 128 --samples 2000 --iterations 2
     python bench/pinet_plan.py --quick     # 4 trials, one timed repeat
+
+``--profile`` also prints where one call of each path spends its time (``torch.profiler``:
+the self time of its costliest torch ops, and the rest: the kernel and Python).
 """
 
 from __future__ import annotations
@@ -56,6 +59,22 @@ def gemm_gflops(rows: int, inner: int, cols: int, dtype: torch.dtype,
     return 2 * rows * inner * cols * calls / (time.perf_counter() - start) / 1e9
 
 
+def breakdown(call, top: int = 6) -> str:
+    """Where one ``call()`` spends its time: its wall time, the self time of its ``top``
+    costliest torch ops and the rest (outside torch's ops: the kernel, Python) [ms]."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        start = time.perf_counter()
+        call()
+        wall = 1e3 * (time.perf_counter() - start)
+    ops = sorted(((e.self_cpu_time_total / 1e3, e.key) for e in prof.key_averages()),
+                 reverse=True)
+    parts = ", ".join(f"{name.removeprefix('aten::')} {ms:.1f}" for ms, name in ops[:top])
+    return (f"{wall:.0f} ms: {parts}, outside torch ops {wall - sum(ms for ms, _ in ops):.1f}"
+            " (profiled)")
+
+
 def naive_planner(policy, dtype: torch.dtype):
     """``plan(x, U)``: the planner written plainly, an ``nn.RNNCell`` and an ``nn.Sequential``
     cost in ``dtype`` over the policy's shapes, noise and MPPI update."""
@@ -84,8 +103,10 @@ def naive_planner(policy, dtype: torch.dtype):
     return plan
 
 
-def measure(dtype_name: str, trials: int, samples: int, iterations: int, repeats: int) -> dict:
-    """One dtype's line of the result (see the module docstring)."""
+def measure(dtype_name: str, trials: int, samples: int, iterations: int, repeats: int,
+            profile: bool = False) -> dict:
+    """One dtype's line of the result (see the module docstring); with ``profile`` it prints
+    each path's :func:`breakdown`."""
     dtype = getattr(torch, dtype_name)
     config = PolicyConfig("pinet", hidden=HIDDEN, planner=PlannerConfig(
         samples=samples, iterations=iterations, noise_std=0.25, dtype=dtype_name))
@@ -98,6 +119,9 @@ def measure(dtype_name: str, trials: int, samples: int, iterations: int, repeats
             os.environ[pinet.ROLLOUT_ENV] = choice
             gen = torch.Generator().manual_seed(0)
             result[key] = median_ms(lambda g=gen: policy(x, U, generator=g), repeats)
+            if profile:
+                print(f"{dtype_name:>9} {key[:-3]} ({pinet.ROLLOUT_ENV}={choice}): "
+                      + breakdown(lambda g=gen: policy(x, U, generator=g)), flush=True)
         probe = torch.empty(1, dtype=torch.float32)
         result["new_path"] = pinet.rollout_path(dtype, probe)
         plan, gen = naive_planner(policy, dtype), torch.Generator().manual_seed(0)
@@ -117,6 +141,8 @@ def main() -> None:
     ap.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"],
                     choices=["float32", "bfloat16"])
     ap.add_argument("--quick", action="store_true", help="4 trials, one timed repeat")
+    ap.add_argument("--profile", action="store_true",
+                    help="print where one call of each path spends its time")
     args = ap.parse_args()
     if args.quick:
         args.trials, args.repeats = 4, 1
@@ -128,7 +154,7 @@ def main() -> None:
     try:
         for name in args.dtypes:
             r = results[name] = measure(name, args.trials, args.samples, args.iterations,
-                                        args.repeats)
+                                        args.repeats, args.profile)
             rate = r["gflop"] / r["new_ms"] * 1e3
             print(f"{name:>9}: current {r['current_ms']:8.0f} ms   new ({r['new_path']}) "
                   f"{r['new_ms']:8.0f} ms   naive {r['naive_ms']:8.0f} ms   "

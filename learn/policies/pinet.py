@@ -50,12 +50,16 @@ Planning without a gradient (test time, and DAgger's rollouts) takes the fast pa
 runs: the compiled kernel of :mod:`octoolbox_learn.policies.pinet_kernel`, which carries a
 few rows at a time through all ``H`` steps with the sigmoids fused into the products
 (:func:`rollout_path` says where: float32 CPU tensors, and for bfloat16 a CPU without native
-bfloat16 products; a C compiler that builds it). Its costs equal :func:`rollout_costs`'s
-within float32 rounding, in bfloat16 within bfloat16 precision; the noise is drawn as on the
-torch path, so the same seeds draw the same noise. Elsewhere, and with the environment
-variable ``OCTOOLBOX_PINET_ROLLOUT=torch``, the torch rollout runs, unchanged. The paths taken
-are recorded in each evaluation cell's machine description (``pinet_rollout``,
-:func:`pop_rollout_paths`). Training (a gradient) always runs :class:`_Rollout`.
+bfloat16 products; a C compiler that builds it). It reads the sequences where they are (the
+baseline ``U`` and the perturbations ``eps`` of :meth:`PINet.sample_costs`, or ``V``), forms
+each step's input row and the first pre-activation itself and returns the path costs: no
+``V``, ``a1``, ``Vc`` (:func:`rollout_inputs`) or ``(N, m)`` costs are formed. Its costs
+equal :func:`rollout_costs`'s within float32 rounding, in bfloat16 within bfloat16
+precision; the noise is drawn as on the torch path, so the same seeds draw the same noise.
+Elsewhere, and with the environment variable ``OCTOOLBOX_PINET_ROLLOUT=torch``, the torch
+rollout runs, unchanged. The paths taken are recorded in each evaluation cell's machine
+description (``pinet_rollout``, :func:`pop_rollout_paths`). Training (a gradient) always runs
+:class:`_Rollout`.
 
 ``PlannerConfig.dtype = "bfloat16"`` runs the rollout's matrix products
 and stored activations in bfloat16 (mixed precision: parameters, the summed
@@ -138,7 +142,7 @@ _PATHS_TAKEN: set[str] = set()
 
 
 def rollout_path(dtype: torch.dtype, *tensors: torch.Tensor) -> str:
-    """The path a gradient-free rollout of ``tensors`` (``a1, Vc, Waug``) in ``dtype`` takes:
+    """The path a gradient-free rollout of ``tensors`` (its inputs) in ``dtype`` takes:
     ``"c"`` (:mod:`octoolbox_learn.policies.pinet_kernel`) where ``$OCTOOLBOX_PINET_ROLLOUT``
     is ``"auto"`` (or unset), the tensors are float32 on the CPU, ``dtype`` is float32 or
     bfloat16 on a CPU without native bfloat16 products (:func:`bfloat16_is_native` not
@@ -165,18 +169,23 @@ def pop_rollout_paths() -> list[str]:
     return paths
 
 
-def planner_rollout(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor,
-                    dtype: torch.dtype) -> torch.Tensor:
-    """:func:`rollout_costs` (no gradient) on the path :func:`rollout_path` selects, the
-    kernel's where it runs (equal within float precision), recorded for
-    :func:`pop_rollout_paths`."""
-    path = rollout_path(dtype, a1, Vc, Waug)
-    _PATHS_TAKEN.add(path)
-    if path == "c":
-        import octoolbox_learn.policies.pinet_kernel as pinet_kernel
-
-        return pinet_kernel.rollout_costs(a1, Vc, Waug, dtype == torch.bfloat16)
-    return rollout_costs(a1, Vc, Waug, dtype)
+def rollout_inputs(a0: torch.Tensor, Wu: torch.Tensor, V: torch.Tensor,
+                   eps: torch.Tensor | None = None,
+                   steps: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The rollout's inputs ``a1 (N, n)``, ``Vc (H, N, c)`` (:class:`_Rollout`) of the ``N = B
+    K`` sequences ``V (B, K, H, nu)`` from the per-trial part ``a0 (B, n)`` of the first
+    pre-activation: ``a1 = a0 + 2 v_0 Wu`` and ``Vc_j = [v_j, v_{j+1}, 1]`` (``v_H = 0``),
+    with ``eps (B, K, H, nu)`` and ``steps (H,)`` ``Vc_j = [v_j, v_{j+1}, eps_j, steps_j, 1]``
+    (the paper's cost inputs)."""
+    B, K, H, nu = V.shape
+    N = B * K
+    Vt = V.permute(2, 0, 1, 3).reshape(H, N, nu)
+    columns = [Vt, nn.functional.pad(Vt[1:], (0, 0, 0, 0, 0, 1))]
+    if eps is not None:
+        columns += [eps.permute(2, 0, 1, 3).reshape(H, N, nu), steps[:, None, None].expand(H, N, 1)]
+    Vc = torch.cat([*columns, torch.ones_like(Vt[..., :1])], 2)
+    a1 = a0.unsqueeze(1) + (2 * V[:, :, 0]) @ Wu
+    return a1.reshape(N, a0.shape[1]), Vc
 
 
 BFLOAT16_FLAGS = ("amx_bf16", "avx512_bf16")  # /proc/cpuinfo flags of native bfloat16 products
@@ -388,12 +397,18 @@ class PINet(Policy):
         """``S (B, K)``: summed learned cost of ``V (B, K, H, nu)`` from ``h0 (B, n)``;
         ``eps (B, K, H, nu)``, the perturbations in ``V``, is required by (and only read
         with) the paper's cost inputs."""
-        B, K, H, nu = V.shape
-        n = self.config.hidden
-        N = B * K
+        return self._path_costs(h0, None, V, eps)
+
+    def _path_costs(self, h0: torch.Tensor, U: torch.Tensor | None, D: torch.Tensor,
+                    eps: torch.Tensor | None) -> torch.Tensor:
+        """:meth:`path_costs` of ``V = U[:, None] + D`` (``V = D`` where ``U`` is ``None``).
+
+        With a gradient the rollout is :class:`_Rollout`; without one the path
+        :func:`rollout_path` selects (recorded for :func:`pop_rollout_paths`): the kernel
+        reads ``U``, ``D`` and ``eps`` as they are, the torch rollout forms ``V`` and its
+        inputs (:func:`rollout_inputs`)."""
+        B, K, H, nu = D.shape
         Wd, Wc = self.dyn_W.t(), self.cost_W
-        Vt = V.permute(2, 0, 1, 3).reshape(H, N, nu)
-        columns = [Vt, nn.functional.pad(Vt[1:], (0, 0, 0, 0, 0, 1))]
         # rows [s, v_j, v_{j+1}, (eps_j, j / (H - 1),) 1] of X_j; sigmoid form: tanh outputs
         # h = 2 s - 1 are folded
         rows = [
@@ -401,26 +416,39 @@ class PINet(Policy):
             torch.cat([torch.zeros_like(self.dyn_U), 2 * self.cost_U], 1),
             torch.cat([2 * self.dyn_U, torch.zeros_like(self.cost_U)], 1),
         ]
+        steps = None
         if self.paper_cost:
             if eps is None:
                 raise ValueError("this PI-Net's cost reads the perturbations: pass eps")
-            columns += [eps.permute(2, 0, 1, 3).reshape(H, N, nu),
-                        self.step_features(H).to(V)[:, None, None].expand(H, N, 1)]
+            steps = self.step_features(H).to(D)
             rows += [torch.cat([torch.zeros_like(self.dyn_U), 2 * self.cost_E], 1),
                      torch.cat([torch.zeros_like(self.dyn_b), 2 * self.cost_T])[None]]
-        Vc = torch.cat([*columns, torch.ones_like(Vt[..., :1])], 2)
+        else:
+            eps = None
         Waug = torch.cat([
             *rows,
             torch.cat([2 * (self.dyn_b - Wd.sum(0)), 2 * (self.cost_b - Wc.sum(0))])[None],
         ])
-        a1 = (2 * (h0 @ Wd + self.dyn_b)).unsqueeze(1) + (2 * V[:, :, 0]) @ self.dyn_U
-        dtype = torch.bfloat16 if self.config.planner.dtype == "bfloat16" else a1.dtype
-        if torch.is_grad_enabled() and any(t.requires_grad for t in (a1, Vc, Waug)):
-            acc = _Rollout.apply(a1.reshape(N, n), Vc, Waug, dtype)
-        else:  # planning without a gradient: the fast path where it runs
-            acc = planner_rollout(a1.reshape(N, n), Vc, Waug, dtype)
-        S = 2 * (acc @ self.cost_w) + H * (self.cost_c - self.cost_w.sum())
-        return S.view(B, K)
+        a0 = 2 * (h0 @ Wd + self.dyn_b)
+        dtype = torch.bfloat16 if self.config.planner.dtype == "bfloat16" else a0.dtype
+        tensors = [t for t in (a0, U, D, eps, Waug) if t is not None]
+        grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+        path = None if grad else rollout_path(dtype, *tensors)
+        if path is not None:
+            _PATHS_TAKEN.add(path)
+        if path == "c":  # planning without a gradient on the kernel
+            import octoolbox_learn.policies.pinet_kernel as pinet_kernel
+
+            S = pinet_kernel.path_costs(a0, self.dyn_U, D, Waug, 2 * self.cost_w,
+                                        dtype == torch.bfloat16, U, eps, steps)
+        else:
+            a1, Vc = rollout_inputs(a0, self.dyn_U, D if U is None else U.unsqueeze(1) + D,
+                                    eps, steps)
+            acc = (_Rollout.apply if grad else rollout_costs)(a1, Vc, Waug, dtype)
+            S = 2 * (acc @ self.cost_w)
+        # last, as it always was: the order of the operations is the order in which autograd
+        # sums the parameters' gradients, so it keeps them bit for bit
+        return (S + H * (self.cost_c - self.cost_w.sum())).view(B, K)
 
     def reference_path_costs(self, h0: torch.Tensor, V: torch.Tensor,
                              eps: torch.Tensor | None = None) -> torch.Tensor:
@@ -513,7 +541,7 @@ class PINet(Policy):
                 eps.mul_(self.noise_scale().to(Un.dtype))
             if antithetic:
                 eps = torch.cat([eps, -eps], 1)
-        return eps, self.path_costs(h0, Un.unsqueeze(1) + eps, eps)
+        return eps, self._path_costs(h0, Un, eps, eps)
 
     def forward(
         self,

@@ -1,18 +1,26 @@
 """PI-Net's gradient-free planner rollout as one compiled C kernel (the fast path).
 
-:func:`rollout_costs` computes exactly what :func:`octoolbox_learn.policies.pinet.rollout_costs`
+:func:`path_costs` computes what :func:`octoolbox_learn.policies.pinet.rollout_costs`
 computes (the sum over the horizon of the cost layer's sigmoids, see
-:class:`octoolbox_learn.policies.pinet._Rollout`), but fuses each step: groups of a few rows
-are carried through all ``H`` steps at once, their state held in buffers of a few kB that
-stay in the L1 cache, and each step's product ``X_j Waug`` is computed by a register-tiled
-SIMD micro-kernel whose accumulators go through the sigmoid (a polynomial ``exp`` and, with
-AVX-512, a refined reciprocal estimate) straight into the next step's input. Nothing of size
-``N`` is written but the result, and there is no per-step call overhead.
+:class:`octoolbox_learn.policies.pinet._Rollout`) and its product with the cost's output
+weights, the path cost, but fuses the whole rollout: groups of a few rows are carried
+through all ``H`` steps at once, their state held in buffers of a few kB that stay in the L1
+cache. Each row reads its own ``(H, nu)`` blocks of the sequences where the caller has them
+(``V``, or a baseline ``U`` and perturbations ``D`` with ``V = U + D``: the torch path's
+addition, bit for bit) and builds its step inputs ``[v_j, v_{j+1}, 1]`` (with the paper's
+cost inputs ``[v_j, v_{j+1}, eps_j, j / (H - 1), 1]``) and its first pre-activation
+``a0 + 2 v_0 Wu`` itself, so neither ``V`` nor the torch path's ``a1`` and ``(H, N, c)``
+``Vc`` (:func:`octoolbox_learn.policies.pinet.rollout_inputs`) is formed. Each step's
+product ``X_j Waug`` is computed by a register-tiled SIMD micro-kernel whose accumulators go
+through the sigmoid (a polynomial ``exp`` and, with AVX-512, ``vscalefps`` and a refined
+reciprocal estimate) straight into the next step's input; each row's costs are summed over
+the steps in the same buffers and dotted with the output weights at the end. The ``(B K,)``
+path costs are all that is written, and there is no per-step call overhead.
 
 Precision: products are float32 fused multiply-adds in another order than the BLAS's, and
 the sigmoid is within a few float32 ulps of torch's, so results equal the torch path's to
 float32 rounding. With ``bf16`` the kernel emulates the torch path's bfloat16 rollout in
-float32 arithmetic: the weights, the inputs ``[v_j, v_{j+1}, 1]``, every pre-activation and
+float32 arithmetic: the weights, the step inputs, every pre-activation and
 every stored activation are rounded to bfloat16 (round to nearest even) where the torch path
 stores them in bfloat16, the products of bfloat16 values are exact in float32 and the sums
 are float32, as a bfloat16 GEMM's are. A pre-activation within a float32 rounding of a
@@ -60,7 +68,6 @@ typedef int32_t VI __attribute__((vector_size(VL * 4)));
 typedef float VU __attribute__((vector_size(VL * 4), aligned(4)));  /* unaligned access */
 
 static inline V vsplat(float x) { return x - (V){0}; }  /* x - 0 is x, -0 included */
-static inline V vselect(VI m, V a, V b) { return (V)((m & (VI)a) | (~m & (VI)b)); }
 
 static inline V vround_bf16(V x) {  /* to the nearest bfloat16, ties to even */
   VI b = (VI)x;
@@ -74,6 +81,34 @@ static inline float round_bf16(float x) {
   memcpy(&x, &b, 4);
   return x;
 }
+
+#if defined(__AVX512F__)
+/* 1 / (1 + exp(-x)) in 17 instructions: x clamped to [-88, 88] (exp stays finite;
+   sigmoid(-88) is 6e-39, sigmoid(88) is 1; NaN, the second operand of max and min, passes
+   through), exp(-x) = 2^k exp(-r) with
+   k = round(-x log2 e) (the 1.5 * 2^23 rounding trick), r = x + k ln 2 (in two parts),
+   exp(-r) a degree-6 minimax polynomial on |r| <= ln 2 / 2 (relative error 2e-9), 2^k by
+   vscalefps, then a reciprocal estimate refined by one Newton step (relative error 2^-28):
+   within a few float32 ulps of 1 / (1 + exp(-x)). */
+static inline V vsigmoid(V x) {
+  static const float c[7] = {1.3838107697665691e-3f, -8.375038392841816e-3f,
+                             4.166821017861366e-2f, -1.6666416823863983e-1f,
+                             4.9999991059303284e-1f, -1.0f, 1.0f};  /* r^6 .. r^0 */
+  const __m512 magic = _mm512_set1_ps(12582912.0f), one = _mm512_set1_ps(1.0f);
+  __m512 z = _mm512_min_ps(_mm512_set1_ps(88.0f),
+                           _mm512_max_ps(_mm512_set1_ps(-88.0f), (__m512)x));
+  __m512 k = _mm512_fmadd_ps(z, _mm512_set1_ps(-1.44269504088896341f), magic) - magic;
+  __m512 r = _mm512_fmadd_ps(k, _mm512_set1_ps(0.693359375f), z);
+  r = _mm512_fmadd_ps(k, _mm512_set1_ps(-2.12194440e-4f), r);
+  __m512 p = _mm512_set1_ps(c[0]);
+#pragma GCC unroll 8
+  for (int i = 1; i < 7; ++i) p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c[i]));
+  __m512 d = _mm512_scalef_ps(p, k) + one;
+  __m512 y = _mm512_rcp14_ps(d);
+  return (V)_mm512_fmadd_ps(y, _mm512_fnmadd_ps(d, y, one), y);
+}
+#else
+static inline V vselect(VI m, V a, V b) { return (V)((m & (VI)a) | (~m & (VI)b)); }
 
 static inline V vexp(V x) {  /* x in [-87, 88]: Cephes' expf, within 2 ulp */
   const V magic = vsplat(12582912.0f);  /* 1.5 * 2^23: adding it rounds to an integer */
@@ -96,15 +131,10 @@ static inline V vsigmoid(V x) {  /* 1 / (1 + exp(-x)); NaN stays NaN */
   V t = -x;
   t = vselect(t < -87.0f, vsplat(-87.0f), t);
   t = vselect(t > 88.0f, vsplat(88.0f), t);
-  V d = vexp(t) + 1.0f;
-#if defined(__AVX512F__)
-  V r = (V)_mm512_rcp14_ps((__m512)d);
-  r = r * (2.0f - d * r);  /* one Newton step: relative error 2^-28 */
-#else
-  V r = 1.0f / d;
-#endif
+  V r = 1.0f / (vexp(t) + 1.0f);
   return vselect(x != x, x, r);
 }
+#endif
 
 /* s[r] += x[r][0:len] times the len weight rows at w (stride TW), SW columns. */
 static inline __attribute__((always_inline)) void accumulate(
@@ -144,10 +174,60 @@ static inline __attribute__((always_inline)) void micro(
     }
 }
 
+/* One row's inputs: v = u + d where u is given, else d (the row's (H, nu) blocks). */
+typedef struct { const float *u, *d, *e; } Row;
+
+static inline float input(Row q, long i) { return q.u ? q.u[i] + q.d[i] : q.d[i]; }
+
+/* x[0:c] = [v_j, v_{j+1} (0 at the last step), (e_j, steps[j],) 1], bfloat16 with bf16. */
+static inline void constants(float *x, Row q, const float *steps, long j, long H, long nu,
+                             long c, const int bf16) {
+  for (long i = 0; i < nu; ++i) {
+    x[i] = input(q, j * nu + i);
+    x[nu + i] = j + 1 < H ? input(q, (j + 1) * nu + i) : 0.0f;
+  }
+  if (q.e) {
+    for (long i = 0; i < nu; ++i) x[2 * nu + i] = q.e[j * nu + i];
+    x[3 * nu] = steps[j];
+  }
+  x[c - 1] = 1.0f;
+  if (bf16)
+    for (long i = 0; i < c; ++i) x[i] = round_bf16(x[i]);
+}
+
+/* y[0:n] = sigmoid(a0 + (2 v_0) wu), the first state (bfloat16 with bf16); a is scratch of
+   n rounded up to VL floats. */
+static inline void first_state(float *y, float *a, const float *a0, const float *wu, Row q,
+                               long n, long nu, const int bf16) {
+  const long nn = (n + VL - 1) / VL * VL;
+  for (long i = 0; i < nn; ++i) a[i] = 0.0f;
+  for (long k = 0; k < nu; ++k) {
+    const float v = 2.0f * input(q, k);
+    for (long i = 0; i < n; ++i) a[i] += v * wu[k * n + i];
+  }
+  for (long i = 0; i < n; ++i) a[i] = a0[i] + a[i];
+  for (long i = 0; i < nn; i += VL) {
+    V s = vsigmoid(*(const VU *)(a + i));
+    *(VU *)(y + i) = bf16 ? vround_bf16(s) : s;
+  }
+}
+
+static inline float dot(const float *x, const float *w, long m) {
+  V s = vsplat(0.0f);
+  long i = 0;
+  for (; i + VL <= m; i += VL) s += *(const VU *)(x + i) * *(const VU *)(w + i);
+  float t = 0.0f;
+  for (int l = 0; l < VL; ++l) t += s[l];
+  for (; i < m; ++i) t += x[i] * w[i];
+  return t;
+}
+
 static inline __attribute__((always_inline)) int rollout(
-    const float *a1, const float *vc, const float *wp, float *acc, long N, long H, long n,
-    long c, long m, long P, const int bf16, int threads) {
-  const long K = n + c, groups = (N + RB - 1) / RB, first_cost_tile = n / TW;
+    const float *a0, const float *wu, const float *u, const float *d, const float *e,
+    const float *steps, const float *wp, const float *w, float *out, long N, long K, long H,
+    long n, long nu, long m, long P, const int bf16, int threads) {
+  const long c = e ? 3 * nu + 2 : 2 * nu + 1, groups = (N + RB - 1) / RB;
+  const long first_cost_tile = n / TW, block = H * nu;
   (void)threads;
 #ifdef _OPENMP
 #pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
@@ -155,51 +235,45 @@ static inline __attribute__((always_inline)) int rollout(
   for (long g = 0; g < groups; ++g) {
     float ybuf[2][RB][P], vbuf[RB][c], cs[RB][m];
     const long r0 = g * RB, rb = N - r0 < RB ? N - r0 : RB;
-    long rows[RB];
+    Row rows[RB];
     float *ys[RB], *yn[RB];
     const float *xs[RB], *xv[RB];
     for (int r = 0; r < RB; ++r) {
-      rows[r] = r0 + (r < rb ? r : rb - 1);  /* a short group repeats its last row */
+      const long row = r0 + (r < rb ? r : rb - 1);  /* a short group repeats its last row */
+      rows[r] = (Row){u ? u + row / K * block : 0, d + row * block, e ? e + row * block : 0};
       ys[r] = ybuf[0][r];
       yn[r] = ybuf[1][r];
-      for (long i = 0; i < n; ++i) {
-        float y = 1.0f / (1.0f + expf(-a1[rows[r] * n + i]));
-        ys[r][i] = bf16 ? round_bf16(y) : y;
-      }
+      xs[r] = ys[r];
+      xv[r] = vbuf[r];
+      first_state(ys[r], yn[r], a0 + row / K * n, wu, rows[r], n, nu, bf16);
       for (long i = 0; i < m; ++i) cs[r][i] = 0.0f;
     }
     for (long j = 0; j < H; ++j) {
-      for (int r = 0; r < RB; ++r) {
-        const float *v = vc + (j * N + rows[r]) * c;
-        if (bf16) {
-          for (long i = 0; i < c; ++i) vbuf[r][i] = round_bf16(v[i]);
-          v = vbuf[r];
-        }
-        xs[r] = ys[r];
-        xv[r] = v;
-      }
+      for (int r = 0; r < RB; ++r) constants(vbuf[r], rows[r], steps, j, H, nu, c, bf16);
       for (long t = j + 1 < H ? 0 : first_cost_tile; t < P / TW; ++t)
         for (long sub = 0; sub < TW; sub += SW) {
           float *o[RB];
           for (int r = 0; r < RB; ++r) o[r] = yn[r] + t * TW + sub;
-          micro(xs, xv, n, c, wp + t * K * TW + sub, o, bf16);
+          micro(xs, xv, n, c, wp + t * (n + c) * TW + sub, o, bf16);
         }
       for (int r = 0; r < RB; ++r) {
         for (long i = 0; i < m; ++i) cs[r][i] += yn[r][n + i];
         float *swap = ys[r];
-        ys[r] = yn[r];
+        xs[r] = ys[r] = yn[r];
         yn[r] = swap;
       }
     }
-    for (long r = 0; r < rb; ++r) memcpy(acc + (r0 + r) * m, cs[r], m * sizeof(float));
+    for (long r = 0; r < rb; ++r) out[r0 + r] = dot(cs[r], w, m);
   }
   return 0;
 }
 
-int octo_kernel(const float *a1, const float *vc, const float *wp, float *acc, long N,
-                long H, long n, long c, long m, long P, int bf16, int threads) {
-  if (bf16) return rollout(a1, vc, wp, acc, N, H, n, c, m, P, 1, threads);
-  return rollout(a1, vc, wp, acc, N, H, n, c, m, P, 0, threads);
+int octo_kernel(const float *a0, const float *wu, const float *u, const float *d,
+                const float *e, const float *steps, const float *wp, const float *w, float *out,
+                long N, long K, long H, long n, long nu, long m, long P, int bf16, int threads) {
+  if (bf16)
+    return rollout(a0, wu, u, d, e, steps, wp, w, out, N, K, H, n, nu, m, P, 1, threads);
+  return rollout(a0, wu, u, d, e, steps, wp, w, out, N, K, H, n, nu, m, P, 0, threads);
 }
 """
 
@@ -225,7 +299,7 @@ def kernel():
                 break
             continue
         fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_long] * 6 + [ctypes.c_int] * 2
+        fn.argtypes = [ctypes.c_void_p] * 9 + [ctypes.c_long] * 7 + [ctypes.c_int] * 2
         return fn
     native.notice(f"PI-Net's rollout kernel did not build ({'; '.join(errors)}); "
                   "running the torch rollout")
@@ -241,23 +315,39 @@ def pack_weights(Waug: torch.Tensor, n: int) -> torch.Tensor:
     return padded.view(K, P // TILE, TILE).transpose(0, 1).contiguous()
 
 
-def rollout_costs(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor,
-                  bf16: bool) -> torch.Tensor:
-    """``(N, m)`` float32: the kernel's :func:`octoolbox_learn.policies.pinet.rollout_costs`
-    of float32 CPU tensors ``a1 (N, n)``, ``Vc (H, N, c)``, ``Waug (n + c, n + m)`` (no
-    gradient), in bfloat16 emulation with ``bf16``; on ``torch.get_num_threads()`` threads.
+def path_costs(a0: torch.Tensor, Wu: torch.Tensor, D: torch.Tensor, Waug: torch.Tensor,
+               w: torch.Tensor, bf16: bool, U: torch.Tensor | None = None,
+               eps: torch.Tensor | None = None,
+               steps: torch.Tensor | None = None) -> torch.Tensor:
+    """``(B K,)`` float32: the path costs ``rollout_costs(a1, Vc, Waug, dtype) @ w``
+    (:func:`octoolbox_learn.policies.pinet.rollout_costs`, ``dtype`` bfloat16 with ``bf16``,
+    else float32) with ``a1, Vc =`` :func:`octoolbox_learn.policies.pinet.rollout_inputs`
+    ``(a0, Wu, V, eps, steps)`` of ``V = U[:, None] + D`` (``V = D`` without ``U``), from
+    float32 CPU tensors ``a0 (B, n)``, ``Wu (nu, n)``, ``D (B, K, H, nu)``, ``Waug (n + c,
+    n + m)``, ``w (m,)`` and optional ``U (B, H, nu)``, ``eps (B, K, H, nu)`` with ``steps
+    (H,)`` (both or neither; then ``c = 3 nu + 2``, else ``2 nu + 1``); no gradient,
+    bfloat16 emulated in float32, on ``torch.get_num_threads()`` threads. Neither ``V``,
+    ``a1`` nor ``Vc`` is formed: each row reads its ``(H, nu)`` blocks of ``D``, ``U`` and
+    ``eps`` where it is carried through the horizon.
 
-    Raises ``RuntimeError`` where :func:`kernel` is ``None`` (callers check it first)."""
+    Raises ``RuntimeError`` where :func:`kernel` is ``None`` (callers check it first),
+    ``ValueError`` for ``eps`` without ``steps`` or the reverse, or a ``Waug`` of the wrong
+    number of rows."""
     fn = kernel()
     if fn is None:
         raise RuntimeError("PI-Net's rollout kernel is not available on this machine")
-    H, N, c = Vc.shape
-    n = a1.shape[1]
+    B, K, H, nu = D.shape
+    n = a0.shape[1]
     m = Waug.shape[1] - n
+    c = 2 * nu + 1 if eps is None else 3 * nu + 2
+    if (eps is None) != (steps is None):
+        raise ValueError("eps and steps go together (the paper's cost inputs)")
+    if Waug.shape[0] != n + c:
+        raise ValueError(f"Waug must have n + c = {n + c} rows; got {Waug.shape[0]}")
     W = Waug.detach()
     Wp = pack_weights(W.to(torch.bfloat16).float() if bf16 else W, n)
-    a1c, Vcc = a1.detach().contiguous(), Vc.detach().contiguous()
-    acc = torch.empty(N, m, dtype=torch.float32)
-    fn(a1c.data_ptr(), Vcc.data_ptr(), Wp.data_ptr(), acc.data_ptr(), N, H, n, c, m,
+    args = [None if t is None else t.detach().contiguous() for t in (a0, Wu, U, D, eps, steps)]
+    args += [Wp, w.detach().contiguous(), torch.empty(B * K, dtype=torch.float32)]
+    fn(*(0 if t is None else t.data_ptr() for t in args), B * K, K, H, n, nu, m,
        Wp.shape[0] * TILE, int(bf16), torch.get_num_threads())
-    return acc
+    return args[-1]

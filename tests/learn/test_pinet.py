@@ -1,9 +1,11 @@
 """PI-Net's planner rollout: the compiled kernel (the fast path) against the torch rollout.
 
 The torch rollout (:func:`octoolbox_learn.policies.pinet.rollout_costs`) is the reference,
-itself checked against autograd of the tanh network in ``test_policies.py``. The kernel must
-give the same costs to float32 rounding, bfloat16 costs within bfloat16 precision, the same
-plans from the same seeds, and must not run where it does not apply.
+itself checked against autograd of the tanh network in ``test_policies.py``. The kernel, which
+reads the sequences (``V``, or ``U`` and ``eps``) and forms the rollout's inputs itself, must
+give the same costs (each summed cost column, and the path costs) to float32 rounding,
+bfloat16 costs within bfloat16 precision, NaN and inf where the torch rollout gives them, the
+same plans from the same seeds, and must not run where it does not apply.
 """
 
 from __future__ import annotations
@@ -24,25 +26,51 @@ from octoolbox_learn.policies import (
 needs_kernel = pytest.mark.skipif(pinet_kernel.kernel() is None,
                                   reason="the rollout kernel does not build here")
 QUAD = PolicySpec(nx=12, nu=4, horizon=6, u_min=(0.0,) * 4, u_max=(4.905,) * 4)
-# (n, m, c, H, N): rows not a multiple of the kernel's 6-row groups, columns not of its
-# 64-column tiles, a state wider than one tile (the last step then starts at tile 1), H = 1
-SHAPES = [(16, 16, 5, 7, 1000), (64, 64, 14, 4, 301), (12, 20, 3, 3, 7), (70, 9, 9, 2, 13),
-          (8, 8, 3, 1, 5)]
+# (n, m, nu, paper, H, B, K, with U): rows not a multiple of the kernel's 6-row groups,
+# columns not of its 64-column tiles, a state wider than one tile (the last step then starts
+# at tile 1), H = 1, the paper's cost inputs, one trial, one sample per trial, V without U
+SHAPES = [(16, 16, 2, False, 7, 4, 250, True), (64, 64, 4, True, 4, 7, 43, True),
+          (12, 20, 1, False, 3, 1, 7, True), (70, 9, 4, False, 2, 13, 1, False),
+          (8, 8, 1, True, 1, 5, 1, False)]
 
 
-def _inputs(n, m, c, H, N, seed=0):
+def _inputs(n, m, nu, paper, H, B, K, with_U, seed=0):
+    """The kernel's inputs of one shape: ``(a0, Wu, D, Waug, U, eps, steps)``."""
     g = torch.Generator().manual_seed(seed)
-    return (torch.randn(N, n, generator=g), torch.randn(H, N, c, generator=g),
-            0.3 * torch.randn(n + c, n + m, generator=g))
+    c = 3 * nu + 2 if paper else 2 * nu + 1
+    a0, Wu = torch.randn(B, n, generator=g), torch.randn(nu, n, generator=g)
+    D, Waug = torch.randn(B, K, H, nu, generator=g), 0.3 * torch.randn(n + c, n + m, generator=g)
+    U = torch.randn(B, H, nu, generator=g) if with_U else None
+    eps = torch.randn(B, K, H, nu, generator=g) if paper else None
+    steps = torch.arange(H) / max(H - 1, 1) if paper else None
+    return a0, Wu, D, Waug, U, eps, steps
+
+
+def _torch_costs(inputs, dtype):
+    """``(N, m)``: the torch rollout of the inputs (the reference)."""
+    a0, Wu, D, Waug, U, eps, steps = inputs
+    a1, Vc = pinet.rollout_inputs(a0, Wu, D if U is None else U[:, None] + D, eps, steps)
+    return pinet.rollout_costs(a1, Vc, Waug, dtype)
+
+
+def _kernel_costs(inputs, bf16):
+    """``(N, m)``: the kernel's costs ``acc``, column by column (``acc @ e_i`` is exact)."""
+    a0, Wu, D, Waug, U, eps, steps = inputs
+    columns = torch.eye(Waug.shape[1] - a0.shape[1])
+    return torch.stack([pinet_kernel.path_costs(a0, Wu, D, Waug, w, bf16, U, eps, steps)
+                        for w in columns], 1)
 
 
 @needs_kernel
 @pytest.mark.parametrize("shape", SHAPES, ids=str)
 def test_kernel_costs_equal_the_torch_rollout_in_float32(shape):
-    a1, Vc, W = _inputs(*shape)
-    ref = pinet.rollout_costs(a1, Vc, W, torch.float32)
-    torch.testing.assert_close(pinet_kernel.rollout_costs(a1, Vc, W, False), ref,
-                               rtol=1e-5, atol=1e-6)
+    inputs = _inputs(*shape)
+    ref = _torch_costs(inputs, torch.float32)
+    torch.testing.assert_close(_kernel_costs(inputs, False), ref, rtol=1e-5, atol=1e-6)
+    a0, Wu, D, Waug, U, eps, steps = inputs
+    w = torch.randn(ref.shape[1], generator=torch.Generator().manual_seed(1))
+    S = pinet_kernel.path_costs(a0, Wu, D, Waug, w, False, U, eps, steps)
+    assert ((S - ref @ w).abs() <= 1e-5 * (ref @ w.abs()) + 1e-6).all()  # relative to |w|
 
 
 @needs_kernel
@@ -50,17 +78,37 @@ def test_kernel_costs_equal_the_torch_rollout_in_float32(shape):
 def test_kernel_costs_emulate_the_bfloat16_rollout(shape):
     """Within bfloat16 precision of the torch bfloat16 rollout (a pre-activation near a
     bfloat16 tie may round the other way), and as far from float32 as it is."""
-    a1, Vc, W = _inputs(*shape)
-    ref = pinet.rollout_costs(a1, Vc, W, torch.bfloat16)
-    new = pinet_kernel.rollout_costs(a1, Vc, W, True)
-    exact = pinet.rollout_costs(a1, Vc, W, torch.float32)
+    inputs = _inputs(*shape)
+    ref = _torch_costs(inputs, torch.bfloat16)
+    new = _kernel_costs(inputs, True)
+    exact = _torch_costs(inputs, torch.float32)
     assert (new - ref).abs().max() < 0.03
     assert (new - ref).abs().mean() < min(1e-3, 0.2 * (ref - exact).abs().mean())  # emulated
     assert (new - exact).abs().max() < 2 * (ref - exact).abs().max() + 1e-3
     # what the planner uses: the softmin weights (the bound of test_policies.py)
-    S_ref, S_new = ref.sum(1).view(-1, shape[-1])[:, :50], new.sum(1).view(-1, shape[-1])[:, :50]
+    S_ref, S_new = ref.sum(1)[None, :50], new.sum(1)[None, :50]
     w_ref, w_new = torch.softmax(-S_ref, 1), torch.softmax(-S_new, 1)
     assert ((w_new - w_ref).abs() / w_ref).max() < 0.05
+
+
+@needs_kernel
+def test_kernel_passes_nan_and_inf_as_the_torch_rollout_does():
+    a0, Wu, D, Waug, U, eps, steps = inputs = _inputs(*SHAPES[0])
+    a0[1, 3], D[2, 5, 4, 1], D[2, 6, 4, 0] = float("nan"), float("inf"), float("inf")
+    Waug[16, :16] = 0  # v_j's weights in the state columns, as in PI-Net's: 0 inf is NaN
+    a0[3] *= 1e30  # sigmoids saturated at 0 and 1
+    ref, new = _torch_costs(inputs, torch.float32), _kernel_costs(inputs, False)
+    assert ref[250:500].isnan().all() and ref[505].isfinite().all() and ref[506].isnan().all()
+    torch.testing.assert_close(new, ref, rtol=1e-5, atol=1e-6, equal_nan=True)
+
+
+def test_kernel_rejects_inputs_of_the_wrong_shape(monkeypatch):
+    monkeypatch.setattr(pinet_kernel, "kernel", lambda: object())  # checked before the call
+    a0, Wu, D, Waug, U, eps, steps = _inputs(*SHAPES[1])
+    with pytest.raises(ValueError, match="eps and steps go together"):
+        pinet_kernel.path_costs(a0, Wu, D, Waug, Waug[0], False, U, eps)
+    with pytest.raises(ValueError, match="Waug must have n \\+ c = 73 rows; got 78"):
+        pinet_kernel.path_costs(a0, Wu, D, Waug, Waug[0], False, U)
 
 
 def _plan(policy, seed=3):
@@ -95,6 +143,29 @@ def test_plans_equal_the_torch_path_from_the_same_seed(monkeypatch, cost_inputs,
         assert (new - ref).abs().max() < 0.02
 
 
+@needs_kernel
+@pytest.mark.parametrize("cost_inputs", ["control", "paper"])
+@pytest.mark.parametrize("hidden", [16, 70])
+def test_path_costs_equal_the_torch_path(monkeypatch, cost_inputs, hidden):
+    """:meth:`PINet.path_costs` of ``V`` and of ``V = U + eps`` (what ``sample_costs`` passes:
+    the kernel reads ``U`` and ``eps``, the torch path forms ``V`` exactly as ``path_costs``)."""
+    policy = build_policy(QUAD, PolicyConfig("pinet", hidden=hidden, planner=PlannerConfig(
+        noise_std=0.25, cost_inputs=cost_inputs)), seed=0)
+    g = torch.Generator().manual_seed(2)
+    h0, Un = torch.randn(3, hidden, generator=g), torch.randn(3, QUAD.horizon, QUAD.nu, generator=g)
+    eps = 0.3 * torch.randn(3, 31, QUAD.horizon, QUAD.nu, generator=g)
+    with torch.no_grad():
+        monkeypatch.setenv(pinet.ROLLOUT_ENV, "torch")
+        ref = policy.path_costs(h0, Un[:, None] + eps, eps)
+        torch.testing.assert_close(policy._path_costs(h0, Un, eps, eps), ref, rtol=0, atol=0)
+        monkeypatch.setenv(pinet.ROLLOUT_ENV, "auto")
+        pinet.pop_rollout_paths()
+        for new in (policy.path_costs(h0, Un[:, None] + eps, eps),
+                    policy._path_costs(h0, Un, eps, eps)):
+            torch.testing.assert_close(new, ref, rtol=1e-5, atol=1e-5)
+    assert pinet.pop_rollout_paths() == ["c"]
+
+
 def test_rollout_path_selection(monkeypatch):
     f32, f64 = torch.zeros(1), torch.zeros(1, dtype=torch.float64)
     monkeypatch.setattr(pinet_kernel, "kernel", lambda: object())
@@ -117,16 +188,21 @@ def test_rollout_path_selection(monkeypatch):
     assert pinet.rollout_path(torch.float32, f32) == "torch"
 
 
-def test_without_the_kernel_the_planner_runs_the_torch_rollout_exactly(monkeypatch):
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_without_the_kernel_the_planner_runs_the_torch_rollout_exactly(monkeypatch, dtype):
+    policy = build_policy(QUAD, PolicyConfig("pinet", hidden=16, planner=PlannerConfig(
+        samples=40, iterations=2, noise_std=0.25, dtype=dtype)), seed=0)
+    monkeypatch.setenv(pinet.ROLLOUT_ENV, "torch")
+    ref, _ = _plan(policy)
+    monkeypatch.setenv(pinet.ROLLOUT_ENV, "auto")
     monkeypatch.setattr(pinet_kernel, "kernel", lambda: None)
-    a1, Vc, W = _inputs(*SHAPES[0])
     pinet.pop_rollout_paths()
-    for dtype in (torch.float32, torch.bfloat16):
-        torch.testing.assert_close(pinet.planner_rollout(a1, Vc, W, dtype),
-                                   pinet.rollout_costs(a1, Vc, W, dtype), rtol=0, atol=0)
+    new, _ = _plan(policy)
     assert pinet.pop_rollout_paths() == ["torch"]
+    torch.testing.assert_close(new, ref, rtol=0, atol=0)
+    a0, Wu, D, Waug, U, eps, steps = _inputs(*SHAPES[0])
     with pytest.raises(RuntimeError, match="not available"):
-        pinet_kernel.rollout_costs(a1, Vc, W, False)
+        pinet_kernel.path_costs(a0, Wu, D, Waug, torch.ones(16), False, U)
 
 
 def test_the_path_taken_is_recorded_in_the_machine_description(monkeypatch):
