@@ -144,9 +144,13 @@ class PlannerConfig:
         MPPI temperature ``lambda`` (> 0).
     noise_std : float or None
         Standard deviation of the planner's control perturbations, in the plant's input
-        units, the same for every input; None takes 5 % of each input's range
-        ``u_max - u_min``. (Checkpoints of format 1 held it in multiples of the fitted
+        units, the same for every input; None takes ``noise_fraction`` of each input's
+        range ``u_max - u_min``. (Checkpoints of format 1 held it in multiples of the fitted
         control scale; :func:`octoolbox_learn.policies.load_policy` converts them.)
+    noise_fraction : float
+        Where ``noise_std`` is None: the perturbations' std as this fraction (> 0) of each
+        input's range. 0.05 by default (the files written before the field existed);
+        a task of the user's gets 0.2 (:func:`octoolbox_learn.config.task_defaults`).
     dtype : str
         ``"float32"`` or ``"bfloat16"``, the dtype of the planner rollout's matrix products
         and stored activations (bfloat16 is mixed precision: parameters, cost sums and
@@ -176,6 +180,7 @@ class PlannerConfig:
     iterations: int = 1
     temperature: float = 1.0
     noise_std: float | None = None
+    noise_fraction: float = 0.05
     dtype: str = "float32"
     antithetic: bool = False
     cost_init: str = "uniform"
@@ -188,7 +193,7 @@ class PlannerConfig:
             if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"policy.planner.{field} must be a positive integer; got "
                                  f"{value!r}")
-        for field in ("temperature", "noise_std"):
+        for field in ("temperature", "noise_std", "noise_fraction"):
             value = getattr(self, field)
             if value is None and field == "noise_std":
                 continue

@@ -89,7 +89,6 @@ from octoolbox_learn.policies.base import (
 from octoolbox_learn.policies.fnn import sequence_examples, sequence_loss
 
 _sigmoid_backward = torch.ops.aten.sigmoid_backward
-DEFAULT_NOISE_FRACTION = 0.05  # noise_std=None: this fraction of each input's range
 
 
 def _mppi_update():
@@ -320,7 +319,8 @@ class PINet(Policy):
             math.isfinite(hi - lo) for lo, hi in zip(spec.u_min, spec.u_max, strict=True)
         ):
             raise ValueError(
-                "PI-Net with noise_std=None takes 5 % of each input's range, but the input "
+                f"PI-Net with noise_std=None takes {config.planner.noise_fraction:g} of each "
+                "input's range (policy.planner.noise_fraction), but the input "
                 f"bounds are not finite (u_min={spec.u_min}, u_max={spec.u_max}); set "
                 "policy.planner.noise_std [input units]"
             )
@@ -479,7 +479,7 @@ class PINet(Policy):
         if self.config.planner.noise_std is not None:
             return torch.full((self.spec.nu,), float(self.config.planner.noise_std))
         span = torch.as_tensor(self.spec.u_max) - torch.as_tensor(self.spec.u_min)
-        return (DEFAULT_NOISE_FRACTION * span).float()
+        return (self.config.planner.noise_fraction * span).float()
 
     def noise_scale(self) -> torch.Tensor:
         """``(nu,)``: :meth:`noise_std` in normalized control units (``/ u_scale``)."""

@@ -76,7 +76,20 @@ def test_defaults_derive_from_the_task_not_its_name():
     assert d["expert.name"] == "ilqg" and d["expert.horizon"] == 33
     assert d["dagger.collect_noise_std"] == pytest.approx(COLLECT_NOISE_FRACTION * 40.0)
     assert d["train.batch_size"] == 64 and task_defaults(renamed, "rnn")["train.batch_size"] == 16
-    assert "policy.planner.noise_std" not in d  # the planner's own default: 5 % of the range
+    # planner noise of 20 % of each input's range, two planning iterations on noise drawn at
+    # 2^k - 1 below H / 2 and at H - 1 (by hand)
+    assert "policy.planner.noise_std" not in d and d["policy.planner.noise_fraction"] == 0.2
+    assert d["policy.planner.iterations"] == 2
+    assert d["policy.planner.noise_knots"] == (0, 1, 3, 7, 15, 32)
+    assert "policy.planner.iterations" not in task_defaults(renamed, "mpc-fnn")
+
+
+@pytest.mark.parametrize("horizon, knots", [(1, (0,)), (2, (0, 1)), (5, (0, 1, 4)),
+                                            (20, (0, 1, 3, 7, 19)), (64, (0, 1, 3, 7, 15, 31, 63))])
+def test_noise_knots_are_dense_early_and_end_at_the_horizon(horizon, knots):
+    from octoolbox_learn.config import noise_knots
+
+    assert noise_knots(horizon) == knots
 
 
 def test_overrides_parse_to_typed_values_and_apply():
