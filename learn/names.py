@@ -36,7 +36,7 @@ ALGORITHMS = ("mpc-dagger", "dagger", "supervised")
 """The imitation algorithms (:mod:`octoolbox_learn.dagger`)."""
 
 PRESETS = ("quick", "paper", "smoke")
-"""Run configurations (:mod:`octoolbox_learn.presets`)."""
+"""Run configurations (:mod:`octoolbox_learn.config`)."""
 
 PLANT_OF_TASK = {"circle": "quad", "fig8": "quad", "swingup": "cartpole"}
 """The paper's tasks and the plant each runs on."""

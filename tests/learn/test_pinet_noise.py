@@ -180,7 +180,8 @@ def test_antithetic_needs_even_samples_and_old_checkpoints_load_without_it():
     ckpt = _pinet(0.3).checkpoint()  # format 2 (flat planner fields), written before antithetic
     flat = {k: v for k, v in ckpt["config"].items() if k != "planner"}
     flat.update({"rollout_dtype" if k == "dtype" else k: v
-                 for k, v in ckpt["config"]["planner"].items() if k != "antithetic"})
+                 for k, v in ckpt["config"]["planner"].items()
+                 if k not in ("antithetic", "noise_fraction")})  # fields format 2 did not have
     ckpt["config"], ckpt["format"] = flat, 2
     assert load_policy(ckpt).config.planner.antithetic is False
 
