@@ -73,6 +73,7 @@ float32's and the parameter gradients keep a cosine similarity above 0.99.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 
@@ -190,14 +191,20 @@ def rollout_inputs(a0: torch.Tensor, Wu: torch.Tensor, V: torch.Tensor,
 BFLOAT16_FLAGS = ("amx_bf16", "avx512_bf16")  # /proc/cpuinfo flags of native bfloat16 products
 
 
+@functools.lru_cache(maxsize=1)
+def _machine_flags() -> str | None:
+    """This machine's ``/proc/cpuinfo`` flags, read once (the planner asks on every call)."""
+    from octoolbox.lowering.compile import cpu_info
+
+    return cpu_info().get("flags")
+
+
 def bfloat16_is_native(flags: str | None = None) -> bool | None:
     """Whether the CPU multiplies bfloat16 in hardware (any of :data:`BFLOAT16_FLAGS` among
     ``flags``, default this machine's ``/proc/cpuinfo`` flags); ``None`` where the flags are
     unknown (another system)."""
     if flags is None:
-        from octoolbox.lowering.compile import cpu_info
-
-        flags = cpu_info().get("flags")
+        flags = _machine_flags()
     if not flags:
         return None
     return bool(set(BFLOAT16_FLAGS) & set(flags.split()))

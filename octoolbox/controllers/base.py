@@ -39,6 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from octoolbox.model.plant import DiscreteModel, Plant
+
 
 class PlanStatus(str, enum.Enum):
     """How a planning call ended. A ``str`` enum: each member equals its text.
@@ -366,8 +368,6 @@ class MPC(RecedingHorizon):
         offset_free: bool = False,
         disturbance_gain: float = 0.5,
     ) -> None:
-        from octoolbox.model.plant import DiscreteModel, Plant
-
         if not isinstance(planner, Planner):
             hint = (
                 "; build a planner on it, e.g. MPC(ILQG(plant.discretize(dt), cost, horizon))"
