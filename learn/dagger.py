@@ -61,6 +61,7 @@ from octoolbox_learn.datasets import Dataset
 from octoolbox_learn.experts import ExpertConfig, SequenceExpert, make_expert
 from octoolbox_learn.names import ALGORITHMS
 from octoolbox_learn.policies import Policy, PolicyConfig, PolicySpec, build_policy, policy_kind
+from octoolbox_learn.policies.pinet import pop_rollout_paths
 from octoolbox_learn.rundir import RunDir, RunDirError  # noqa: F401 - run raises RunDirError
 from octoolbox_learn.training import TrainConfig, make_optimizer, train
 
@@ -615,6 +616,7 @@ class _Loop:
             "seconds": clock.elapsed(),
             "collect_seconds": clock.laps["collect"],
             "train_seconds": clock.laps["train"],
+            **pop_rollout_paths(),
         }
         if _better(row, self.best):
             self.best = {"iteration": i, "val_success": val_success, "val_cost": row["val_cost"]}

@@ -38,8 +38,8 @@ def machine_description() -> dict[str, str]:
     Float32 kernels round differently on different CPU types (vector width), and a
     swing-up amplifies the difference, so numbers reproduce exactly only on the same
     kind of machine; ``cpu_flags`` is a short hash of the CPU's feature flags.
-    ``pinet_rollout``, where PI-Net planned since the last description (an evaluation cell's
-    is made when the cell ends): the planner rollout's paths,
+    ``pinet_rollout`` (and ``pinet_train``), where PI-Net planned (trained) since the last
+    description (an evaluation cell's is made when the cell ends): the rollout's paths,
     :func:`octoolbox_learn.policies.pinet.pop_rollout_paths` (``"c"`` the compiled kernel,
     ``"torch"`` the torch rollout).
     """
@@ -57,8 +57,7 @@ def machine_description() -> dict[str, str]:
     description = {"cpu": model, "cpu_flags": hashlib.sha256(flags.encode()).hexdigest()[:12],
                    "python": platform.python_version(), "torch": torch.__version__,
                    "numpy": numpy.__version__, "casadi": casadi.__version__}
-    if paths := pop_rollout_paths():
-        description["pinet_rollout"] = ",".join(paths)
+    description.update(pop_rollout_paths())
     return description
 
 

@@ -57,9 +57,13 @@ each step's input row and the first pre-activation itself and returns the path c
 equal :func:`rollout_costs`'s within float32 rounding, in bfloat16 within bfloat16
 precision; the noise is drawn as on the torch path, so the same seeds draw the same noise.
 Elsewhere, and with the environment variable ``OCTOOLBOX_PINET_ROLLOUT=torch``, the torch
-rollout runs, unchanged. The paths taken are recorded in each evaluation cell's machine
-description (``pinet_rollout``, :func:`pop_rollout_paths`). Training (a gradient) always runs
-:class:`_Rollout`.
+rollout runs, unchanged. Training (a gradient) takes the same choice between the training
+kernel of that module (:class:`_KernelRollout`: the forward sums without keeping
+activations, the backward rolls each block of rows out again and carries it back through the
+horizon in cache-sized buffers) and :class:`_Rollout`; both give the same gradients to
+float32 rounding. The paths taken are recorded in each evaluation cell's machine description
+and in each training iteration's metrics row (``pinet_rollout``, ``pinet_train``,
+:func:`pop_rollout_paths`).
 
 ``PlannerConfig.dtype = "bfloat16"`` runs the rollout's matrix products
 and stored activations in bfloat16 (mixed precision: parameters, the summed
@@ -138,15 +142,16 @@ def rollout_costs(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor, dtype:
 
 
 ROLLOUT_ENV = "OCTOOLBOX_PINET_ROLLOUT"  # "torch" forces the torch rollout; "auto" (default)
-_PATHS_TAKEN: set[str] = set()
+_PATHS_TAKEN: dict[str, set[str]] = {}
 
 
-def rollout_path(dtype: torch.dtype, *tensors: torch.Tensor) -> str:
-    """The path a gradient-free rollout of ``tensors`` (its inputs) in ``dtype`` takes:
-    ``"c"`` (:mod:`octoolbox_learn.policies.pinet_kernel`) where ``$OCTOOLBOX_PINET_ROLLOUT``
-    is ``"auto"`` (or unset), the tensors are float32 on the CPU, ``dtype`` is float32 or
-    bfloat16 on a CPU without native bfloat16 products (:func:`bfloat16_is_native` not
-    ``True``), and the kernel builds; ``"torch"`` (:func:`rollout_costs`) otherwise.
+def rollout_path(dtype: torch.dtype, *tensors: torch.Tensor, gradient: bool = False) -> str:
+    """The path a rollout of ``tensors`` (its inputs) in ``dtype`` takes: ``"c"``
+    (:mod:`octoolbox_learn.policies.pinet_kernel`: its planner kernel, or with ``gradient``
+    its training kernel) where ``$OCTOOLBOX_PINET_ROLLOUT`` is ``"auto"`` (or unset), the
+    tensors are float32 on the CPU, ``dtype`` is float32 or bfloat16 on a CPU without native
+    bfloat16 products (:func:`bfloat16_is_native` not ``True``), and the kernel builds;
+    ``"torch"`` (:func:`rollout_costs`, with ``gradient`` :class:`_Rollout`) otherwise.
 
     Raises ``ValueError`` for another value of ``$OCTOOLBOX_PINET_ROLLOUT``."""
     choice = os.environ.get(ROLLOUT_ENV, "auto")
@@ -158,13 +163,17 @@ def rollout_path(dtype: torch.dtype, *tensors: torch.Tensor) -> str:
         return "torch"
     import octoolbox_learn.policies.pinet_kernel as pinet_kernel
 
-    return "c" if pinet_kernel.kernel() is not None else "torch"
+    built = pinet_kernel.train_kernel() if gradient else pinet_kernel.kernel()
+    return "c" if built is not None else "torch"
 
 
-def pop_rollout_paths() -> list[str]:
-    """The paths (:func:`rollout_path`) the planner's rollouts took in this process since the
-    last call, sorted (an evaluation cell records them in its machine description)."""
-    paths = sorted(_PATHS_TAKEN)
+def pop_rollout_paths() -> dict[str, str]:
+    """The paths (:func:`rollout_path`) PI-Net's rollouts took in this process since the last
+    call: ``{"pinet_rollout": ...}`` for planning without a gradient, ``{"pinet_train": ...}``
+    with one, each the sorted paths joined by commas, the keys of paths taken only (an
+    evaluation cell records them in its machine description, a training iteration in its
+    metrics row)."""
+    paths = {key: ",".join(sorted(taken)) for key, taken in _PATHS_TAKEN.items() if taken}
     _PATHS_TAKEN.clear()
     return paths
 
@@ -301,6 +310,31 @@ class _Rollout(torch.autograd.Function):
         if gV is not None:
             gV = torch.stack(gV[::-1]).to(grad.dtype)
         return ga1, gV, gW, None
+
+
+class _KernelRollout(torch.autograd.Function):
+    """:class:`_Rollout` on the training kernel (:func:`pinet_kernel.rollout_sums
+    <octoolbox_learn.policies.pinet_kernel.rollout_sums>` forward,
+    :func:`~octoolbox_learn.policies.pinet_kernel.rollout_grads` backward, which rolls the
+    rows out again instead of keeping their activations): the same inputs and output, with
+    ``bf16`` (a bool) in place of the dtype; float32 CPU tensors only."""
+
+    @staticmethod
+    def forward(ctx, a1, Vc, Waug, bf16):  # noqa: D102
+        import octoolbox_learn.policies.pinet_kernel as pinet_kernel
+
+        ctx.save_for_backward(a1, Vc, Waug)
+        ctx.bf16 = bf16
+        return pinet_kernel.rollout_sums(a1, Vc, Waug, bf16)
+
+    @staticmethod
+    def backward(ctx, grad):  # noqa: D102
+        import octoolbox_learn.policies.pinet_kernel as pinet_kernel
+
+        a1, Vc, Waug = ctx.saved_tensors
+        ga1, gVc, gW = pinet_kernel.rollout_grads(a1, Vc, Waug, grad, ctx.bf16,
+                                                  ctx.needs_input_grad[1])
+        return ga1, gVc, gW, None
 
 
 class PINet(Policy):
@@ -440,18 +474,23 @@ class PINet(Policy):
         dtype = torch.bfloat16 if self.config.planner.dtype == "bfloat16" else a0.dtype
         tensors = [t for t in (a0, U, D, eps, Waug) if t is not None]
         grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
-        path = None if grad else rollout_path(dtype, *tensors)
-        if path is not None:
-            _PATHS_TAKEN.add(path)
-        if path == "c":  # planning without a gradient on the kernel
+        path = rollout_path(dtype, *tensors, gradient=grad)
+        _PATHS_TAKEN.setdefault("pinet_train" if grad else "pinet_rollout", set()).add(path)
+        bf16 = dtype == torch.bfloat16
+        if path == "c" and not grad:  # planning without a gradient on the kernel
             import octoolbox_learn.policies.pinet_kernel as pinet_kernel
 
-            S = pinet_kernel.path_costs(a0, self.dyn_U, D, Waug, 2 * self.cost_w,
-                                        dtype == torch.bfloat16, U, eps, steps)
+            S = pinet_kernel.path_costs(a0, self.dyn_U, D, Waug, 2 * self.cost_w, bf16, U, eps,
+                                        steps)
         else:
             a1, Vc = rollout_inputs(a0, self.dyn_U, D if U is None else U.unsqueeze(1) + D,
                                     eps, steps)
-            acc = (_Rollout.apply if grad else rollout_costs)(a1, Vc, Waug, dtype)
+            if not grad:
+                acc = rollout_costs(a1, Vc, Waug, dtype)
+            elif path == "c":
+                acc = _KernelRollout.apply(a1, Vc, Waug, bf16)
+            else:
+                acc = _Rollout.apply(a1, Vc, Waug, dtype)
             S = 2 * (acc @ self.cost_w)
         # last, as it always was: the order of the operations is the order in which autograd
         # sums the parameters' gradients, so it keeps them bit for bit

@@ -1,4 +1,4 @@
-"""PI-Net's gradient-free planner rollout as one compiled C kernel (the fast path).
+"""PI-Net's planner rollout and its training gradient as compiled C kernels (the fast path).
 
 :func:`path_costs` computes what :func:`octoolbox_learn.policies.pinet.rollout_costs`
 computes (the sum over the horizon of the cost layer's sigmoids, see
@@ -28,11 +28,24 @@ bfloat16 tie may round the other way, so bfloat16 results differ from the torch 
 bfloat16 precision. This is the fast path for bfloat16 only where the CPU lacks native
 bfloat16 products (there the torch path is emulated and slow).
 
-The kernel is built with :func:`octoolbox.lowering.compile.source_library` (the toolbox's
+Training: :func:`rollout_sums` and :func:`rollout_grads` are
+:class:`octoolbox_learn.policies.pinet._Rollout`'s forward and backward on the rollout's inputs
+``(a1, Vc)`` (autograd keeps forming them, and carries their gradients on to the parameters).
+The forward keeps nothing; the backward rolls each group of rows out again through the same
+micro-kernel, keeping the group's activations (``H`` steps of a few rows, a few hundred kB),
+then carries the group back through the horizon: the cost and state gradients through the
+sigmoids, the state gradient's product with ``Waug[:n]^T`` fused with the next sigmoid's
+derivative, and the input gradient ``gVc``. The weight gradient ``X_j^T G_j`` of all the
+group's steps is one register-tiled product per group, summed per thread in float32. A second
+forward costs less than storing and reloading the ``(H, N, n + m)`` activations (65 MB at the
+paper's training size) would.
+
+The kernels are built with :func:`octoolbox.lowering.compile.source_library` (the toolbox's
 compiler lookup and on-disk cache) through the loader of :mod:`octoolbox.lowering.native`,
 with its flags (``-O3 -march=native``, no fast-math), with OpenMP where the compiler has
-it, on first use; :func:`kernel` is ``None`` where it cannot be built (no compiler, a failed
-build: a one-line notice on stderr), and the caller then runs the torch path.
+it, on first use; :func:`kernel` (:func:`train_kernel`) is ``None`` where it cannot be built (no
+compiler, a failed build: a one-line notice on stderr), and the caller then runs the torch
+path.
 """
 
 from __future__ import annotations
@@ -44,7 +57,7 @@ import torch
 
 TILE = 64  # columns of one packed weight tile (the C source's TW)
 
-SOURCE = r"""/* PI-Net's gradient-free rollout: octoolbox_learn.policies.pinet_kernel */
+COMMON = r"""/* PI-Net's rollout kernels: octoolbox_learn.policies.pinet_kernel */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -136,10 +149,10 @@ static inline V vsigmoid(V x) {  /* 1 / (1 + exp(-x)); NaN stays NaN */
 }
 #endif
 
-/* s[r] += x[r][0:len] times the len weight rows at w (stride TW), SW columns. */
+/* s[r] += x[r][0:len] times the len weight rows at w (of stride floats), SW columns. */
 static inline __attribute__((always_inline)) void accumulate(
-    V s[RB][NV], const float *const *x, long len, const float *w) {
-  for (long k = 0; k < len; ++k, w += TW) {
+    V s[RB][NV], const float *const *x, long len, const float *w, const long stride) {
+  for (long k = 0; k < len; ++k, w += stride) {
     V b[NV];
 #pragma GCC unroll 8
     for (int v = 0; v < NV; ++v) b[v] = *(const VU *)(w + v * VL);
@@ -162,8 +175,8 @@ static inline __attribute__((always_inline)) void micro(
   for (int r = 0; r < RB; ++r)
 #pragma GCC unroll 8
     for (int v = 0; v < NV; ++v) s[r][v] = vsplat(0.0f);
-  accumulate(s, xs, n, w);
-  accumulate(s, xv, c, w + n * TW);
+  accumulate(s, xs, n, w, TW);
+  accumulate(s, xv, c, w + n * TW, TW);
 #pragma GCC unroll 8
   for (int r = 0; r < RB; ++r)
 #pragma GCC unroll 8
@@ -174,6 +187,9 @@ static inline __attribute__((always_inline)) void micro(
     }
 }
 
+"""
+
+SOURCE = COMMON + r"""
 /* One row's inputs: v = u + d where u is given, else d (the row's (H, nu) blocks). */
 typedef struct { const float *u, *d, *e; } Row;
 
@@ -277,12 +293,201 @@ int octo_kernel(const float *a0, const float *wu, const float *u, const float *d
 }
 """
 
+TRAIN_SOURCE = COMMON + r"""
+/* The rollout of given (a1, Vc) and its gradient, for training. */
+#include <stdlib.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
-@functools.lru_cache(maxsize=1)
-def kernel():
-    """The compiled kernel (a ctypes function; built or loaded from the cache on the first
-    call), or ``None`` where it cannot be built: no C compiler, or the compiler rejects the
-    source with OpenMP and without (a one-line notice on stderr)."""
+/* out[r][0:SW] = d * (1 - y) * y (the gradient through the sigmoid y[r][0:SW]) of
+   d = x[r][0:len] times the len weight rows at w (stride TW); with bf16, d and the result
+   rounded to bfloat16 (torch's bfloat16 product and sigmoid_backward). */
+static inline __attribute__((always_inline)) void micro_grad(
+    const float *const *x, long len, const float *w, const float *const *y,
+    float *const *out, const int bf16) {
+  V s[RB][NV];
+#pragma GCC unroll 8
+  for (int r = 0; r < RB; ++r)
+#pragma GCC unroll 8
+    for (int v = 0; v < NV; ++v) s[r][v] = vsplat(0.0f);
+  accumulate(s, x, len, w, TW);
+#pragma GCC unroll 8
+  for (int r = 0; r < RB; ++r)
+#pragma GCC unroll 8
+    for (int v = 0; v < NV; ++v) {
+      V d = bf16 ? vround_bf16(s[r][v]) : s[r][v];
+      V yv = *(const VU *)(y[r] + v * VL);
+      V o = d * (1.0f - yv) * yv;
+      *(VU *)(out[r] + v * VL) = bf16 ? vround_bf16(o) : o;
+    }
+}
+
+/* The forward rollout of rows r0 .. r0 + RB - 1 (rows past N repeat row N - 1): s_0 =
+   sigmoid(a1) in y0[r], step j's outputs [s_{j+1}, c_j] in y[(j RB + r) P ...] (P floats; the
+   last step computes only the tiles holding cost columns) and its constant inputs Vc_j in
+   x[(j RB + r) c ...]; all bfloat16-rounded with bf16, as the torch rollout stores them. */
+static inline __attribute__((always_inline)) void forward_rows(
+    const float *a1, const float *vc, const float *wp, long N, long H, long n, long c,
+    long P, long r0, float *y0, float *y, float *x, const int bf16) {
+  const long nn = (n + VL - 1) / VL * VL;
+  const float *xs[RB], *xv[RB];
+  for (int r = 0; r < RB; ++r) {
+    const long row = r0 + r < N ? r0 + r : N - 1;
+    float *s = y0 + r * P;
+    for (long i = 0; i < nn; ++i) s[i] = i < n ? a1[row * n + i] : 0.0f;
+    for (long i = 0; i < nn; i += VL) {
+      V t = vsigmoid(*(const VU *)(s + i));
+      *(VU *)(s + i) = bf16 ? vround_bf16(t) : t;
+    }
+    xs[r] = s;
+  }
+  for (long j = 0; j < H; ++j) {
+    for (int r = 0; r < RB; ++r) {
+      const long row = r0 + r < N ? r0 + r : N - 1;
+      const float *src = vc + (j * N + row) * c;
+      float *xr = x + (j * RB + r) * c;
+      for (long i = 0; i < c; ++i) xr[i] = bf16 ? round_bf16(src[i]) : src[i];
+      xv[r] = xr;
+    }
+    float *yj = y + j * RB * P;
+    for (long t = j + 1 < H ? 0 : n / TW; t < P / TW; ++t)
+      for (long sub = 0; sub < TW; sub += SW) {
+        float *o[RB];
+        for (int r = 0; r < RB; ++r) o[r] = yj + r * P + t * TW + sub;
+        micro(xs, xv, n, c, wp + t * (n + c) * TW + sub, o, bf16);
+      }
+    for (int r = 0; r < RB; ++r) xs[r] = yj + r * P;
+  }
+}
+
+/* With g NULL: acc (N, m) = sum over the steps of the costs c_j. Else the gradient of
+   sum(g * acc): ga1 (N, n), gvc (H, N, c) where it is not NULL, and gw[thread] (n + c, P)
+   += sum_j X_j^T G_j (one zeroed block per thread; the caller sums them). wp: Waug packed for
+   the forward products ((P / TW, n + c, TW)), wt: Waug[:n]^T packed ((Q / TW, n + m, TW)),
+   wc: Waug[n:] with rows of P floats. Returns 1 where a buffer cannot be allocated. */
+int octo_kernel(const float *a1, const float *vc, const float *wp, const float *wt,
+                const float *wc, const float *g, float *acc, float *ga1, float *gvc,
+                float *gw, long N, long H, long n, long c, long m, long P, long Q, int bf16,
+                int threads) {
+  const long groups = (N + RB - 1) / RB, HR = H * RB;
+  const size_t per = (size_t)RB * P + (size_t)HR * P + (size_t)HR * c
+                     + (g ? (size_t)HR * P + (size_t)RB * Q + (size_t)(n + c) * HR + RB : 0);
+  int failed = 0;
+  (void)threads;
+#ifdef _OPENMP
+#pragma omp parallel num_threads(threads) if (threads > 1)
+#endif
+  {
+#ifdef _OPENMP
+    const int tid = omp_get_thread_num();
+#else
+    const int tid = 0;
+#endif
+    float *buf = calloc(per, sizeof(float));
+    if (!buf) {
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+      failed = 1;
+    }
+    float *y0 = buf, *y = y0 + RB * P, *x = y + HR * P, *G = x + HR * c, *D = G + HR * P;
+    float *XS = D + RB * Q, *gwt = gw ? gw + (size_t)tid * (n + c) * P : 0;
+#ifdef _OPENMP
+#pragma omp for schedule(static)
+#endif
+    for (long grp = 0; grp < groups; ++grp) {
+      if (!buf) continue;
+      const long r0 = grp * RB, rb = N - r0 < RB ? N - r0 : RB;
+      if (bf16) forward_rows(a1, vc, wp, N, H, n, c, P, r0, y0, y, x, 1);
+      else forward_rows(a1, vc, wp, N, H, n, c, P, r0, y0, y, x, 0);
+      if (!g) {
+        for (long r = 0; r < rb; ++r)
+          for (long i = 0; i < m; ++i) {
+            float s = 0.0f;
+            for (long j = 0; j < H; ++j) s += y[(j * RB + r) * P + n + i];
+            acc[(r0 + r) * m + i] = s;
+          }
+        continue;
+      }
+      for (long j = H - 1; j >= 0; --j) {
+        const float *gp[RB], *sp[RB];
+        float *o[RB];
+        for (int r = 0; r < RB; ++r) {
+          const long k = j * RB + r, row = r0 + r;
+          float *Gr = G + k * P;
+          const float *cj = y + k * P + n;
+          const float *sj = j ? y + ((j - 1) * RB + r) * P : y0 + r * P;
+          const float *xj = x + k * c;
+          for (long i = 0; i < m; ++i) {
+            float gi = r < rb ? g[row * m + i] : 0.0f;  /* repeated rows add nothing */
+            if (bf16) gi = round_bf16(gi);
+            const float d = gi * (1.0f - cj[i]) * cj[i];
+            Gr[n + i] = bf16 ? round_bf16(d) : d;
+          }
+          for (long i = 0; i < n; ++i) Gr[i] = j + 1 < H ? D[r * Q + i] : 0.0f;
+          for (long i = n + m; i < P; ++i) Gr[i] = 0.0f;
+          memcpy(XS + k * (n + c), sj, n * sizeof(float));
+          memcpy(XS + k * (n + c) + n, xj, c * sizeof(float));
+          if (gvc && r < rb)
+            for (long i = 0; i < c; ++i) {
+              float s = 0.0f;
+              for (long l = 0; l < n + m; ++l) s += Gr[l] * wc[i * P + l];
+              gvc[(j * N + row) * c + i] = bf16 ? round_bf16(s) : s;
+            }
+          gp[r] = Gr;
+          sp[r] = sj;
+        }
+        for (long t = 0; t < Q / TW; ++t)
+          for (long sub = 0; sub < TW; sub += SW) {
+            const float *ys[RB];
+            for (int r = 0; r < RB; ++r) {
+              o[r] = D + r * Q + t * TW + sub;
+              ys[r] = sp[r] + t * TW + sub;
+            }
+            if (bf16) micro_grad(gp, n + m, wt + t * (n + m) * TW + sub, ys, o, 1);
+            else micro_grad(gp, n + m, wt + t * (n + m) * TW + sub, ys, o, 0);
+          }
+      }
+      for (long r = 0; r < rb; ++r)
+        for (long i = 0; i < n; ++i) ga1[(r0 + r) * n + i] = D[r * Q + i];
+      for (long i0 = 0; i0 < n + c; i0 += RB) {
+        /* the last block overlaps the one before (its rows are stored once) */
+        const long i1 = n + c - i0 < RB && n + c >= RB ? n + c - RB : i0;
+        for (long sub = 0; sub < P; sub += SW) {
+          V s[RB][NV];
+#pragma GCC unroll 8
+          for (int r = 0; r < RB; ++r)
+#pragma GCC unroll 8
+            for (int v = 0; v < NV; ++v) s[r][v] = vsplat(0.0f);
+          const float *w = G + sub, *xk = XS + i1;
+          for (long k = 0; k < HR; ++k, w += P, xk += n + c) {
+            V b[NV];
+#pragma GCC unroll 8
+            for (int v = 0; v < NV; ++v) b[v] = *(const VU *)(w + v * VL);
+#pragma GCC unroll 8
+            for (int r = 0; r < RB; ++r) {
+              V xr = vsplat(xk[r]);
+#pragma GCC unroll 8
+              for (int v = 0; v < NV; ++v) s[r][v] += xr * b[v];
+            }
+          }
+          for (int r = (int)(i0 - i1); r < RB && i1 + r < n + c; ++r)
+#pragma GCC unroll 8
+            for (int v = 0; v < NV; ++v) *(VU *)(gwt + (i1 + r) * P + sub + v * VL) += s[r][v];
+        }
+      }
+    }
+    free(buf);
+  }
+  return failed;
+}
+"""
+
+
+def _build(name: str, source: str, pointers: int, longs: int, ints: int):
+    """The ``octo_kernel`` of ``source`` as a ctypes function (built, or loaded from the cache)
+    with OpenMP and else without, or ``None`` where neither builds (a one-line notice)."""
     from octoolbox.lowering import compile as _compile
     from octoolbox.lowering import native
 
@@ -291,19 +496,34 @@ def kernel():
     errors = []
     for openmp in (("-fopenmp",), ()):
         try:
-            fn = native._load_kernel("pinet_rollout", SOURCE, native.FLAGS + openmp,
-                                     native._LIBS + openmp)
+            fn = native._load_kernel(name, source, native.FLAGS + openmp, native._LIBS + openmp)
         except (RuntimeError, OSError) as exc:
             errors.append((str(exc) or repr(exc)).splitlines()[0][:200])
             if isinstance(exc, _compile.CompilerTimeoutError):
                 break
             continue
         fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_void_p] * 9 + [ctypes.c_long] * 7 + [ctypes.c_int] * 2
+        fn.argtypes = ([ctypes.c_void_p] * pointers + [ctypes.c_long] * longs
+                       + [ctypes.c_int] * ints)
         return fn
-    native.notice(f"PI-Net's rollout kernel did not build ({'; '.join(errors)}); "
+    native.notice(f"PI-Net's {name} kernel did not build ({'; '.join(errors)}); "
                   "running the torch rollout")
     return None
+
+
+@functools.lru_cache(maxsize=1)
+def kernel():
+    """The compiled planner kernel (a ctypes function; built or loaded from the cache on the
+    first call), or ``None`` where it cannot be built: no C compiler, or the compiler rejects
+    the source with OpenMP and without (a one-line notice on stderr)."""
+    return _build("pinet_rollout", SOURCE, 9, 7, 2)
+
+
+@functools.lru_cache(maxsize=1)
+def train_kernel():
+    """The compiled training kernel (:func:`rollout_sums`, :func:`rollout_grads`), or
+    ``None`` where it cannot be built, as :func:`kernel`."""
+    return _build("pinet_train", TRAIN_SOURCE, 10, 7, 2)
 
 
 def pack_weights(Waug: torch.Tensor, n: int) -> torch.Tensor:
@@ -351,3 +571,79 @@ def path_costs(a0: torch.Tensor, Wu: torch.Tensor, D: torch.Tensor, Waug: torch.
     fn(*(0 if t is None else t.data_ptr() for t in args), B * K, K, H, n, nu, m,
        Wp.shape[0] * TILE, int(bf16), torch.get_num_threads())
     return args[-1]
+
+
+def _train_weights(Waug: torch.Tensor, n: int, bf16: bool):
+    """``(Wp, Wt, Wc, P, Q)``: ``Waug`` (bfloat16-rounded with ``bf16``) packed for the
+    forward products (:func:`pack_weights`), ``Waug[:n]^T`` packed for the state gradient
+    (``(Q / TILE, n + m, TILE)``, ``Q`` the state width rounded up to :data:`TILE`) and
+    ``Waug[n:]`` with its rows padded to ``P`` floats."""
+    W = Waug.detach().float()
+    if bf16:
+        W = W.to(torch.bfloat16).float()
+    Wp = pack_weights(W, n)
+    P = Wp.shape[0] * TILE
+    Wt = pack_weights(W[:n].t(), 0)
+    Wc = torch.nn.functional.pad(W[n:], (0, P - W.shape[1])).contiguous()
+    return Wp, Wt, Wc, P, Wt.shape[0] * TILE
+
+
+def _check(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor):
+    fn = train_kernel()
+    if fn is None:
+        raise RuntimeError("PI-Net's training kernel is not available on this machine")
+    H, N, c = Vc.shape
+    n = a1.shape[1]
+    if a1.shape[0] != N or Waug.shape[0] != n + c:
+        raise ValueError(f"a1 {tuple(a1.shape)}, Vc {tuple(Vc.shape)} and Waug "
+                         f"{tuple(Waug.shape)} do not fit (N, n), (H, N, c), (n + c, n + m)")
+    return fn, H, N, c, n, Waug.shape[1] - n
+
+
+def _call(fn, a1, Vc, weights, g, outputs, sizes, bf16) -> None:
+    Wp, Wt, Wc, P, Q = weights
+    ptrs = [None if t is None else t.data_ptr()
+            for t in (a1, Vc, Wp, Wt, Wc, g, *outputs)]
+    if fn(*(p or 0 for p in ptrs), *sizes, P, Q, int(bf16), torch.get_num_threads()):
+        raise MemoryError("PI-Net's training kernel could not allocate its row buffers")
+
+
+def rollout_sums(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor,
+                 bf16: bool) -> torch.Tensor:
+    """``(N, m)`` float32: :func:`octoolbox_learn.policies.pinet.rollout_costs` ``(a1, Vc,
+    Waug, dtype)`` (``dtype`` bfloat16 with ``bf16``, emulated in float32, else float32) of
+    float32 CPU tensors ``a1 (N, n)``, ``Vc (H, N, c)``, ``Waug (n + c, n + m)``, on
+    ``torch.get_num_threads()`` threads; nothing is kept (:func:`rollout_grads` computes the
+    rollout again).
+
+    Raises ``RuntimeError`` where :func:`train_kernel` is ``None``, ``ValueError`` for shapes
+    that do not fit."""
+    fn, H, N, c, n, m = _check(a1, Vc, Waug)
+    acc = torch.empty(N, m)
+    _call(fn, a1.detach().contiguous(), Vc.detach().contiguous(),
+          _train_weights(Waug, n, bf16), None, (acc, None, None, None), (N, H, n, c, m), bf16)
+    return acc
+
+
+def rollout_grads(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor, grad: torch.Tensor,
+                  bf16: bool, input_grad: bool = True):
+    """``(ga1, gVc, gW)``: the gradients of ``sum(grad * rollout_sums(a1, Vc, Waug, bf16))``
+    with respect to ``a1 (N, n)``, ``Vc (H, N, c)`` (``None`` unless ``input_grad``) and
+    ``Waug``, as :class:`octoolbox_learn.policies.pinet._Rollout`'s backward computes them;
+    ``grad (N, m)``. Each block of rows is rolled out again, its activations kept in buffers
+    of a few hundred kB, and carried back through the horizon at once; the weight gradient
+    is summed over a block's steps and rows in one product per block. In float32 the results
+    equal the torch backward's to float32 rounding; with ``bf16`` the activations, ``grad``
+    and the pre-activation gradients are rounded to bfloat16 where the torch bfloat16
+    backward stores them, and the weight gradient is summed in float32.
+
+    Raises as :func:`rollout_sums`."""
+    fn, H, N, c, n, m = _check(a1, Vc, Waug)
+    weights = _train_weights(Waug, n, bf16)
+    threads = torch.get_num_threads()
+    ga1 = torch.empty(N, n)
+    gVc = torch.empty(H, N, c) if input_grad else None
+    gW = torch.zeros(threads, n + c, weights[3])
+    _call(fn, a1.detach().contiguous(), Vc.detach().contiguous(), weights,
+          grad.detach().float().contiguous(), (None, ga1, gVc, gW), (N, H, n, c, m), bf16)
+    return ga1, gVc, gW.sum(0)[:, :n + m]

@@ -5,7 +5,10 @@ itself checked against autograd of the tanh network in ``test_policies.py``. The
 reads the sequences (``V``, or ``U`` and ``eps``) and forms the rollout's inputs itself, must
 give the same costs (each summed cost column, and the path costs) to float32 rounding,
 bfloat16 costs within bfloat16 precision, NaN and inf where the torch rollout gives them, the
-same plans from the same seeds, and must not run where it does not apply.
+same plans from the same seeds, and must not run where it does not apply. The training kernel
+(``rollout_sums``, ``rollout_grads``) must give :class:`pinet._Rollout`'s sums and gradients
+to float32 rounding (bfloat16 within its precision), the same training step, and leave
+training to the torch rollout where it does not build.
 """
 
 from __future__ import annotations
@@ -131,11 +134,11 @@ def test_plans_equal_the_torch_path_from_the_same_seed(monkeypatch, cost_inputs,
     pinet.pop_rollout_paths()
     monkeypatch.setenv(pinet.ROLLOUT_ENV, "torch")
     ref, ref_next = _plan(policy)
-    assert pinet.pop_rollout_paths() == ["torch"]
+    assert pinet.pop_rollout_paths() == {"pinet_rollout": "torch"}
     monkeypatch.setenv(pinet.ROLLOUT_ENV, "auto")
     new, new_next = _plan(policy)
     expected = "torch" if dtype == "bfloat16" and pinet.bfloat16_is_native() else "c"
-    assert pinet.pop_rollout_paths() == [expected]
+    assert pinet.pop_rollout_paths() == {"pinet_rollout": expected}
     torch.testing.assert_close(new_next, ref_next, rtol=0, atol=0)
     if dtype == "float32":
         torch.testing.assert_close(new, ref, rtol=1e-5, atol=1e-5)
@@ -163,7 +166,7 @@ def test_path_costs_equal_the_torch_path(monkeypatch, cost_inputs, hidden):
         for new in (policy.path_costs(h0, Un[:, None] + eps, eps),
                     policy._path_costs(h0, Un, eps, eps)):
             torch.testing.assert_close(new, ref, rtol=1e-5, atol=1e-5)
-    assert pinet.pop_rollout_paths() == ["c"]
+    assert pinet.pop_rollout_paths() == {"pinet_rollout": "c"}
 
 
 def test_rollout_path_selection(monkeypatch):
@@ -184,8 +187,15 @@ def test_rollout_path_selection(monkeypatch):
     with pytest.raises(ValueError, match="OCTOOLBOX_PINET_ROLLOUT must be 'auto' or 'torch'"):
         pinet.rollout_path(torch.float32, f32)
     monkeypatch.delenv(pinet.ROLLOUT_ENV)
+    monkeypatch.setattr(pinet_kernel, "train_kernel", lambda: None)  # each kernel on its own
+    assert pinet.rollout_path(torch.float32, f32) == "c"
+    assert pinet.rollout_path(torch.float32, f32, gradient=True) == "torch"
     monkeypatch.setattr(pinet_kernel, "kernel", lambda: None)  # no compiler, a failed build
+    monkeypatch.setattr(pinet_kernel, "train_kernel", lambda: object())
     assert pinet.rollout_path(torch.float32, f32) == "torch"
+    assert pinet.rollout_path(torch.float32, f32, gradient=True) == "c"
+    monkeypatch.setattr(pinet, "bfloat16_is_native", lambda: True)
+    assert pinet.rollout_path(torch.bfloat16, f32, gradient=True) == "torch"
 
 
 @pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
@@ -198,7 +208,7 @@ def test_without_the_kernel_the_planner_runs_the_torch_rollout_exactly(monkeypat
     monkeypatch.setattr(pinet_kernel, "kernel", lambda: None)
     pinet.pop_rollout_paths()
     new, _ = _plan(policy)
-    assert pinet.pop_rollout_paths() == ["torch"]
+    assert pinet.pop_rollout_paths() == {"pinet_rollout": "torch"}
     torch.testing.assert_close(new, ref, rtol=0, atol=0)
     a0, Wu, D, Waug, U, eps, steps = _inputs(*SHAPES[0])
     with pytest.raises(RuntimeError, match="not available"):
@@ -216,12 +226,120 @@ def test_the_path_taken_is_recorded_in_the_machine_description(monkeypatch):
     assert "pinet_rollout" not in machine_description()  # each cell records its own
 
 
-def test_training_keeps_the_autograd_rollout(monkeypatch):
-    """With a gradient the planner runs :class:`pinet._Rollout` (the kernel has no backward)."""
-    policy = build_policy(QUAD, PolicyConfig("pinet", hidden=16, planner=PlannerConfig(
-        samples=4, iterations=1, noise_std=0.25)), seed=0)
-    pinet.pop_rollout_paths()
+# -- the training kernel: the rollout of (a1, Vc) and its gradient ---------------------------
+needs_train_kernel = pytest.mark.skipif(pinet_kernel.train_kernel() is None,
+                                        reason="the training kernel does not build here")
+# (n, m, c, H, N): the cart-pole's step (c = 3) at a small N, the quadcopter's paper inputs
+# (c = 14), rows and columns that fill no group or tile, a state wider than one tile, H = 1,
+# n + c below the kernel's six-row blocks
+TRAIN_SHAPES = [(64, 64, 3, 20, 640), (64, 64, 14, 6, 301), (12, 20, 3, 3, 7), (70, 9, 9, 2, 13),
+                (8, 8, 5, 1, 5), (2, 3, 3, 4, 11)]
+
+
+def _train_inputs(n, m, c, H, N, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return (torch.randn(N, n, generator=g), torch.randn(H, N, c, generator=g),
+            0.3 * torch.randn(n + c, n + m, generator=g), torch.randn(N, m, generator=g))
+
+
+def _torch_grads(a1, Vc, Waug, grad, dtype):
+    """``(acc, ga1, gVc, gW)`` of :class:`pinet._Rollout` (the reference: its backward is
+    checked against autograd of the network by ``gradcheck`` in ``test_policies.py``)."""
+    a1, Vc, Waug = (t.clone().requires_grad_(True) for t in (a1, Vc, Waug))
+    acc = pinet._Rollout.apply(a1, Vc, Waug, dtype)
+    acc.backward(grad)
+    return acc.detach(), a1.grad, Vc.grad, Waug.grad
+
+
+def _relative(new, ref):
+    return ((new - ref).abs().max() / ref.abs().max()).item()
+
+
+@needs_train_kernel
+@pytest.mark.parametrize("shape", TRAIN_SHAPES, ids=str)
+def test_training_kernel_equals_the_torch_backward_in_float32(shape):
+    a1, Vc, Waug, grad = _train_inputs(*shape)
+    acc, ga1, gVc, gW = _torch_grads(a1, Vc, Waug, grad, torch.float32)
+    torch.testing.assert_close(pinet_kernel.rollout_sums(a1, Vc, Waug, False), acc,
+                               rtol=1e-5, atol=1e-6)
+    new = pinet_kernel.rollout_grads(a1, Vc, Waug, grad, False)
+    for got, ref in zip(new, (ga1, gVc, gW), strict=True):
+        assert _relative(got, ref) < 1e-5
+    assert pinet_kernel.rollout_grads(a1, Vc, Waug, grad, False, input_grad=False)[1] is None
+
+
+@needs_train_kernel
+@pytest.mark.parametrize("shape", TRAIN_SHAPES[:2], ids=str)
+def test_training_kernel_emulates_the_bfloat16_backward(shape):
+    """Within bfloat16 precision of the torch bfloat16 backward (which rounds each step's
+    weight gradient to bfloat16; the kernel sums it in float32), and as far from float32."""
+    a1, Vc, Waug, grad = _train_inputs(*shape)
+    ref = _torch_grads(a1, Vc, Waug, grad, torch.bfloat16)
+    f32 = _torch_grads(a1, Vc, Waug, grad, torch.float32)
+    new = (pinet_kernel.rollout_sums(a1, Vc, Waug, True),
+           *pinet_kernel.rollout_grads(a1, Vc, Waug, grad, True))
+    for got, want, full in zip(new, ref, f32, strict=True):
+        assert _relative(got, want) < 2e-2
+        assert abs(_relative(got, full) - _relative(want, full)) < 2e-2
+        assert torch.nn.functional.cosine_similarity(got.flatten(), full.flatten(), 0) > 0.999
+
+
+@needs_train_kernel
+@pytest.mark.parametrize("cost_inputs", ["control", "paper"])
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_a_training_step_on_the_kernel_equals_the_torch_path(monkeypatch, cost_inputs, dtype):
+    """The loss and every parameter's gradient of a two-iteration planner (the second
+    iteration's inputs carry a gradient: ``gVc``), on the kernel and on the torch path."""
+    planner = PlannerConfig(samples=12, iterations=2, noise_std=0.25, dtype=dtype,
+                            cost_inputs=cost_inputs)
+    x = torch.randn(5, QUAD.nx, generator=torch.Generator().manual_seed(3))
+    U = torch.full((5, QUAD.horizon, QUAD.nu), 2.45)
+    grads, losses = {}, {}
+    for path in ("torch", "auto"):
+        monkeypatch.setenv(pinet.ROLLOUT_ENV, path)
+        policy = build_policy(QUAD, PolicyConfig("pinet", hidden=16, planner=planner), seed=0)
+        pinet.pop_rollout_paths()
+        loss = (policy(x, U, generator=torch.Generator().manual_seed(4)) - 1.0).square().mean()
+        loss.backward()
+        losses[path] = loss.detach()
+        grads[path] = {k: p.grad for k, p in policy.named_parameters()}
+        taken = pinet.pop_rollout_paths()["pinet_train"]
+        assert taken == ("c" if path == "auto" and not (
+            dtype == "bfloat16" and pinet.bfloat16_is_native()) else "torch")
+    if dtype == "float32":
+        torch.testing.assert_close(losses["auto"], losses["torch"], rtol=1e-5, atol=1e-6)
+    # one vector: cost_c's gradient is 0 up to rounding (the softmin ignores a constant cost)
+    ref, got = (torch.cat([g.flatten() for g in grads[p].values()]) for p in ("torch", "auto"))
+    if dtype == "float32":
+        assert _relative(got, ref) < 1e-5
+    else:  # the bound test_policies.py sets bfloat16 against float32
+        assert torch.nn.functional.cosine_similarity(got, ref, 0) > 0.99
+
+
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_without_the_training_kernel_training_runs_the_torch_rollout_exactly(monkeypatch, dtype):
+    planner = PlannerConfig(samples=4, iterations=1, noise_std=0.25, dtype=dtype)
     x, U = torch.randn(2, QUAD.nx), torch.full((2, QUAD.horizon, QUAD.nu), 2.45)
-    policy(x, U).sum().backward()
-    assert pinet.pop_rollout_paths() == []
-    assert policy.cost_W.grad is not None
+    grads = []
+    for env, built in (("torch", None), ("auto", lambda: None)):
+        monkeypatch.setenv(pinet.ROLLOUT_ENV, env)
+        if built is not None:
+            monkeypatch.setattr(pinet_kernel, "train_kernel", built)
+        policy = build_policy(QUAD, PolicyConfig("pinet", hidden=16, planner=planner), seed=0)
+        pinet.pop_rollout_paths()
+        policy(x, U, generator=torch.Generator().manual_seed(0)).sum().backward()
+        assert pinet.pop_rollout_paths()["pinet_train"] == "torch"
+        grads.append([p.grad for p in policy.parameters()])
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    with pytest.raises(RuntimeError, match="not available"):
+        pinet_kernel.rollout_sums(*_train_inputs(*TRAIN_SHAPES[2])[:3], False)
+
+
+@needs_train_kernel
+def test_training_kernel_refuses_inputs_that_do_not_fit():
+    a1, Vc, Waug, _ = _train_inputs(*TRAIN_SHAPES[2])
+    with pytest.raises(ValueError, match=r"do not fit \(N, n\), \(H, N, c\)"):
+        pinet_kernel.rollout_sums(a1[1:], Vc, Waug, False)
+    with pytest.raises(ValueError, match="do not fit"):
+        pinet_kernel.rollout_sums(a1, Vc, Waug[1:], False)
