@@ -9,7 +9,8 @@ one before (``policy.planner.noise_std`` for a nested field):
    task's expert and its horizon (:meth:`octoolbox.protocol.tasks.Task.settings_of`), the policy's
    default algorithm and minibatch size, collection noise as a fraction
    (:data:`COLLECT_NOISE_FRACTION`) of the mean input range; PI-Net's planner noise as a
-   fraction of each input's range, its noise knots and iterations (:func:`task_defaults`);
+   fraction of each input's range, its noise knots and iterations (the policy's own
+   defaults, :meth:`octoolbox_learn.policies.base.Policy.task_defaults`);
    the scales are fitted on the data;
 2. the preset's entries (:data:`PRESET_ENTRIES`) that match the preset, the policy and the
    task, in order: the sizes of ``paper`` (the protocol), ``quick`` (a CPU) and ``smoke``
@@ -35,14 +36,6 @@ from octoolbox_learn.dagger import RunConfig, default_algorithm
 from octoolbox_learn.names import POLICY_NAMES, PRESETS
 from octoolbox_learn.policies import PolicySpec, policy_class
 from octoolbox_learn.policies.base import PlannerConfig, check_noise_knots
-
-PLANNER_NOISE_FRACTION = 0.2
-"""PI-Net's default planner noise, the std as a fraction of each input's range, for tasks of
-the user's (the paper's tasks set theirs in :data:`PRESET_ENTRIES`; docs/own-plant.md says
-why: decided on the pendulum's validation trials)."""
-
-PLANNER_ITERATIONS = 2
-"""PI-Net's default planning iterations ``U`` per control step, for tasks of the user's."""
 
 COLLECT_NOISE_FRACTION = 0.05
 """Default std of the control noise injected while collecting (DART), as a fraction of the
@@ -165,29 +158,18 @@ def resolve(plant: str, task: str | Task, policy: str, preset: str = "quick", *,
 def task_defaults(task: Task, policy: str) -> dict[str, Any]:
     """``{"SECTION.FIELD": value}`` derived from ``task`` and ``policy`` alone (no name
     looked up): the task's expert and horizon, the policy's algorithm and minibatch size,
-    collection noise of :data:`COLLECT_NOISE_FRACTION` of the mean input range; for PI-Net
-    planner noise of :data:`PLANNER_NOISE_FRACTION` of each input's range drawn at
-    :func:`noise_knots` of the horizon, :data:`PLANNER_ITERATIONS` planning iterations."""
+    collection noise of :data:`COLLECT_NOISE_FRACTION` of the mean input range, and the
+    policy's own (:meth:`octoolbox_learn.policies.base.Policy.task_defaults`: PI-Net's planner,
+    :meth:`octoolbox_learn.policies.pinet.PINet.task_defaults`)."""
     span = mean_input_range(task.plant)
     noise = 0.0 if span is None else COLLECT_NOISE_FRACTION * span
     horizon = task.settings_of(task.expert).horizon
     values = {"policy.name": policy, "expert.name": task.expert, "expert.horizon": horizon,
               "dagger.algo": default_algorithm(policy),
               "dagger.collect_noise_std": noise,
-              "train.batch_size": policy_class(policy).batch_size}
-    if policy == "pinet":
-        values.update({"policy.planner.noise_fraction": PLANNER_NOISE_FRACTION,
-                       "policy.planner.iterations": PLANNER_ITERATIONS,
-                       "policy.planner.noise_knots": noise_knots(horizon)})
+              "train.batch_size": policy_class(policy).batch_size,
+              **policy_class(policy).task_defaults(horizon)}
     return values
-
-
-def noise_knots(horizon: int) -> tuple[int, ...]:
-    """The steps PI-Net's planner draws its noise at (linear in between): ``2^k - 1`` below
-    ``H / 2``, then ``H - 1``; ``(0, 1, 3, 7, 19)`` at ``H = 20``, the quadcopter's knots.
-    Dense near the first steps, which the policy applies, sparse (smooth) later."""
-    early = [2**k - 1 for k in range(horizon.bit_length()) if 2**k - 1 < horizon / 2]
-    return tuple(sorted({*early, horizon - 1}))
 
 
 def build(head: Mapping[str, Any], values: Mapping[str, Any]) -> RunConfig:

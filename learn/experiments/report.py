@@ -46,7 +46,7 @@ from octoolbox_learn.experiments.paper import (
     TABLE1,
     TASK_TITLES,
 )
-from octoolbox_learn.names import nest_planner
+from octoolbox_learn.names import PLANNING_POLICIES, nest_planner
 from octoolbox_learn.runfiles import RunFileError, read_json, read_jsonl
 
 # The paper's Figure 6: figure-of-8 paths from offset initial positions, reactive vs MPC-type.
@@ -185,7 +185,7 @@ def pinet_settings_line(evaluations: list[dict[str, Any]]) -> str | None:
     """One sentence naming PI-Net's test-time ``K`` and ``U`` per task (None: no PI-Net)."""
     settings = {}
     for ev in evaluations:  # a later evaluation replaces an earlier one, as in collect
-        if policy_key(ev) == "pinet":
+        if policy_key(ev) in PLANNING_POLICIES:
             settings[ev["task"]] = pinet_setting(ev)
     if not settings:
         return None

@@ -150,7 +150,7 @@ class PlannerConfig:
     noise_fraction : float
         Where ``noise_std`` is None: the perturbations' std as this fraction (> 0) of each
         input's range. 0.05 by default (the files written before the field existed);
-        a task of the user's gets 0.2 (:func:`octoolbox_learn.config.task_defaults`).
+        a task of the user's gets 0.2 (:meth:`octoolbox_learn.policies.pinet.PINet.task_defaults`).
     dtype : str
         ``"float32"`` or ``"bfloat16"``, the dtype of the planner rollout's matrix products
         and stored activations (bfloat16 is mixed precision: parameters, cost sums and
@@ -416,6 +416,13 @@ class Policy(nn.Module):
     batch_size: ClassVar[int] = 512
     """Default minibatch size (``TrainConfig.batch_size``): samples, episodes for a recurrent
     policy, or (PI-Net) states whose ``K`` rollouts each are rows."""
+
+    @classmethod
+    def task_defaults(cls, horizon: int) -> dict[str, Any]:
+        """This policy's own defaults for a task whose expert plans ``horizon`` steps,
+        ``{"SECTION.FIELD": value}`` (:func:`octoolbox_learn.config.task_defaults` adds them to
+        what every policy derives from the task); none here."""
+        return {}
 
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__()

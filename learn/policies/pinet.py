@@ -80,6 +80,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+from typing import Any
 
 import torch
 from torch import nn
@@ -100,6 +101,23 @@ def _mppi_update():
     from octoolbox.controllers.path_integral import mppi_update
 
     return mppi_update
+
+
+PLANNER_NOISE_FRACTION = 0.2
+"""PI-Net's default planner noise, the std as a fraction of each input's range, for tasks of
+the user's (the paper's tasks set theirs in :data:`octoolbox_learn.config.PRESET_ENTRIES`;
+docs/own-plant.md says why: decided on the pendulum's validation trials)."""
+
+PLANNER_ITERATIONS = 2
+"""PI-Net's default planning iterations ``U`` per control step, for tasks of the user's."""
+
+
+def noise_knots(horizon: int) -> tuple[int, ...]:
+    """The steps PI-Net's planner draws its noise at (linear in between): ``2^k - 1`` below
+    ``H / 2``, then ``H - 1``; ``(0, 1, 3, 7, 19)`` at ``H = 20``, the quadcopter's knots.
+    Dense near the first steps, which the policy applies, sparse (smooth) later."""
+    early = [2**k - 1 for k in range(horizon.bit_length()) if 2**k - 1 < horizon / 2]
+    return tuple(sorted({*early, horizon - 1}))
 
 
 ROLLOUT_BLOCK = 4096  # rows per block of the gradient-free rollout (docs/benchmarks.md)
@@ -346,6 +364,15 @@ class PINet(Policy):
 
     kind = "sequence"
     batch_size = 64  # states, each with K rollouts
+
+    @classmethod
+    def task_defaults(cls, horizon: int) -> dict[str, Any]:
+        """Planner noise of :data:`PLANNER_NOISE_FRACTION` of each input's range drawn at
+        :func:`noise_knots` of the ``horizon``, :data:`PLANNER_ITERATIONS` planning
+        iterations."""
+        return {"policy.planner.noise_fraction": PLANNER_NOISE_FRACTION,
+                "policy.planner.iterations": PLANNER_ITERATIONS,
+                "policy.planner.noise_knots": noise_knots(horizon)}
 
     def __init__(self, spec: PolicySpec, config: PolicyConfig) -> None:
         super().__init__(spec, config)

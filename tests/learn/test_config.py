@@ -87,7 +87,7 @@ def test_defaults_derive_from_the_task_not_its_name():
 @pytest.mark.parametrize("horizon, knots", [(1, (0,)), (2, (0, 1)), (5, (0, 1, 4)),
                                             (20, (0, 1, 3, 7, 19)), (64, (0, 1, 3, 7, 15, 31, 63))])
 def test_noise_knots_are_dense_early_and_end_at_the_horizon(horizon, knots):
-    from octoolbox_learn.config import noise_knots
+    from octoolbox_learn.policies.pinet import noise_knots
 
     assert noise_knots(horizon) == knots
 

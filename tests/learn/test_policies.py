@@ -261,3 +261,38 @@ def test_gradient_free_rollout_in_blocks_equals_the_saving_rollout(dtype):
                                    atol=1e-6)
     with torch.no_grad():  # what the policy controllers run
         torch.testing.assert_close(_Rollout.apply(a1, Vc, W, dtype), saving, rtol=1e-6, atol=1e-6)
+
+
+def _policy_name_tests(source: str) -> list[int]:
+    """Lines of ``source`` that compare something with a policy's name (``x == "pinet"``,
+    ``x in ("pinet", ...)``)."""
+    import ast
+
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.Compare):
+            continue
+        for operand in (node.left, *node.comparators):
+            items = operand.elts if isinstance(operand, (ast.Tuple, ast.List, ast.Set)) else [
+                operand]
+            if any(isinstance(i, ast.Constant) and i.value in POLICY_NAMES for i in items):
+                lines.append(node.lineno)
+    return lines
+
+
+def test_no_code_outside_the_policies_package_tests_for_a_policy_name():
+    """What differs between policies is said by the policy classes (``kind``,
+    ``batch_size``, ``task_defaults``) or by names' sets (``PLANNING_POLICIES``), so a new
+    policy needs no edit elsewhere; data naming policies (preset entries) is fine."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    assert _policy_name_tests('if name == "pinet" or p in ("fnn",):\n    pass\n') == [1, 1]
+    found = {}
+    for folder in ("octoolbox", "learn", "cli"):
+        for path in sorted((root / folder).rglob("*.py")):
+            if (root / "learn" / "policies") in path.parents:
+                continue
+            if lines := _policy_name_tests(path.read_text()):
+                found[str(path.relative_to(root))] = lines
+    assert not found, f"policy names tested outside learn/policies/: {found}"
