@@ -18,8 +18,8 @@ meanwhile (what a second training job on a 2-core machine does). ``--quick``: U 
 3 timed steps.
 
 Per dtype, at U = 1 and one thread, the step also runs on the current path
-(``OCTOOLBOX_PINET_ROLLOUT=torch``) beside the default one (``new``: a training step keeps
-the autograd rollout, so both run the same code unless the default changes), and a
+(``OCTOOLBOX_PINET_ROLLOUT=torch``: the autograd rollout ``_Rollout``) beside the default one
+(``new``: the training kernel of ``octoolbox_learn.policies.pinet_kernel`` where it runs), and a
 subprocess measures the core's matrix-product rate at the step's shapes (``torch.mm`` of the
 forward ``X_j Waug``, the backward ``G W^T`` and ``X_j^T G``). The last line is one JSON
 object ``{"float32": {...}, "bfloat16": {...}}`` with ``current_ms``, ``new_ms``,

@@ -55,8 +55,9 @@ def setting_dirname(samples: int | None, iterations: int | None,
 @click.option("--planner-dtype", "rollout_dtype", type=click.Choice(["float32", "bfloat16"]),
               default=None,
               help="PI-Net's planner precision at test time (default: the run's own). "
-                   "bfloat16 is fast only on CPUs with AMX or AVX512-BF16; elsewhere it is "
-                   "emulated, about 15x slower than float32 (docs/benchmarks.md).")
+                   "bfloat16 runs natively on CPUs with AMX or AVX512-BF16; elsewhere the "
+                   "compiled planner emulates it at about float32's speed (without a C "
+                   "compiler: torch's emulation, about 15x slower; docs/benchmarks.md).")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True,
               help="Where a trained policy runs (PI-Net's planner at K = 2000 is a GPU job); "
                    "the plant is simulated on the CPU.")

@@ -68,9 +68,9 @@ and in each training iteration's metrics row (``pinet_rollout``, ``pinet_train``
 ``PlannerConfig.dtype = "bfloat16"`` runs the rollout's matrix products
 and stored activations in bfloat16 (mixed precision: parameters, the summed
 costs, the weight gradient's sum over steps and everything outside the
-rollout stay float32). Its torch path (and so training) is faster only on CPUs with AMX or
-AVX512-BF16; elsewhere torch emulates bfloat16, slower than float32, and the planner's fast
-path emulates it at about float32's speed (docs/benchmarks.md). The tests
+rollout stay float32). Its torch path is faster only on CPUs with AMX or AVX512-BF16, where
+it runs; elsewhere torch emulates bfloat16, over 10x slower than float32, and the compiled
+kernels (planning and training) emulate it at about float32's speed (docs/benchmarks.md). The tests
 bound the difference where it matters: the softmin weights stay within 5 % of
 float32's and the parameter gradients keep a cosine similarity above 0.99.
 """
@@ -237,15 +237,25 @@ def bfloat16_is_native(flags: str | None = None) -> bool | None:
     return bool(set(BFLOAT16_FLAGS) & set(flags.split()))
 
 
-def emulated_bfloat16_warning(dtype: str, flags: str | None = None) -> str | None:
-    """A one-line warning when a planner in ``dtype`` would run in emulated bfloat16 (see
-    :func:`bfloat16_is_native`), else ``None``."""
+def emulated_bfloat16_warning(dtype: str, flags: str | None = None,
+                              compiled: bool | None = None) -> str | None:
+    """A one-line warning when a planner in ``dtype`` would run in torch's emulated bfloat16:
+    the CPU lacks native bfloat16 products (:func:`bfloat16_is_native` of ``flags``) and
+    PI-Net's compiled kernels, which emulate it at float32's speed, do not run (``compiled``,
+    default: whether :func:`rollout_path` takes them with and without a gradient); else
+    ``None``."""
     if dtype != "bfloat16" or bfloat16_is_native(flags) is not False:
         return None
+    if compiled is None:
+        probe = torch.zeros(1)
+        compiled = all(rollout_path(torch.bfloat16, probe, gradient=g) == "c"
+                       for g in (False, True))
+    if compiled:
+        return None
     return ("warning: PI-Net's planner computes in bfloat16, which this CPU (without AMX-BF16 "
-            "or AVX512-BF16) emulates, over 10x slower than float32; --set "
-            "policy.planner.dtype=float32 (octool evaluate: --planner-dtype float32) runs it "
-            "in float32 (docs/benchmarks.md)")
+            "or AVX512-BF16) emulates, and its compiled kernels do not run here: over 10x "
+            "slower than float32; --set policy.planner.dtype=float32 (octool evaluate: "
+            "--planner-dtype float32) runs it in float32 (docs/benchmarks.md)")
 
 
 def _knot_basis(knots: tuple[int, ...], horizon: int) -> torch.Tensor:

@@ -29,9 +29,19 @@ def test_native_bfloat16_is_read_from_the_cpu_flags():
     assert bfloat16_is_native("avx512f avx512_bf16") is True
     assert bfloat16_is_native(EPYC_AVX2) is False
     assert bfloat16_is_native("") is None  # flags unknown (another system): no claim
-    assert emulated_bfloat16_warning("bfloat16", EPYC_AVX2).startswith("warning:")
-    assert emulated_bfloat16_warning("bfloat16", SAPPHIRE_RAPIDS) is None
-    assert emulated_bfloat16_warning("float32", EPYC_AVX2) is None
+    assert emulated_bfloat16_warning("bfloat16", EPYC_AVX2, compiled=False).startswith("warning:")
+    assert emulated_bfloat16_warning("bfloat16", SAPPHIRE_RAPIDS, compiled=False) is None
+    assert emulated_bfloat16_warning("float32", EPYC_AVX2, compiled=False) is None
+    # the compiled kernels emulate bfloat16 at float32's speed: nothing to warn about
+    assert emulated_bfloat16_warning("bfloat16", EPYC_AVX2, compiled=True) is None
+
+
+def test_the_warning_asks_whether_the_kernels_run(monkeypatch):
+    from octoolbox_learn.policies import pinet
+
+    monkeypatch.setattr(pinet, "bfloat16_is_native", lambda flags=None: False)
+    monkeypatch.setenv(pinet.ROLLOUT_ENV, "torch")  # the kernels are not taken
+    assert pinet.emulated_bfloat16_warning("bfloat16", EPYC_AVX2).startswith("warning:")
 
 
 def _first_controls(rollout_dtype):
