@@ -343,3 +343,21 @@ def test_training_kernel_refuses_inputs_that_do_not_fit():
         pinet_kernel.rollout_sums(a1[1:], Vc, Waug, False)
     with pytest.raises(ValueError, match="do not fit"):
         pinet_kernel.rollout_sums(a1, Vc, Waug[1:], False)
+
+
+@needs_train_kernel
+def test_training_kernel_on_two_threads_gives_the_same_gradients():
+    """Rows split between threads (each summing its own weight gradient) give one thread's
+    results; the weight gradient's sum order differs, so to float32 rounding."""
+    a1, Vc, Waug, grad = _train_inputs(*TRAIN_SHAPES[1])
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = pinet_kernel.rollout_grads(a1, Vc, Waug, grad, False)
+        torch.set_num_threads(2)
+        two = pinet_kernel.rollout_grads(a1, Vc, Waug, grad, False)
+    finally:
+        torch.set_num_threads(threads)
+    torch.testing.assert_close(two[0], one[0], rtol=0, atol=0)
+    torch.testing.assert_close(two[1], one[1], rtol=0, atol=0)
+    assert _relative(two[2], one[2]) < 1e-6
