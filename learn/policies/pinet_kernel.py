@@ -187,6 +187,16 @@ static inline __attribute__((always_inline)) void micro(
     }
 }
 
+/* x[0:m] . w[0:m] (SIMD partial sums, then the tail) */
+static inline float dot(const float *x, const float *w, long m) {
+  V s = vsplat(0.0f);
+  long i = 0;
+  for (; i + VL <= m; i += VL) s += *(const VU *)(x + i) * *(const VU *)(w + i);
+  float t = 0.0f;
+  for (int l = 0; l < VL; ++l) t += s[l];
+  for (; i < m; ++i) t += x[i] * w[i];
+  return t;
+}
 """
 
 SOURCE = COMMON + r"""
@@ -226,16 +236,6 @@ static inline void first_state(float *y, float *a, const float *a0, const float 
     V s = vsigmoid(*(const VU *)(a + i));
     *(VU *)(y + i) = bf16 ? vround_bf16(s) : s;
   }
-}
-
-static inline float dot(const float *x, const float *w, long m) {
-  V s = vsplat(0.0f);
-  long i = 0;
-  for (; i + VL <= m; i += VL) s += *(const VU *)(x + i) * *(const VU *)(w + i);
-  float t = 0.0f;
-  for (int l = 0; l < VL; ++l) t += s[l];
-  for (; i < m; ++i) t += x[i] * w[i];
-  return t;
 }
 
 static inline __attribute__((always_inline)) int rollout(
@@ -401,13 +401,22 @@ int octo_kernel(const float *a1, const float *vc, const float *wp, const float *
       const long r0 = grp * RB, rb = N - r0 < RB ? N - r0 : RB;
       if (bf16) forward_rows(a1, vc, wp, N, H, n, c, P, r0, y0, y, x, 1);
       else forward_rows(a1, vc, wp, N, H, n, c, P, r0, y0, y, x, 0);
-      if (!g) {
-        for (long r = 0; r < rb; ++r)
-          for (long i = 0; i < m; ++i) {
-            float s = 0.0f;
-            for (long j = 0; j < H; ++j) s += y[(j * RB + r) * P + n + i];
-            acc[(r0 + r) * m + i] = s;
+      if (!g) {  /* each column summed over the steps in order, as torch's acc.add_ */
+        for (long r = 0; r < rb; ++r) {
+          const float *yr = y + r * P + n;
+          float *out = acc + (r0 + r) * m;
+          long i = 0;
+          for (; i + VL <= m; i += VL) {
+            V s = vsplat(0.0f);
+            for (long j = 0; j < H; ++j) s += *(const VU *)(yr + j * RB * P + i);
+            *(VU *)(out + i) = s;
           }
+          for (; i < m; ++i) {
+            float s = 0.0f;
+            for (long j = 0; j < H; ++j) s += yr[j * RB * P + i];
+            out[i] = s;
+          }
+        }
         continue;
       }
       for (long j = H - 1; j >= 0; --j) {
@@ -419,21 +428,29 @@ int octo_kernel(const float *a1, const float *vc, const float *wp, const float *
           const float *cj = y + k * P + n;
           const float *sj = j ? y + ((j - 1) * RB + r) * P : y0 + r * P;
           const float *xj = x + k * c;
-          for (long i = 0; i < m; ++i) {
-            float gi = r < rb ? g[row * m + i] : 0.0f;  /* repeated rows add nothing */
+          const float *gr = g + row * m;  /* repeated rows (r >= rb) add nothing */
+          long i = 0;
+          for (; i + VL <= m; i += VL) {
+            V gi = r < rb ? *(const VU *)(gr + i) : vsplat(0.0f), cv = *(const VU *)(cj + i);
+            if (bf16) gi = vround_bf16(gi);
+            V d = gi * (1.0f - cv) * cv;
+            *(VU *)(Gr + n + i) = bf16 ? vround_bf16(d) : d;
+          }
+          for (; i < m; ++i) {
+            float gi = r < rb ? gr[i] : 0.0f;
             if (bf16) gi = round_bf16(gi);
             const float d = gi * (1.0f - cj[i]) * cj[i];
             Gr[n + i] = bf16 ? round_bf16(d) : d;
           }
-          for (long i = 0; i < n; ++i) Gr[i] = j + 1 < H ? D[r * Q + i] : 0.0f;
-          for (long i = n + m; i < P; ++i) Gr[i] = 0.0f;
+          if (j + 1 < H) memcpy(Gr, D + r * Q, n * sizeof(float));
+          else memset(Gr, 0, n * sizeof(float));
+          for (long l = n + m; l < P; ++l) Gr[l] = 0.0f;
           memcpy(XS + k * (n + c), sj, n * sizeof(float));
           memcpy(XS + k * (n + c) + n, xj, c * sizeof(float));
           if (gvc && r < rb)
-            for (long i = 0; i < c; ++i) {
-              float s = 0.0f;
-              for (long l = 0; l < n + m; ++l) s += Gr[l] * wc[i * P + l];
-              gvc[(j * N + row) * c + i] = bf16 ? round_bf16(s) : s;
+            for (long l = 0; l < c; ++l) {
+              const float s = dot(Gr, wc + l * P, n + m);
+              gvc[(j * N + row) * c + l] = bf16 ? round_bf16(s) : s;
             }
           gp[r] = Gr;
           sp[r] = sj;
