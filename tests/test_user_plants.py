@@ -110,3 +110,18 @@ def test_tune_and_reproduce_take_a_registered_task(tmp_path, monkeypatch):
     octool("reproduce", "--preset", "smoke", "--tasks", "arm/reach", "--policies", "fnn",
            "--trials", "2", "--quiet", "--out", str(tmp_path / "repro"))
     assert (tmp_path / "repro" / "runs" / "arm-reach-fnn" / "evaluation.json").exists()
+
+
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "user-plants"
+
+
+@pytest.mark.parametrize("run", sorted(p.name for p in RESULTS.iterdir() if p.name != "variants")
+                         if RESULTS.exists() else [])
+def test_the_committed_user_plant_runs_are_what_the_defaults_resolve_to(run):
+    """docs/own-plant.md's table is of runs with no plant-specific option: `--print-config`
+    for each one's (plant, task, policy, quick) gives its config.json, field for field."""
+    saved = json.loads((RESULTS / run / "config.json").read_text())
+    printed = json.loads(octool("imitate", "--plant", saved["plant"], "--task", saved["task"],
+                                "--policy", saved["policy"]["name"], "--preset", saved["preset"],
+                                "--seed", str(saved["seed"]), "--print-config"))
+    assert printed == saved
