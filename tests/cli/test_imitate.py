@@ -126,3 +126,13 @@ def test_threads_option_sets_torch_threads():
         assert result.exit_code == 2 and "0 is not in the range x>=1" in result.output
     finally:
         torch.set_num_threads(old)
+
+
+def test_imitate_lists_at_most_15_options():
+    """Issue 24's limit: the options every run needs; the rest is `--set SECTION.FIELD=VALUE`."""
+    import click
+
+    context = click.Context(imitate)
+    options = [p for p in imitate.get_params(context) if isinstance(p, click.Option)]
+    shown = [p.opts[0] for p in options if not p.hidden]
+    assert "--help" in shown and "--set" in shown and len(shown) <= 15, shown

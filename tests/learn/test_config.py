@@ -128,3 +128,13 @@ def test_values_the_dataclasses_refuse_name_the_field():
         resolve("cartpole", "swingup", "fnn", overrides={"dagger.collect_x0_offset": 0.5})
     with pytest.raises(ValueError, match="unknown preset 'fast'"):
         resolve("cartpole", "swingup", "fnn", "fast")
+
+
+def test_resolve_is_a_short_function_over_data():
+    """What a run resolves to lives in the data (task defaults, preset entries), not in
+    branches of :func:`resolve` (issue 24: at most 40 lines)."""
+    import inspect
+
+    from octoolbox_learn.config import resolve
+
+    assert len(inspect.getsource(resolve).splitlines()) <= 40
