@@ -134,5 +134,5 @@ def test_imitate_lists_at_most_15_options():
 
     context = click.Context(imitate)
     options = [p for p in imitate.get_params(context) if isinstance(p, click.Option)]
-    shown = [p.opts[0] for p in options if not p.hidden]
-    assert "--help" in shown and "--set" in shown and len(shown) <= 15, shown
+    shown = [" ".join(p.opts) for p in options if not p.hidden]
+    assert any("--help" in o for o in shown) and "--set" in shown and len(shown) <= 15, shown
