@@ -323,6 +323,25 @@ static inline __attribute__((always_inline)) void micro_grad(
     }
 }
 
+/* out[r][0:cw] = x[r][0:len] times the len rows of w (cw floats each, cw a multiple of VL):
+   a product with few columns, one vector of RB accumulators at a time. */
+static inline __attribute__((always_inline)) void micro_narrow(
+    const float *const *x, long len, const float *w, long cw, float *const *out) {
+  for (long v0 = 0; v0 < cw; v0 += VL) {
+    V s[RB];
+#pragma GCC unroll 8
+    for (int r = 0; r < RB; ++r) s[r] = vsplat(0.0f);
+    const float *wk = w + v0;
+    for (long k = 0; k < len; ++k, wk += cw) {
+      const V b = *(const VU *)wk;
+#pragma GCC unroll 8
+      for (int r = 0; r < RB; ++r) s[r] += vsplat(x[r][k]) * b;
+    }
+#pragma GCC unroll 8
+    for (int r = 0; r < RB; ++r) *(VU *)(out[r] + v0) = s[r];
+  }
+}
+
 /* The forward rollout of rows r0 .. r0 + RB - 1 (rows past N repeat row N - 1): s_0 =
    sigmoid(a1) in y0[r], step j's outputs [s_{j+1}, c_j] in y[(j RB + r) P ...] (P floats; the
    last step computes only the tiles holding cost columns) and its constant inputs Vc_j in
@@ -365,14 +384,16 @@ static inline __attribute__((always_inline)) void forward_rows(
    sum(g * acc): ga1 (N, n), gvc (H, N, c) where it is not NULL, and gw[thread] (n + c, P)
    += sum_j X_j^T G_j (one zeroed block per thread; the caller sums them). wp: Waug packed for
    the forward products ((P / TW, n + c, TW)), wt: Waug[:n]^T packed ((Q / TW, n + m, TW)),
-   wc: Waug[n:] with rows of P floats. Returns 1 where a buffer cannot be allocated. */
+   wc: Waug[n:]^T ((n + m, CW), CW = c rounded up to 16). Returns 1 where a buffer cannot be
+   allocated. */
 int octo_kernel(const float *a1, const float *vc, const float *wp, const float *wt,
                 const float *wc, const float *g, float *acc, float *ga1, float *gvc,
                 float *gw, long N, long H, long n, long c, long m, long P, long Q, int bf16,
                 int threads) {
-  const long groups = (N + RB - 1) / RB, HR = H * RB;
+  const long groups = (N + RB - 1) / RB, HR = H * RB, CW = (c + 15) / 16 * 16;
   const size_t per = (size_t)RB * P + (size_t)HR * P + (size_t)HR * c
-                     + (g ? (size_t)HR * P + (size_t)RB * Q + (size_t)(n + c) * HR + RB : 0);
+                     + (g ? (size_t)HR * P + (size_t)RB * Q + (size_t)(n + c) * HR + RB
+                            + (size_t)RB * CW : 0);
   int failed = 0;
   (void)threads;
 #ifdef _OPENMP
@@ -392,7 +413,8 @@ int octo_kernel(const float *a1, const float *vc, const float *wp, const float *
       failed = 1;
     }
     float *y0 = buf, *y = y0 + RB * P, *x = y + HR * P, *G = x + HR * c, *D = G + HR * P;
-    float *XS = D + RB * Q, *gwt = gw ? gw + (size_t)tid * (n + c) * P : 0;
+    float *XS = D + RB * Q, *GV = XS + (size_t)(n + c) * HR + RB;
+    float *gwt = gw ? gw + (size_t)tid * (n + c) * P : 0;
 #ifdef _OPENMP
 #pragma omp for schedule(static)
 #endif
@@ -447,13 +469,18 @@ int octo_kernel(const float *a1, const float *vc, const float *wp, const float *
           for (long l = n + m; l < P; ++l) Gr[l] = 0.0f;
           memcpy(XS + k * (n + c), sj, n * sizeof(float));
           memcpy(XS + k * (n + c) + n, xj, c * sizeof(float));
-          if (gvc && r < rb)
-            for (long l = 0; l < c; ++l) {
-              const float s = dot(Gr, wc + l * P, n + m);
-              gvc[(j * N + row) * c + l] = bf16 ? round_bf16(s) : s;
-            }
           gp[r] = Gr;
           sp[r] = sj;
+        }
+        if (gvc) {  /* gVc_j = G_j Waug[n:]^T */
+          float *go[RB];
+          for (int r = 0; r < RB; ++r) go[r] = GV + r * CW;
+          micro_narrow(gp, n + m, wc, CW, go);
+          for (long r = 0; r < rb; ++r)
+            for (long l = 0; l < c; ++l) {
+              const float s = GV[r * CW + l];
+              gvc[(j * N + r0 + r) * c + l] = bf16 ? round_bf16(s) : s;
+            }
         }
         for (long t = 0; t < Q / TW; ++t)
           for (long sub = 0; sub < TW; sub += SW) {
@@ -594,14 +621,15 @@ def _train_weights(Waug: torch.Tensor, n: int, bf16: bool):
     """``(Wp, Wt, Wc, P, Q)``: ``Waug`` (bfloat16-rounded with ``bf16``) packed for the
     forward products (:func:`pack_weights`), ``Waug[:n]^T`` packed for the state gradient
     (``(Q / TILE, n + m, TILE)``, ``Q`` the state width rounded up to :data:`TILE`) and
-    ``Waug[n:]`` with its rows padded to ``P`` floats."""
+    ``Waug[n:]^T`` for the input gradient, its ``c`` columns padded to a multiple of 16."""
     W = Waug.detach().float()
     if bf16:
         W = W.to(torch.bfloat16).float()
     Wp = pack_weights(W, n)
     P = Wp.shape[0] * TILE
     Wt = pack_weights(W[:n].t(), 0)
-    Wc = torch.nn.functional.pad(W[n:], (0, P - W.shape[1])).contiguous()
+    c = W.shape[0] - n
+    Wc = torch.nn.functional.pad(W[n:].t(), (0, -(-c // 16) * 16 - c)).contiguous()
     return Wp, Wt, Wc, P, Wt.shape[0] * TILE
 
 
