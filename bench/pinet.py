@@ -4,10 +4,11 @@ Usage::
 
     python bench/pinet.py [--batch 64] [--samples 100] [--horizon 20] [--iterations 1 10 50]
                           [--dtypes float32 bfloat16] [--naive] [--steps 15]
-                          [--threads 1 2] [--busy] [--quick]
+                          [--threads 1 2] [--busy] [--quick] [--plant cartpole|quad]
 
 For each ``U`` a fresh subprocess builds the cart-pole PI-Net (64 + 64
-units) with the given ``rollout_dtype``, runs two warm-up steps, then times
+units; ``--plant quad``: the quadcopter's, four inputs and the paper's cost inputs, as its
+Table 1 runs) with the given ``rollout_dtype``, runs two warm-up steps, then times
 ``--steps`` training steps (forward, backward, Adam) one by one at
 ``torch.set_num_threads(1)`` and reports the median (and the fastest). The
 naive eager reference (an ``nn.RNNCell`` and an ``nn.Sequential``
@@ -50,23 +51,30 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-HIDDEN, NU, NX = 64, 1, 4  # the cart-pole PI-Net's sizes
+HIDDEN = 64
+# (nx, nu, u_min, u_max, the cost's inputs) of the cart-pole's and the quadcopter's PI-Net; the
+# quadcopter's cost reads eps_j and j / (H - 1) too (its Table 1 runs' cost_inputs="paper")
+PLANTS = {"cartpole": (4, 1, -20.0, 20.0, "control"), "quad": (12, 4, 0.0, 4.905, "paper")}
 
 
-def step_products(batch: int, samples: int, horizon: int) -> list[tuple[int, int, int]]:
+def step_products(batch: int, samples: int, horizon: int,
+                  plant: str = "cartpole") -> list[tuple[int, int, int]]:
     """``(rows, inner, cols)`` of one training step's matrix products per horizon step
-    (U = 1): forward ``X_j Waug``, backward ``G W_state^T`` and ``X_j^T G``."""
-    N, inner, cols = batch * samples, HIDDEN + 2 * NU + 1, 2 * HIDDEN
+    (U = 1): forward ``X_j Waug``, backward ``G W^T`` and ``X_j^T G``."""
+    _, nu, _, _, inputs = PLANTS[plant]
+    N, cols = batch * samples, 2 * HIDDEN
+    inner = HIDDEN + (3 * nu + 2 if inputs == "paper" else 2 * nu + 1)
     return [(N, inner, cols), (N, cols, HIDDEN), (inner, N, cols)]
 
 
-def gemm(batch: int, samples: int, horizon: int, dtype: str, seconds: float = 0.5) -> dict:
+def gemm(batch: int, samples: int, horizon: int, dtype: str, seconds: float = 0.5,
+         plant: str = "cartpole") -> dict:
     """The measured ``torch.mm`` rate of :func:`step_products` in ``dtype``, one thread."""
     import torch
 
     torch.set_num_threads(1)
     dt = getattr(torch, dtype)
-    shapes = step_products(batch, samples, horizon)
+    shapes = step_products(batch, samples, horizon, plant)
     operands = [(torch.randn(r, k).to(dt), torch.randn(k, c).to(dt)) for r, k, c in shapes]
     for a, b in operands:
         a @ b
@@ -81,7 +89,7 @@ def gemm(batch: int, samples: int, horizon: int, dtype: str, seconds: float = 0.
 
 def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
             naive: bool, device: str, dtype: str = "float32", threads: int = 1,
-            path: str = "auto") -> dict:
+            path: str = "auto", plant: str = "cartpole") -> dict:
     import torch
 
     from octoolbox_learn.policies import PlannerConfig, PolicyConfig, PolicySpec, build_policy
@@ -89,31 +97,38 @@ def measure(batch: int, samples: int, horizon: int, iterations: int, steps: int,
 
     os.environ[ROLLOUT_ENV] = path
     torch.set_num_threads(threads)
-    spec = PolicySpec(4, 1, horizon, (-20.0,), (20.0,))
-    planner = PlannerConfig(samples=samples, iterations=iterations, dtype=dtype)
+    nx, nu, lo, hi, inputs = PLANTS[plant]
+    spec = PolicySpec(nx, nu, horizon, (lo,) * nu, (hi,) * nu)
+    planner = PlannerConfig(samples=samples, iterations=iterations, dtype=dtype,
+                            cost_inputs=inputs)
     net = build_policy(spec, PolicyConfig("pinet", planner=planner), seed=0).to(device)
-    x = torch.randn(batch, 4, device=device)
-    U = torch.randn(batch, horizon, 1, device=device)
-    T = torch.randn(batch, horizon, 1, device=device)
+    x = torch.randn(batch, nx, device=device)
+    U = torch.randn(batch, horizon, nu, device=device)
+    T = torch.randn(batch, horizon, nu, device=device)
     if naive:
         from octoolbox.controllers.path_integral import mppi_update
 
         dt = getattr(torch, dtype)
-        cell = torch.nn.RNNCell(1, 64).to(device, dt)
-        cost = torch.nn.Sequential(torch.nn.Linear(65, 64), torch.nn.Tanh(),
-                                   torch.nn.Linear(64, 1)).to(device, dt)
+        paper = inputs == "paper"
+        cell = torch.nn.RNNCell(nu, HIDDEN).to(device, dt)
+        cost = torch.nn.Sequential(
+            torch.nn.Linear(HIDDEN + (2 * nu + 1 if paper else nu), HIDDEN), torch.nn.Tanh(),
+            torch.nn.Linear(HIDDEN, 1)).to(device, dt)
         params = [*cell.parameters(), *cost.parameters()]
 
         def loss_fn():
             Un = U
             for _ in range(iterations):
-                eps = torch.randn(batch, samples, horizon, 1, device=device) * 0.5
-                V = (Un[:, None] + eps).reshape(batch * samples, horizon, 1).to(dt)
-                h = torch.nn.functional.pad(x, (0, 60)).repeat_interleave(samples, 0).to(dt)
+                eps = torch.randn(batch, samples, horizon, nu, device=device) * 0.5
+                V = (Un[:, None] + eps).reshape(batch * samples, horizon, nu).to(dt)
+                E = eps.reshape(batch * samples, horizon, nu).to(dt)
+                h = torch.nn.functional.pad(x, (0, HIDDEN - nx))
+                h = h.repeat_interleave(samples, 0).to(dt)
                 S = 0
                 for j in range(horizon):
                     h = cell(V[:, j], h)
-                    S = S + cost(torch.cat([h, V[:, j]], 1)).float()
+                    extra = [E[:, j], torch.full_like(h[:, :1], j / max(horizon - 1, 1))]
+                    S = S + cost(torch.cat([h, V[:, j], *(extra if paper else [])], 1)).float()
                 Un = mppi_update(Un, eps, S.view(batch, samples), 1.0)
             return ((Un - T) ** 2).mean()
     else:
@@ -179,6 +194,9 @@ def main() -> None:
                     help="run a competing one-thread matrix-product loop in another process")
     ap.add_argument("--quick", action="store_true", help="U=1 only, 3 timed steps")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--plant", choices=sorted(PLANTS), default="cartpole",
+                    help="the PI-Net's sizes: the cart-pole's (nu = 1) or the quadcopter's "
+                         "(nu = 4, the paper's cost inputs)")
     ap.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -193,7 +211,7 @@ def main() -> None:
     runs += [(u, True, dt, 1, "auto") for dt in args.dtypes
              for u in (args.iterations if args.naive else [1])]
     busy = subprocess.Popen([sys.executable, "-c", _BUSY]) if args.busy else None
-    size = dict(batch=args.batch, samples=args.samples, horizon=args.horizon)
+    size = dict(batch=args.batch, samples=args.samples, horizon=args.horizon, plant=args.plant)
     results, summary = [], {}
 
     def child(spec: dict) -> dict:
