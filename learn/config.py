@@ -167,12 +167,10 @@ def task_defaults(task: Task, policy: str) -> dict[str, Any]:
     span = mean_input_range(task.plant)
     noise = 0.0 if span is None else COLLECT_NOISE_FRACTION * span
     horizon = task.settings_of(task.expert).horizon
-    values = {"policy.name": policy, "expert.name": task.expert, "expert.horizon": horizon,
-              "dagger.algo": default_algorithm(policy),
-              "dagger.collect_noise_std": noise,
-              "train.batch_size": policy_class(policy).batch_size,
-              **policy_class(policy).task_defaults(horizon)}
-    return values
+    cls = policy_class(policy)
+    return {"policy.name": policy, "expert.name": task.expert, "expert.horizon": horizon,
+            "dagger.algo": default_algorithm(policy), "dagger.collect_noise_std": noise,
+            "train.batch_size": cls.batch_size, **cls.task_defaults(horizon)}
 
 
 def build(head: Mapping[str, Any], values: Mapping[str, Any]) -> RunConfig:

@@ -187,16 +187,6 @@ static inline __attribute__((always_inline)) void micro(
     }
 }
 
-/* x[0:m] . w[0:m] (SIMD partial sums, then the tail) */
-static inline float dot(const float *x, const float *w, long m) {
-  V s = vsplat(0.0f);
-  long i = 0;
-  for (; i + VL <= m; i += VL) s += *(const VU *)(x + i) * *(const VU *)(w + i);
-  float t = 0.0f;
-  for (int l = 0; l < VL; ++l) t += s[l];
-  for (; i < m; ++i) t += x[i] * w[i];
-  return t;
-}
 """
 
 SOURCE = COMMON + r"""
@@ -236,6 +226,17 @@ static inline void first_state(float *y, float *a, const float *a0, const float 
     V s = vsigmoid(*(const VU *)(a + i));
     *(VU *)(y + i) = bf16 ? vround_bf16(s) : s;
   }
+}
+
+/* x[0:m] . w[0:m] (SIMD partial sums, then the tail) */
+static inline float dot(const float *x, const float *w, long m) {
+  V s = vsplat(0.0f);
+  long i = 0;
+  for (; i + VL <= m; i += VL) s += *(const VU *)(x + i) * *(const VU *)(w + i);
+  float t = 0.0f;
+  for (int l = 0; l < VL; ++l) t += s[l];
+  for (; i < m; ++i) t += x[i] * w[i];
+  return t;
 }
 
 static inline __attribute__((always_inline)) int rollout(
@@ -645,11 +646,10 @@ def _check(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor):
     return fn, H, N, c, n, Waug.shape[1] - n
 
 
-def _call(fn, a1, Vc, weights, g, outputs, sizes, bf16) -> None:
+def _call(fn, a1, Vc, weights, g, outputs, sizes, bf16, threads) -> None:
     Wp, Wt, Wc, P, Q = weights
-    ptrs = [None if t is None else t.data_ptr()
-            for t in (a1, Vc, Wp, Wt, Wc, g, *outputs)]
-    if fn(*(p or 0 for p in ptrs), *sizes, P, Q, int(bf16), torch.get_num_threads()):
+    ptrs = [0 if t is None else t.data_ptr() for t in (a1, Vc, Wp, Wt, Wc, g, *outputs)]
+    if fn(*ptrs, *sizes, P, Q, int(bf16), threads):
         raise MemoryError("PI-Net's training kernel could not allocate its row buffers")
 
 
@@ -666,7 +666,8 @@ def rollout_sums(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor,
     fn, H, N, c, n, m = _check(a1, Vc, Waug)
     acc = torch.empty(N, m)
     _call(fn, a1.detach().contiguous(), Vc.detach().contiguous(),
-          _train_weights(Waug, n, bf16), None, (acc, None, None, None), (N, H, n, c, m), bf16)
+          _train_weights(Waug, n, bf16), None, (acc, None, None, None), (N, H, n, c, m), bf16,
+          torch.get_num_threads())
     return acc
 
 
@@ -690,5 +691,6 @@ def rollout_grads(a1: torch.Tensor, Vc: torch.Tensor, Waug: torch.Tensor, grad: 
     gVc = torch.empty(H, N, c) if input_grad else None
     gW = torch.zeros(threads, n + c, weights[3])
     _call(fn, a1.detach().contiguous(), Vc.detach().contiguous(), weights,
-          grad.detach().float().contiguous(), (None, ga1, gVc, gW), (N, H, n, c, m), bf16)
+          grad.detach().float().contiguous(), (None, ga1, gVc, gW), (N, H, n, c, m), bf16,
+          threads)  # the threads gW has a block for
     return ga1, gVc, gW.sum(0)[:, :n + m]
