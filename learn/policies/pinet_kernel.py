@@ -149,16 +149,18 @@ static inline V vsigmoid(V x) {  /* 1 / (1 + exp(-x)); NaN stays NaN */
 }
 #endif
 
-/* s[r] += x[r][0:len] times the len weight rows at w (of stride floats), SW columns. */
+/* s[r] += sum over k < len of x[r][k * step] times the weight row at w + k * stride, SW
+   columns (step 1: row r's inputs are contiguous). */
 static inline __attribute__((always_inline)) void accumulate(
-    V s[RB][NV], const float *const *x, long len, const float *w, const long stride) {
+    V s[RB][NV], const float *const *x, long len, const long step, const float *w,
+    const long stride) {
   for (long k = 0; k < len; ++k, w += stride) {
     V b[NV];
 #pragma GCC unroll 8
     for (int v = 0; v < NV; ++v) b[v] = *(const VU *)(w + v * VL);
 #pragma GCC unroll 8
     for (int r = 0; r < RB; ++r) {
-      V xk = vsplat(x[r][k]);
+      V xk = vsplat(x[r][k * step]);
 #pragma GCC unroll 8
       for (int v = 0; v < NV; ++v) s[r][v] += xk * b[v];
     }
@@ -175,8 +177,8 @@ static inline __attribute__((always_inline)) void micro(
   for (int r = 0; r < RB; ++r)
 #pragma GCC unroll 8
     for (int v = 0; v < NV; ++v) s[r][v] = vsplat(0.0f);
-  accumulate(s, xs, n, w, TW);
-  accumulate(s, xv, c, w + n * TW, TW);
+  accumulate(s, xs, n, 1, w, TW);
+  accumulate(s, xv, c, 1, w + n * TW, TW);
 #pragma GCC unroll 8
   for (int r = 0; r < RB; ++r)
 #pragma GCC unroll 8
@@ -312,7 +314,7 @@ static inline __attribute__((always_inline)) void micro_grad(
   for (int r = 0; r < RB; ++r)
 #pragma GCC unroll 8
     for (int v = 0; v < NV; ++v) s[r][v] = vsplat(0.0f);
-  accumulate(s, x, len, w, TW);
+  accumulate(s, x, len, 1, w, TW);
 #pragma GCC unroll 8
   for (int r = 0; r < RB; ++r)
 #pragma GCC unroll 8
@@ -505,18 +507,9 @@ int octo_kernel(const float *a1, const float *vc, const float *wp, const float *
           for (int r = 0; r < RB; ++r)
 #pragma GCC unroll 8
             for (int v = 0; v < NV; ++v) s[r][v] = vsplat(0.0f);
-          const float *w = G + sub, *xk = XS + i1;
-          for (long k = 0; k < HR; ++k, w += P, xk += n + c) {
-            V b[NV];
-#pragma GCC unroll 8
-            for (int v = 0; v < NV; ++v) b[v] = *(const VU *)(w + v * VL);
-#pragma GCC unroll 8
-            for (int r = 0; r < RB; ++r) {
-              V xr = vsplat(xk[r]);
-#pragma GCC unroll 8
-              for (int v = 0; v < NV; ++v) s[r][v] += xr * b[v];
-            }
-          }
+          const float *xr[RB];  /* column i1 + r of X over the group's steps */
+          for (int r = 0; r < RB; ++r) xr[r] = XS + i1 + r;
+          accumulate(s, xr, HR, n + c, G + sub, P);
           for (int r = (int)(i0 - i1); r < RB && i1 + r < n + c; ++r)
 #pragma GCC unroll 8
             for (int v = 0; v < NV; ++v) *(VU *)(gwt + (i1 + r) * P + sub + v * VL) += s[r][v];
