@@ -21,7 +21,8 @@ Table 1's cells are marked (:data:`MARKS`, :func:`coverage_marks`) where the run
 data cover the cell's perturbation, read from its ``config.json``. Beside the Table 1 runs
 (in ``seeds/``, ``same-options/``, ``ablation/`` and ``variants/`` of the folder that holds
 their folder: :func:`related_runs`) the report finds, by their ``config.json``: the extra
-training seeds of a Table 1 run (mean and range in Table 1's cells, :func:`seed_groups`), the
+training seeds of a Table 1 run (mean and range in Table 1's cells, :func:`seed_groups`, and
+each seed's rate drawn by :func:`plot_training_seeds`), the
 reactive policies trained with an MPC-type recipe's options (:func:`same_options_markdown`)
 and the runs whose training data do not cover a marked cell's perturbation
 (:func:`counterparts_markdown`). Success rates are fractions in memory
@@ -381,6 +382,7 @@ def _short(value: Any) -> str:
 # ============================================================================ related runs
 RELATED_FOLDERS = ("seeds", "same-options", "ablation", "variants")
 EXPECTED_SEEDS = (0, 1, 2)  # the training seeds Table 1's mean and range are over
+SEED_MARKERS = ("o", "^", "s")  # plot_training_seeds' marker of seed 0, 1, 2 (then again)
 
 
 def related_runs(evaluations: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -615,13 +617,61 @@ def counterparts_markdown(cells: dict, related: list[dict[str, Any]],
                       "|---|---|---|---|---|---|---|"] + rows)
 
 
-def plot_sweep(task: str, name: str, sweeps: dict, path: str | os.PathLike) -> Path:
-    """Success rate against ``name``: ours (solid, where evaluated) and the paper's (dashed)."""
+def _pyplot() -> Any:
+    """matplotlib's pyplot on the non-interactive Agg backend (the report draws to files)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def _save(fig: Any, path: str | os.PathLike) -> Path:
+    """Write ``fig`` to ``path`` (its folder made), close it; the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    _pyplot().close(fig)
+    return path
+
+
+def plot_training_seeds(cells: dict, seeds: dict, path: str | os.PathLike) -> Path:
+    """The success rate of each training seed in every cell of the runs with extra seeds
+    (:func:`seed_groups`): one panel per task and policy, a marker per seed, the paper's
+    value as a black bar, the seeds' mean as a grey one."""
+    plt = _pyplot()
+    tasks = [t for t in TASK_TITLES if any(k[0] == t for k in seeds)]
+    policies = [p for p in POLICIES if any(k[1] == p for k in seeds)]
+    fig, axes = plt.subplots(len(tasks), len(policies), squeeze=False, sharey=True,
+                             figsize=(3.6 * len(policies), 3.0 * len(tasks)))
+    for ax_row, task in zip(axes, tasks, strict=True):
+        labels = PERTURBATIONS[task]
+        for ax, policy in zip(ax_row, policies, strict=True):
+            ax.set_title(f"{TASK_TITLES[task]}: {POLICY_TITLES[policy]}", fontsize="medium")
+            ax.set_xticks(range(len(labels)), labels, fontsize="small")
+            ax.set_ylim(-3, 103)
+            ax.grid(alpha=0.3)
+            for x, label in enumerate(labels):
+                rates = seed_rates(cells, seeds, task, label, policy)
+                for seed, rate in rates.items():
+                    ax.plot(x + 0.12 * (seed - 1), 100 * rate, SEED_MARKERS[seed % 3],
+                            color=f"C{seed}", ms=5, label=f"seed {seed}" if x == 0 else None)
+                if rates:
+                    mean = 100 * sum(rates.values()) / len(rates)
+                    ax.plot([x - 0.3, x + 0.3], [mean, mean], color="0.5", lw=2)
+                ax.plot([x - 0.3, x + 0.3], [TABLE1[(task, label)][policy][0]] * 2, "k-", lw=1)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("success rate [%]")
+    axes[0, 0].legend(fontsize="small", loc="lower left")
+    fig.suptitle("Training seeds at the 128 test trials (black: the paper, grey: the mean)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_sweep(task: str, name: str, sweeps: dict, path: str | os.PathLike) -> Path:
+    """Success rate against ``name``: ours (solid, where evaluated) and the paper's (dashed)."""
+    plt = _pyplot()
     paper = SWEEPS[(task, name)]
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for i, policy in enumerate(p for p in POLICIES if p != "expert" or (task, name, p) in sweeps):
@@ -641,11 +691,7 @@ def plot_sweep(task: str, name: str, sweeps: dict, path: str | os.PathLike) -> P
     ax.set_title(f"{TASK_TITLES[task]}: success vs {name} (ours solid, paper dashed)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_offset_paths(
@@ -662,16 +708,13 @@ def plot_offset_paths(
     target curve dashed, failed trials (cost above the
     threshold or diverged) in red.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
     from octoolbox.protocol.evaluation import run_trials, score
     from octoolbox.protocol.perturbations import parse_perturbations
     from octoolbox_learn.experiments.sources import run_source
 
+    plt = _pyplot()
     fig, axes = plt.subplots(1, len(run_dirs), figsize=(4.4 * len(run_dirs), 4), squeeze=False)
     task_titles = set()
     for ax, (policy, run_dir) in zip(axes[0], run_dirs.items(), strict=True):
@@ -698,11 +741,7 @@ def plot_offset_paths(
         ax.grid(alpha=0.3)
     fig.suptitle(f"{', '.join(sorted(task_titles))}: starts offset by 0.5 m (failures red)")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def test_time_markdown(cells: dict) -> str | None:
@@ -805,6 +844,8 @@ def write_report(evaluations: list[dict[str, Any]], out: str | os.PathLike) -> P
     if line := seeds_line(seeds):
         parts += [line, ""] + [f"- {d}" for d in seed_differences(seeds)]
         parts += [""] if seed_differences(seeds) else []
+        figure = plot_training_seeds(cells, seeds, out / "training_seeds.png")
+        parts += [f"![training seeds]({figure.name})", ""]
     if line := pinet_settings_line(evaluations):
         parts += [line, ""]
     if cells:

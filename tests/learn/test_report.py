@@ -261,6 +261,39 @@ def test_training_seeds_give_mean_and_range_and_counts(tmp_path):
     assert "| FNN | 2 of 2 | 1 of 2 | 2 |" in counts
     report = write_report(evaluations, tmp_path / "out").read_text()
     assert "Quad circle FNN 0, 1, 2." in report and "## Rows at or above the paper" in report
+    assert "![training seeds](training_seeds.png)" in report
+    assert (tmp_path / "out" / "training_seeds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_seeds_figure_draws_each_seeds_rate_and_the_papers(tmp_path, monkeypatch):
+    """The points of the training-seeds figure are the seeds' evaluation files' rates (128,
+    124 and 120 of 128 at circle baseline: 100, 96.875, 93.75 %), their mean, and the paper's
+    FNN value there (100 %); no figure without extra seeds."""
+    from octoolbox_learn.experiments import report as rep
+
+    runs = [_run(tmp_path / "runs", "circle-fnn", "circle", "fnn", rates={"baseline": 128})]
+    evaluations = [load_evaluation(r) for r in runs]
+    assert "training_seeds.png" not in rep.write_report(evaluations, tmp_path / "a").read_text()
+    assert not (tmp_path / "a" / "training_seeds.png").exists()
+    for seed, k in ((1, 124), (2, 120)):
+        _run(tmp_path / "seeds", f"circle-fnn-s{seed}", "circle", "fnn", seed=seed,
+             rates={"baseline": k})
+    drawn = {}
+    save = rep._save
+
+    def keep(fig, path):
+        drawn["lines"] = [line.get_ydata().tolist() for ax in fig.axes for line in ax.lines]
+        return save(fig, path)
+
+    monkeypatch.setattr(rep, "_save", keep)
+    cells, _ = collect(evaluations)
+    rep.plot_training_seeds(cells, rep.seed_groups(evaluations, rep.related_runs(evaluations)),
+                            tmp_path / "b" / "seeds.png")
+    assert (tmp_path / "b" / "seeds.png").exists()
+    points = sorted(y[0] for y in drawn["lines"] if len(y) == 1)
+    assert points == [93.75, 96.875, 100.0]
+    bars = [y for y in drawn["lines"] if len(y) == 2]
+    assert [96.875, 96.875] in bars and [100.0, 100.0] in bars
 
 
 def test_seed_runs_that_cannot_be_a_seed_are_refused_by_name(tmp_path):
