@@ -451,7 +451,8 @@ class ILQG(Planner):
         lo, hi = self.model.u_min, self.model.u_max
         u = self.cost.reference_input
         if u is None:
-            u = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+            both = np.isfinite(lo) & np.isfinite(hi)  # (no inf - inf on an open side)
+            u = 0.5 * (np.where(both, lo, 0.0) + np.where(both, hi, 0.0))
         return np.tile(np.clip(u, lo, hi), (self.horizon, 1))
 
     def reset(self, seed: int | None = None) -> None:

@@ -269,6 +269,23 @@ def test_default_inputs():
     np.testing.assert_array_equal(planner.default_inputs(), np.zeros((3, 1)))
 
 
+def test_default_inputs_of_open_bounds_are_computed_without_inf_minus_inf():
+    """No cost reference input: the midpoint of finite bounds, 0 on a side left open, and no
+    ``inf + -inf`` warning on the way (it was computed and masked)."""
+    import warnings
+
+    x = ca.SX.sym("x", 3)
+    u = ca.SX.sym("u", 3)
+    cost = Cost.from_expressions(x=x, u=u, running=ca.sumsqr(x) + ca.sumsqr(u),
+                                 terminal=ca.sumsqr(x))
+    model = linear_plant(np.eye(3), np.eye(3), u_min=[0.0, -np.inf, -1.0],
+                         u_max=[2.0, np.inf, np.inf]).discretize(0.1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        U = ILQG(model, cost, 2, ILQGConfig(compile="none")).default_inputs()
+    np.testing.assert_array_equal(U, [[1.0, 0.0, 0.0]] * 2)
+
+
 @pytest.mark.parametrize(
     "field,value,message",
     [
