@@ -58,6 +58,9 @@ def test_committed_reproduction_fills_the_table_or_says_not_run():
         pytest.skip("no committed reproduction yet")
     text = report.read_text()
     assert "| Cart-pole | baseline |" in text
+    # results first, the history on its own page (issue 25): the main page at most 400 lines
+    assert len(text.splitlines()) <= 400, "docs/reproduction.md is over 400 lines"
+    assert "(reproduction/history.md)" in text
     for name in ("sweep_fig8_mass.png", "sweep_swingup_pole_length.png", "training_seeds.png"):
         assert f"../results/reproduction/{name}" in text and (RESULTS / name).exists()
     # a cell is either a number of ours or marked: never empty
