@@ -44,7 +44,8 @@ Draw = Callable[[Any], Callable[[np.ndarray], Any]]
 """A drawing hook: ``draw(ax) -> update``, ``update(state (nx,)) -> artists``."""
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot, on the Agg backend where no display or MPLBACKEND is set."""
     import matplotlib
 
     if os.environ.get("MPLBACKEND") is None and not os.environ.get("DISPLAY"):
@@ -54,7 +55,8 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: str | os.PathLike | None) -> None:
+def save_figure(fig, path: str | os.PathLike | None) -> None:
+    """Write ``fig`` to ``path`` (its folder made) at the toolbox's resolution; None: skip."""
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110, bbox_inches="tight")
@@ -90,13 +92,13 @@ def plot_trajectory(
     title : str, optional
         The figure's title.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = _signal_axes(plt.figure, plant)
     _draw_signals(axes, traj, plant, reference_states)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
     return fig
 
 
@@ -224,7 +226,7 @@ def plot_trajectories(
     panels = len(rows_x) + len(rows_u)
     if panels == 0:
         raise ValueError("nothing to draw: no state and no input selected")
-    plt = _pyplot()
+    plt = pyplot()
     cols = 1 if panels <= 4 else 2
     rows = -(-panels // cols)
     fig = plt.figure(figsize=(6.5 * cols, 1.9 * rows + 0.6))
@@ -260,7 +262,7 @@ def plot_trajectories(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
     return fig
 
 
@@ -272,7 +274,7 @@ def plot_path_3d(
     title: str | None = None,
 ):
     """The positions (states 0..2) of one or more trajectories against ``curve``."""
-    plt = _pyplot()
+    plt = pyplot()
     trajs = [trajectories] if isinstance(trajectories, Trajectory) else list(trajectories)
     fig = plt.figure(figsize=(6.5, 5.5))
     ax = fig.add_subplot(projection="3d")
@@ -294,7 +296,7 @@ def plot_path_3d(
         ax.legend(loc="upper left", fontsize="small")
     if title:
         ax.set_title(title)
-    _save(fig, path)
+    save_figure(fig, path)
     return fig
 
 

@@ -37,6 +37,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from octoolbox.plotting import pyplot as _pyplot
+from octoolbox.plotting import save_figure
 from octoolbox.protocol.evaluation import TEST_SEED, read_evaluation
 from octoolbox.protocol.perturbations import OFFSET_AXES
 from octoolbox_learn.experiments.paper import (
@@ -617,23 +619,11 @@ def counterparts_markdown(cells: dict, related: list[dict[str, Any]],
                       "|---|---|---|---|---|---|---|"] + rows)
 
 
-def _pyplot() -> Any:
-    """matplotlib's pyplot on the non-interactive Agg backend (the report draws to files)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _save(fig: Any, path: str | os.PathLike) -> Path:
-    """Write ``fig`` to ``path`` (its folder made), close it; the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    """:func:`octoolbox.plotting.save_figure`, then close the figure; the path."""
+    save_figure(fig, path)
     _pyplot().close(fig)
-    return path
+    return Path(path)
 
 
 def plot_training_seeds(cells: dict, seeds: dict, path: str | os.PathLike) -> Path:
@@ -655,8 +645,9 @@ def plot_training_seeds(cells: dict, seeds: dict, path: str | os.PathLike) -> Pa
             for x, label in enumerate(labels):
                 rates = seed_rates(cells, seeds, task, label, policy)
                 for seed, rate in rates.items():
-                    ax.plot(x + 0.12 * (seed - 1), 100 * rate, SEED_MARKERS[seed % 3],
-                            color=f"C{seed}", ms=5, label=f"seed {seed}" if x == 0 else None)
+                    marker = SEED_MARKERS[seed % len(SEED_MARKERS)]
+                    ax.plot(x + 0.12 * (seed - 1), 100 * rate, marker, color=f"C{seed}", ms=5,
+                            label=f"seed {seed}" if x == 0 else None)
                 if rates:
                     mean = 100 * sum(rates.values()) / len(rates)
                     ax.plot([x - 0.3, x + 0.3], [mean, mean], color="0.5", lw=2)
