@@ -37,8 +37,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from octoolbox.plotting import pyplot as _pyplot
-from octoolbox.plotting import save_figure
+from octoolbox.plotting import pyplot, save_figure
 from octoolbox.protocol.evaluation import TEST_SEED, read_evaluation
 from octoolbox.protocol.perturbations import OFFSET_AXES
 from octoolbox_learn.experiments.paper import (
@@ -622,7 +621,7 @@ def counterparts_markdown(cells: dict, related: list[dict[str, Any]],
 def _save(fig: Any, path: str | os.PathLike) -> Path:
     """:func:`octoolbox.plotting.save_figure`, then close the figure; the path."""
     save_figure(fig, path)
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return Path(path)
 
 
@@ -630,7 +629,7 @@ def plot_training_seeds(cells: dict, seeds: dict, path: str | os.PathLike) -> Pa
     """The success rate of each training seed in every cell of the runs with extra seeds
     (:func:`seed_groups`): one panel per task and policy, a marker per seed, the paper's
     value as a black bar, the seeds' mean as a grey one."""
-    plt = _pyplot()
+    plt = pyplot()
     tasks = [t for t in TASK_TITLES if any(k[0] == t for k in seeds)]
     policies = [p for p in POLICIES if any(k[1] == p for k in seeds)]
     fig, axes = plt.subplots(len(tasks), len(policies), squeeze=False, sharey=True,
@@ -662,7 +661,7 @@ def plot_training_seeds(cells: dict, seeds: dict, path: str | os.PathLike) -> Pa
 
 def plot_sweep(task: str, name: str, sweeps: dict, path: str | os.PathLike) -> Path:
     """Success rate against ``name``: ours (solid, where evaluated) and the paper's (dashed)."""
-    plt = _pyplot()
+    plt = pyplot()
     paper = SWEEPS[(task, name)]
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for i, policy in enumerate(p for p in POLICIES if p != "expert" or (task, name, p) in sweeps):
@@ -705,7 +704,7 @@ def plot_offset_paths(
     from octoolbox.protocol.perturbations import parse_perturbations
     from octoolbox_learn.experiments.sources import run_source
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(run_dirs), figsize=(4.4 * len(run_dirs), 4), squeeze=False)
     task_titles = set()
     for ax, (policy, run_dir) in zip(axes[0], run_dirs.items(), strict=True):
